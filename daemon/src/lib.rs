@@ -1,0 +1,1 @@
+//! layoutd daemon library.

@@ -1,0 +1,10 @@
+//! layoutd-drivers: the sensor driver processes' libraries.
+//!
+//! - [`rplidar`]: the RPLIDAR wire protocol (pure), the serial session, the emulator.
+//! - [`camera`]: V4L2 capture into shared memory.
+//! - [`replay`]: publishing a recorded dataset into the same services.
+#![cfg_attr(not(test), deny(clippy::unwrap_used))]
+
+pub mod camera;
+pub mod replay;
+pub mod rplidar;
