@@ -11,6 +11,7 @@
 //! - Top-down `g`: centred at the camera, `e_Z` points to the floor (eq. 1).
 #![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
+pub mod align;
 pub mod camera;
 pub mod dataset;
 pub mod geometry;
