@@ -1,0 +1,347 @@
+//! `[daemon]`: the fusion daemon (`layoutd`).
+//!
+//! Tuning keys (keyframe spacing, RANSAC budget, thresholds) can change live
+//! on SIGHUP; the rest needs a restart (see [`crate::reload`]).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use super::common::secs;
+use crate::check::{fmt_f64, Checker};
+use crate::error::ErrorKind;
+use crate::strenum::string_enum;
+
+/// `[daemon.intrinsics]`: the pinhole camera (undistorted images), pixels.
+///
+/// When the table is present, all of `fx`, `fy`, `cx`, `cy`, `width` and
+/// `height` are required (a partial set would silently mix two cameras);
+/// `skew` defaults to 0. Absent, the paper dataset's camera is used. The
+/// intrinsics hold at `width` x `height`; the daemon scales them to the size
+/// of the frames it receives.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntrinsicsConfig {
+    /// Focal length along x, pixels.
+    pub fx: f64,
+    /// Focal length along y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+    /// Skew, `K[0][1]`, pixels.
+    #[serde(default)]
+    pub skew: f64,
+    /// Image width the intrinsics refer to, pixels.
+    pub width: u32,
+    /// Image height the intrinsics refer to, pixels.
+    pub height: u32,
+}
+
+impl IntrinsicsConfig {
+    /// The paper dataset's camera (data README): fx 1064.2, skew -4.0,
+    /// cx 982.2, fy 1066.2, cy 519.8 at 1920x1080.
+    pub const PAPER_DATASET: IntrinsicsConfig = IntrinsicsConfig {
+        fx: 1064.2,
+        fy: 1066.2,
+        cx: 982.2,
+        cy: 519.8,
+        skew: -4.0,
+        width: 1920,
+        height: 1080,
+    };
+
+    fn check(&self, c: &mut Checker<'_>) {
+        c.int_in("width", self.width, 1, 16384, "pixels");
+        c.int_in("height", self.height, 1, 16384, "pixels");
+        c.f64_positive("fx", self.fx, 1.0e6, "pixels");
+        c.f64_positive("fy", self.fy, 1.0e6, "pixels");
+        c.f64_in(
+            "cx",
+            self.cx,
+            0.0,
+            f64::from(self.width),
+            "pixels (0..=width)",
+        );
+        c.f64_in(
+            "cy",
+            self.cy,
+            0.0,
+            f64::from(self.height),
+            "pixels (0..=height)",
+        );
+        let bound = self.fx.abs();
+        if !(self.skew.is_finite() && self.skew.abs() <= bound) {
+            c.fail(
+                "skew",
+                Some(fmt_f64(self.skew)),
+                ErrorKind::OutOfRange,
+                format!(
+                    "must be within -fx..=fx ({}..={}) pixels",
+                    fmt_f64(-bound),
+                    fmt_f64(bound)
+                ),
+            );
+        }
+    }
+}
+
+impl Default for IntrinsicsConfig {
+    fn default() -> Self {
+        IntrinsicsConfig::PAPER_DATASET
+    }
+}
+
+/// `[daemon.keyframe]`: when a scan becomes a keyframe.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KeyframeConfig {
+    /// Travel since the last keyframe, m, from LiDAR odometry. The paper
+    /// captures every 10-20 cm; allowed 0.05..=1.0.
+    pub distance_m: f64,
+    /// Or rotation since the last keyframe, rad; allowed 0.01..=1.57.
+    pub rotation_rad: f64,
+}
+
+impl Default for KeyframeConfig {
+    fn default() -> Self {
+        KeyframeConfig {
+            distance_m: 0.15,
+            rotation_rad: 0.2,
+        }
+    }
+}
+
+/// `[daemon.pairing]`: matching frames to scans.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PairingConfig {
+    /// Largest |frame stamp - scan stamp| of a pair, s; allowed 0.001..=0.5.
+    pub tolerance_s: f64,
+}
+
+impl Default for PairingConfig {
+    fn default() -> Self {
+        PairingConfig { tolerance_s: 0.05 }
+    }
+}
+
+impl PairingConfig {
+    /// [`Self::tolerance_s`] as a duration.
+    pub fn tolerance(&self) -> Duration {
+        secs(self.tolerance_s)
+    }
+}
+
+string_enum! {
+    /// The LiDAR's handedness relative to the camera.
+    pub enum Handedness {
+        /// Estimated with the alignment (both kinds of hypotheses).
+        Auto => "auto",
+        /// The LiDAR's angles are counter-clockwise seen from above, as the
+        /// camera's world (mounted upright, driver convention respected).
+        Upright => "upright",
+        /// Mirrored: mounted upside down, or a recording with the opposite
+        /// angle sense (the paper's long corridor).
+        Mirrored => "mirrored",
+    }
+}
+
+/// `[daemon.alignment]`: hypothesis generation and evaluation (paper
+/// sections II-C and II-D).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AlignmentConfig {
+    /// RANSAC iterations per hypothesis generation; the paper's budget is
+    /// 25 (its section II-C). Allowed 1..=10000.
+    pub ransac_iterations: u32,
+    /// The paper's tau, m^2: a KLT pair (p, p' in homogeneous pixels) is an
+    /// inlier when d^2 (p'^T F p)^2 < tau, with F from eq. 7 and the camera
+    /// motion from eq. 8. Since t^c carries 1/d, d (p'^T F p) is metric:
+    /// about |t^l| * e / f for a pixel error e, so 1e-7 m^2 is about 2 px at
+    /// f = 1064 px and 15 cm between keyframes. Greater than 0, at most 0.01.
+    pub epipolar_tau: f64,
+    /// Hypotheses kept by the recursive RANSAC, 1..=64.
+    pub max_hypotheses: u32,
+    /// Keyframe pairs that rotate less than this are ill-conditioned for the
+    /// motion-cue solver (eq. 3-6) and are not used, rad; 0.005..=1.0.
+    pub min_pair_rotation_rad: f64,
+    /// Force the LiDAR handedness, or estimate it.
+    pub handedness: Handedness,
+}
+
+impl Default for AlignmentConfig {
+    fn default() -> Self {
+        AlignmentConfig {
+            ransac_iterations: 25,
+            epipolar_tau: 1.0e-7,
+            max_hypotheses: 8,
+            min_pair_rotation_rad: 0.1,
+            handedness: Handedness::Auto,
+        }
+    }
+}
+
+/// `[daemon.publish]`: optional outputs (all off by default).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PublishConfig {
+    /// Publish a segmentation label image per keyframe (about width x height
+    /// bytes each).
+    pub segmentation: bool,
+}
+
+/// `[daemon.queues]`: bounded channels between the daemon's stages. When
+/// one is full the oldest entry is dropped and counted in the status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct QueueConfig {
+    /// Scans waiting for pairing and odometry, 1..=4096.
+    pub scans: usize,
+    /// Frames waiting for pairing, 1..=4096.
+    pub frames: usize,
+    /// Keyframe candidates waiting for the engine, 1..=4096.
+    pub keyframes: usize,
+}
+
+impl Default for QueueConfig {
+    fn default() -> Self {
+        QueueConfig {
+            scans: 32,
+            frames: 8,
+            keyframes: 4,
+        }
+    }
+}
+
+/// `[daemon.watchdog]`: the systemd watchdog (`WatchdogSec=` sets the ping
+/// interval through `WATCHDOG_USEC`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WatchdogConfig {
+    /// Ping systemd when it asks for it.
+    pub enabled: bool,
+    /// Stop pinging when the engine has made no progress for this long while
+    /// it has work, so systemd restarts a hung daemon, s; 0.5..=600.
+    pub engine_stall_s: f64,
+}
+
+impl Default for WatchdogConfig {
+    fn default() -> Self {
+        WatchdogConfig {
+            enabled: true,
+            engine_stall_s: 5.0,
+        }
+    }
+}
+
+impl WatchdogConfig {
+    /// [`Self::engine_stall_s`] as a duration.
+    pub fn engine_stall(&self) -> Duration {
+        secs(self.engine_stall_s)
+    }
+}
+
+/// `[daemon]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// Where the alignment and the map persist (systemd `StateDirectory=`).
+    /// Relative paths are resolved against the config file's directory.
+    pub state_dir: PathBuf,
+    /// A sensor that published nothing for this long is reported stale, s;
+    /// 0.05..=60.
+    pub stale_sensor_timeout_s: f64,
+    /// Camera intrinsics.
+    pub intrinsics: IntrinsicsConfig,
+    /// Keyframe selection.
+    pub keyframe: KeyframeConfig,
+    /// Scan-frame pairing.
+    pub pairing: PairingConfig,
+    /// Alignment search.
+    pub alignment: AlignmentConfig,
+    /// Optional outputs.
+    pub publish: PublishConfig,
+    /// Stage queue depths.
+    pub queues: QueueConfig,
+    /// systemd watchdog.
+    pub watchdog: WatchdogConfig,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        DaemonConfig {
+            state_dir: PathBuf::from("/var/lib/layoutd"),
+            stale_sensor_timeout_s: 1.0,
+            intrinsics: IntrinsicsConfig::default(),
+            keyframe: KeyframeConfig::default(),
+            pairing: PairingConfig::default(),
+            alignment: AlignmentConfig::default(),
+            publish: PublishConfig::default(),
+            queues: QueueConfig::default(),
+            watchdog: WatchdogConfig::default(),
+        }
+    }
+}
+
+impl DaemonConfig {
+    /// [`Self::stale_sensor_timeout_s`] as a duration.
+    pub fn stale_sensor_timeout(&self) -> Duration {
+        secs(self.stale_sensor_timeout_s)
+    }
+
+    pub(crate) fn check(&self, c: &mut Checker<'_>) {
+        c.path("state_dir", &self.state_dir, false);
+        c.f64_in(
+            "stale_sensor_timeout_s",
+            self.stale_sensor_timeout_s,
+            0.05,
+            60.0,
+            "s",
+        );
+        self.intrinsics.check(&mut c.table("intrinsics"));
+        {
+            let mut k = c.table("keyframe");
+            k.f64_in("distance_m", self.keyframe.distance_m, 0.05, 1.0, "m");
+            k.f64_in(
+                "rotation_rad",
+                self.keyframe.rotation_rad,
+                0.01,
+                1.57,
+                "rad",
+            );
+        }
+        c.table("pairing")
+            .f64_in("tolerance_s", self.pairing.tolerance_s, 0.001, 0.5, "s");
+        {
+            let a = &self.alignment;
+            let mut k = c.table("alignment");
+            k.int_in("ransac_iterations", a.ransac_iterations, 1, 10_000, "");
+            k.f64_positive("epipolar_tau", a.epipolar_tau, 0.01, "m^2");
+            k.int_in("max_hypotheses", a.max_hypotheses, 1, 64, "");
+            k.f64_in(
+                "min_pair_rotation_rad",
+                a.min_pair_rotation_rad,
+                0.005,
+                1.0,
+                "rad",
+            );
+        }
+        {
+            let q = &self.queues;
+            let mut k = c.table("queues");
+            k.int_in("scans", q.scans, 1, 4096, "");
+            k.int_in("frames", q.frames, 1, 4096, "");
+            k.int_in("keyframes", q.keyframes, 1, 4096, "");
+        }
+        c.table("watchdog").f64_in(
+            "engine_stall_s",
+            self.watchdog.engine_stall_s,
+            0.5,
+            600.0,
+            "s",
+        );
+    }
+}

@@ -1,0 +1,7 @@
+//! One module per `[section]` of the config file.
+
+pub mod camera;
+pub mod common;
+pub mod daemon;
+pub mod replay;
+pub mod rplidar;
