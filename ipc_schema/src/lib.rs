@@ -1,9 +1,13 @@
 //! layoutd-ipc: the zero-copy message types every layoutd process shares over
-//! iceoryx2 shared memory, their service names, and the schema version.
+//! iceoryx2 shared memory, their service names, the schema version, and the
+//! transport that opens every service with the same settings.
 #![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
 mod messages;
 mod names;
+pub mod transport;
+mod util;
 
 pub use messages::*;
 pub use names::*;
+pub use util::{fnv1a64, monotonic_now_ns};

@@ -1,0 +1,221 @@
+"""layoutd IPC schema v1 as ctypes structures for the PyPI ``iceoryx2`` 0.10 module.
+
+Each class mirrors the Rust type in ``ipc_schema/src/messages.rs`` byte for byte
+(a test in the tests crate checks every size, alignment and field offset) and
+its ``type_name()`` returns the Rust ``#[type_name]``, which iceoryx2 compares
+when a service is opened. Services are ``<root>/<topic>`` (default root
+``layoutd``); slice payloads (scan samples, frame and label bytes) use
+``iceoryx2.Slice[...]`` of the element type. Units: metres, radians,
+nanoseconds of CLOCK_MONOTONIC.
+"""
+
+import ctypes
+
+SCHEMA_VERSION = 1
+SCHEMA_ATTRIBUTE_KEY = "layoutd.schema"
+DEFAULT_ROOT = "layoutd"
+EVENT_SAMPLE = 0
+
+MAX_WALLS = 256
+MAX_CORNERS = 256
+MAX_REGION_VERTICES = 1024
+CONTROL_MESSAGE_LEN = 192
+
+ALIGNMENT_STATES = {0: "searching", 1: "tracking", 2: "realigning", 3: "lost"}
+
+
+def service_name(root: str, topic: str) -> str:
+    """The service name of a topic: ``<root>/<topic>``."""
+    return f"{root}/{topic}"
+
+
+class _Named(ctypes.Structure):
+    _type_name = ""
+
+    @classmethod
+    def type_name(cls) -> str:
+        """The iceoryx2 type name, identical to the Rust type's."""
+        return cls._type_name
+
+
+class ScanHeader(_Named):
+    """Header of ``<root>/scan``; payload: ``Slice[LidarSample]``."""
+
+    _type_name = "layoutd.v1.ScanHeader"
+    _fields_ = [
+        ("schema_version", ctypes.c_uint32),
+        ("device_id", ctypes.c_uint32),
+        ("sequence", ctypes.c_uint64),
+        ("stamp_start_ns", ctypes.c_uint64),
+        ("stamp_end_ns", ctypes.c_uint64),
+        ("sample_count", ctypes.c_uint32),
+        ("scan_mode", ctypes.c_uint32),
+        ("lost_samples", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+    ]
+
+
+class LidarSample(_Named):
+    """One return; angle counter-clockwise seen from above, [0, 2 pi)."""
+
+    _type_name = "layoutd.v1.LidarSample"
+    _fields_ = [
+        ("angle_rad", ctypes.c_float),
+        ("range_m", ctypes.c_float),
+        ("offset_ns", ctypes.c_uint32),
+        ("quality", ctypes.c_uint8),
+        ("flags", ctypes.c_uint8),
+        ("_reserved", ctypes.c_uint16),
+    ]
+
+
+class FrameHeader(_Named):
+    """Header of ``<root>/frame``; payload: ``Slice[ctypes.c_uint8]``."""
+
+    _type_name = "layoutd.v1.FrameHeader"
+    _fields_ = [
+        ("schema_version", ctypes.c_uint32),
+        ("device_id", ctypes.c_uint32),
+        ("sequence", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("width", ctypes.c_uint32),
+        ("height", ctypes.c_uint32),
+        ("stride", ctypes.c_uint32),
+        ("fourcc", ctypes.c_uint32),
+        ("dropped_frames", ctypes.c_uint64),
+        ("payload_len", ctypes.c_uint64),
+    ]
+
+
+class AlignedPose(_Named):
+    """Payload of ``<root>/pose``."""
+
+    _type_name = "layoutd.v1.AlignedPose"
+    _fields_ = [
+        ("schema_version", ctypes.c_uint32),
+        ("alignment_state", ctypes.c_uint32),
+        ("keyframe_id", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("epoch", ctypes.c_uint64),
+        ("lidar_pose", ctypes.c_double * 3),
+        ("lidar_covariance", ctypes.c_double * 9),
+        ("camera_position", ctypes.c_double * 3),
+        ("camera_orientation", ctypes.c_double * 4),
+        ("camera_valid", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+    ]
+
+
+class Wall(_Named):
+    """One wall of a :class:`Layout`."""
+
+    _type_name = "layoutd.v1.Wall"
+    _fields_ = [
+        ("id", ctypes.c_uint32),
+        ("support", ctypes.c_uint32),
+        ("a", ctypes.c_double * 2),
+        ("b", ctypes.c_double * 2),
+    ]
+
+
+class Layout(_Named):
+    """Payload of ``<root>/layout``: the floor plan in the map frame."""
+
+    _type_name = "layoutd.v1.Layout"
+    _fields_ = [
+        ("schema_version", ctypes.c_uint32),
+        ("wall_count", ctypes.c_uint32),
+        ("keyframe_id", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("epoch", ctypes.c_uint64),
+        ("corner_count", ctypes.c_uint32),
+        ("region_count", ctypes.c_uint32),
+        ("walls", Wall * MAX_WALLS),
+        ("corners", (ctypes.c_double * 2) * MAX_CORNERS),
+        ("region", (ctypes.c_double * 2) * MAX_REGION_VERTICES),
+    ]
+
+
+class AlignmentStatus(_Named):
+    """Payload of ``<root>/alignment``."""
+
+    _type_name = "layoutd.v1.AlignmentStatus"
+    _fields_ = [
+        ("schema_version", ctypes.c_uint32),
+        ("state", ctypes.c_uint32),
+        ("keyframe_id", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("epoch", ctypes.c_uint64),
+        ("keyframes_since_change", ctypes.c_uint64),
+        ("dropped_keyframes", ctypes.c_uint64),
+        ("d", ctypes.c_double),
+        ("phi", ctypes.c_double),
+        ("o", ctypes.c_double * 2),
+        ("r_g", ctypes.c_double * 9),
+        ("support", ctypes.c_double),
+        ("confidence", ctypes.c_double),
+        ("live_hypotheses", ctypes.c_uint32),
+        ("handedness", ctypes.c_uint32),
+        ("stale_sensors", ctypes.c_uint32),
+        ("has_hypothesis", ctypes.c_uint32),
+    ]
+
+
+class LabelsHeader(_Named):
+    """Header of ``<root>/labels``; payload: ``Slice[ctypes.c_uint8]``."""
+
+    _type_name = "layoutd.v1.LabelsHeader"
+    _fields_ = [
+        ("schema_version", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+        ("keyframe_id", ctypes.c_uint64),
+        ("stamp_ns", ctypes.c_uint64),
+        ("epoch", ctypes.c_uint64),
+        ("width", ctypes.c_uint32),
+        ("height", ctypes.c_uint32),
+    ]
+
+
+class ControlRequest(_Named):
+    """Request of ``<root>/control``: command 0 status, 1 realign, 2 save state."""
+
+    _type_name = "layoutd.v1.ControlRequest"
+    _fields_ = [
+        ("schema_version", ctypes.c_uint32),
+        ("command", ctypes.c_uint32),
+        ("request_id", ctypes.c_uint64),
+    ]
+
+
+class ControlResponse(_Named):
+    """Response of ``<root>/control``: result 0 ok, 1 unknown, 2 failed."""
+
+    _type_name = "layoutd.v1.ControlResponse"
+    _fields_ = [
+        ("schema_version", ctypes.c_uint32),
+        ("result", ctypes.c_uint32),
+        ("request_id", ctypes.c_uint64),
+        ("status", AlignmentStatus),
+        ("message_len", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+        ("message", ctypes.c_uint8 * CONTROL_MESSAGE_LEN),
+    ]
+
+    def text(self) -> str:
+        """The message as text."""
+        n = min(self.message_len, CONTROL_MESSAGE_LEN)
+        return bytes(self.message[:n]).decode("utf-8", "replace")
+
+
+ALL_TYPES = [
+    ScanHeader,
+    LidarSample,
+    FrameHeader,
+    AlignedPose,
+    Wall,
+    Layout,
+    AlignmentStatus,
+    LabelsHeader,
+    ControlRequest,
+    ControlResponse,
+]
