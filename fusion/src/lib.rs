@@ -14,6 +14,8 @@
 pub mod align;
 pub mod camera;
 pub mod dataset;
+pub mod engine;
+pub mod eval;
 pub mod geometry;
 pub mod lidar;
 pub mod render;

@@ -1,0 +1,157 @@
+//! Tuning of the alignment (all SI: metres, radians, pixels where stated).
+
+use serde::{Deserialize, Serialize};
+
+/// Whether the LiDAR's handedness relative to the camera is searched or forced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum HandednessMode {
+    /// Decided from the data (both are hypothesised, the epipolar support wins).
+    #[default]
+    Auto,
+    /// The LiDAR frame has the world's handedness (mounted upright, CCW angles).
+    Upright,
+    /// The LiDAR frame is a mirror of the world (upside down, or CW angles).
+    Mirrored,
+}
+
+impl HandednessMode {
+    /// The handedness values (`mirrored` flags) to hypothesise.
+    pub fn candidates(self) -> &'static [bool] {
+        match self {
+            HandednessMode::Auto => &[false, true],
+            HandednessMode::Upright => &[false],
+            HandednessMode::Mirrored => &[true],
+        }
+    }
+}
+
+/// The inlier test of hypothesis evaluation (eq. 7-8).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum EpipolarTest {
+    /// The paper's test `d^2 (p'^T F p)^2 < tau` with `F` from the hypothesis'
+    /// motion scaled by `1/d`, i.e. the algebraic residual with the metric camera
+    /// translation (units m^2). Its scale grows with the translation length and
+    /// the image position, so one `tau` fits unevenly across keyframe pairs.
+    Algebraic {
+        /// Threshold on `d^2 (p'^T F p)^2`.
+        tau: f64,
+    },
+    /// First-order geometric (Sampson) distance of the pair to its epipolar
+    /// lines, in pixels: the same constraint, independent of the baseline.
+    Sampson {
+        /// Inlier threshold, pixels.
+        max_px: f64,
+    },
+}
+
+/// Parameters of the whole alignment (generation, evaluation, tracking).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct AlignParams {
+    /// RANSAC iterations per generation (the paper: 25).
+    pub ransac_iterations: usize,
+    /// Handedness search or force.
+    pub handedness: HandednessMode,
+    /// Pairs turning less than this (rad) are degenerate for the minimal solver
+    /// (`(I - R)^-1` blows up): they still count for evaluation and refits.
+    pub min_pair_rotation: f64,
+    /// Two pairs whose centres of rotation `p_d` are closer than this (m) are
+    /// an ill-conditioned minimal sample for eq. 2.
+    pub min_center_separation: f64,
+    /// Conditioning of a pair of pairs for the minimal solver: the distance of
+    /// their centres of rotation over its standard deviation (from
+    /// `lidar_translation_sigma / (2 sin(theta/2))` per pair) must reach this;
+    /// the heading error of the minimal solution is about its inverse (rad).
+    pub min_cue_snr: f64,
+    /// Epipolar inlier test.
+    pub epipolar: EpipolarTest,
+    /// Gate on the floor-plane transfer error (pixels) for floor inliers.
+    pub floor_gate_px: f64,
+    /// Sampling weight of a track: `(v / height)^bottom_weight_power`
+    /// (the floor is at the bottom of the image).
+    pub bottom_weight_power: f64,
+    /// Number of recent keyframe pairs kept for evaluation and generation.
+    pub window: usize,
+    /// At most this many earlier pairs are tried as the second pair of a sample.
+    pub generation_lookback: usize,
+    /// Bound on live hypotheses.
+    pub max_hypotheses: usize,
+    /// Per-keyframe decay of a hypothesis' support (0..1).
+    pub support_decay: f64,
+    /// Minimum epipolar inlier ratio for a pair to support a hypothesis.
+    pub min_inlier_ratio: f64,
+    /// Minimum floor inliers (count) for a pair to support a hypothesis.
+    pub min_floor_inliers: usize,
+    /// Minimum floor inliers (ratio of usable tracks) to support a hypothesis.
+    pub min_floor_ratio: f64,
+    /// Duplicates: heading difference below this (rad) ...
+    pub merge_angle: f64,
+    /// ... and camera centre difference below this (m) ...
+    pub merge_distance: f64,
+    /// ... and relative height difference below this are merged.
+    pub merge_height_ratio: f64,
+    /// A hypothesis not supported for this many keyframes is dropped.
+    pub expire_after: usize,
+    /// The best failing this many consecutive pairs has lost its support.
+    pub lost_support_after: usize,
+    /// No supported hypothesis for this many keyframes: state `Lost`.
+    pub lost_after: usize,
+    /// A candidate replaces the best only when its support exceeds the best's
+    /// by this factor (hysteresis against flip-flopping).
+    pub switch_margin: f64,
+    /// Minimum support (decayed sum of inlier ratios) to report `Tracking`.
+    pub min_tracking_support: f64,
+    /// Standard deviation of the LiDAR translation per pair (m), for weighting.
+    pub lidar_translation_sigma: f64,
+    /// Plausible camera heights (m): solutions outside are rejected.
+    pub min_height: f64,
+    /// Plausible camera heights (m): solutions outside are rejected.
+    pub max_height: f64,
+    /// Plausible camera offset from the LiDAR centre (m).
+    pub max_offset: f64,
+    /// A new `R_g` whose vertical differs by more than this (rad) from the
+    /// hypothesis' is not adopted (the camera moved: a bump).
+    pub r_g_adopt_angle: f64,
+    /// The hypothesis' `R_g` is the running mean of about this many recent
+    /// `R_g` measurements.
+    pub r_g_average_window: usize,
+    /// RNG seed (runs are deterministic).
+    pub seed: u64,
+}
+
+impl Default for AlignParams {
+    fn default() -> Self {
+        Self {
+            ransac_iterations: 25,
+            handedness: HandednessMode::Auto,
+            min_pair_rotation: 3f64.to_radians(),
+            min_center_separation: 0.05,
+            min_cue_snr: 12.0,
+            epipolar: EpipolarTest::Sampson { max_px: 1.5 },
+            floor_gate_px: 3.0,
+            bottom_weight_power: 3.0,
+            window: 10,
+            generation_lookback: 4,
+            max_hypotheses: 6,
+            support_decay: 0.6,
+            min_inlier_ratio: 0.35,
+            min_floor_inliers: 12,
+            min_floor_ratio: 0.1,
+            merge_angle: 2f64.to_radians(),
+            merge_distance: 0.05,
+            merge_height_ratio: 0.05,
+            expire_after: 4,
+            lost_support_after: 2,
+            lost_after: 8,
+            switch_margin: 1.2,
+            min_tracking_support: 1.0,
+            lidar_translation_sigma: 0.005,
+            min_height: 0.05,
+            max_height: 5.0,
+            max_offset: 3.0,
+            r_g_adopt_angle: 1f64.to_radians(),
+            r_g_average_window: 10,
+            seed: 0x001a_700d,
+        }
+    }
+}

@@ -1,0 +1,381 @@
+//! Hypothesis generation: RANSAC over KLT tracks with the paper's budget
+//! (25 iterations), minimal samples from motion cues (eq. 3-6, eq. 2),
+//! evaluation by the epipolar constraint (eq. 7-8), then a local refit on the
+//! floor tracks of the sampled pairs.
+
+use super::epipolar::{evaluate, EpipolarResult, NormalisedTracks};
+use super::extrinsic::{rot2, Hypothesis};
+use super::motion_cue::{bottom_weight, fit_floor_motion, FloorMotion, PairCue};
+use super::params::AlignParams;
+use super::similarity::{MotionCueNormal, Similarity2};
+use super::topdown::TopDown;
+use super::Track;
+use crate::camera::Intrinsics;
+use crate::geometry::{wrap_angle, Se2};
+use nalgebra::{Matrix3, Vector2, Vector4};
+use rand::Rng;
+
+/// One keyframe pair as the alignment sees it.
+#[derive(Debug, Clone)]
+pub struct PairObs {
+    /// Keyframe counter of the later keyframe.
+    pub index: u64,
+    /// LiDAR motion `x_j = R^l x_i + t^l`, as the LiDAR reports it.
+    pub motion: Se2,
+    /// KLT tracks (pixel in `i`, pixel in `j`).
+    pub tracks: Vec<Track>,
+    /// The same in normalised camera coordinates.
+    pub norm: NormalisedTracks,
+    /// Sampling weights (towards the bottom of the image).
+    pub weights: Vec<f64>,
+    /// `R_g` reported with the later keyframe.
+    pub r_g: Matrix3<f64>,
+}
+
+impl PairObs {
+    /// Prepares a pair.
+    pub fn new(
+        index: u64,
+        motion: Se2,
+        tracks: Vec<Track>,
+        r_g: Matrix3<f64>,
+        k: &Intrinsics,
+        params: &AlignParams,
+    ) -> Self {
+        let norm = NormalisedTracks::new(k, &tracks);
+        let h = k.height as f64;
+        let weights = tracks
+            .iter()
+            .map(|t| bottom_weight(&t.0, h, params.bottom_weight_power))
+            .collect();
+        Self {
+            index,
+            motion,
+            tracks,
+            norm,
+            weights,
+            r_g,
+        }
+    }
+
+    /// Absolute rotation of the pair (rad).
+    pub fn rotation(&self) -> f64 {
+        self.motion.theta.abs()
+    }
+}
+
+/// How well a hypothesis explains a pair.
+#[derive(Debug, Clone)]
+pub struct Assessment {
+    /// Epipolar inliers (eq. 7-8).
+    pub epipolar: EpipolarResult,
+    /// The floor's above-view motion gated around the hypothesis' prediction.
+    pub floor: Option<FloorMotion>,
+    /// Both tests passed.
+    pub supported: bool,
+}
+
+/// The floor must turn like the LiDAR (within this, rad) for support.
+const MAX_FLOOR_TURN_DIFF: f64 = 0.035;
+
+/// Evaluates a hypothesis on a pair: epipolar inliers and floor consistency.
+///
+/// The floor tracks' own motion (the camera's turn about the vertical and the
+/// above-view translation `w`) is measured first; where it agrees with the
+/// hypothesis' prediction from the LiDAR motion (the floor test), it replaces
+/// the LiDAR motion in eq. 8, because ICP noise of 0.05 degrees or 2 mm
+/// already moves predicted epipolar lines by a pixel or more at f = 1000 px.
+/// (`motion_to_world` is its own inverse, so it also maps back to the LiDAR.)
+pub fn assess(h: &Hypothesis, pair: &PairObs, k: &Intrinsics, params: &AlignParams) -> Assessment {
+    let td = h.topdown(k);
+    let m_w = h.motion_to_world(&pair.motion);
+    let w0 = h.predicted_w(&m_w);
+    let g = params.floor_gate_px;
+    let floor = fit_floor_motion(
+        &td,
+        &pair.tracks,
+        m_w.theta,
+        w0,
+        &[(8.0 * g).max(25.0), 3.0 * g, g],
+    );
+    let turn_ok = |f: &FloorMotion| wrap_angle(f.theta - m_w.theta).abs() < MAX_FLOOR_TURN_DIFF;
+    let floor_ok = floor.is_some_and(|f| {
+        f.inliers >= params.min_floor_inliers
+            && f.inliers as f64 >= params.min_floor_ratio * f.usable as f64
+            && turn_ok(&f)
+            && (f.w - w0).norm() < 0.1 * w0.norm().max(0.02)
+    });
+    let motion = match &floor {
+        Some(f) if floor_ok => {
+            // The pair's motion as the floor measured it under this hypothesis:
+            // R from the floor's turn, the camera displacement d R_phi w (eq. 3).
+            let r = rot2(f.theta);
+            let t = rot2(h.phi) * f.w * h.d - r * h.o + h.o;
+            h.motion_to_world(&Se2::new(t.x, t.y, f.theta))
+        }
+        Some(f) if turn_ok(f) => {
+            let th = if h.mirrored { -f.theta } else { f.theta };
+            Se2::new(pair.motion.x, pair.motion.y, th)
+        }
+        _ => pair.motion,
+    };
+    let epipolar = evaluate(h, k, &motion, &pair.norm, &params.epipolar, None);
+    let supported = floor_ok && epipolar.ratio() >= params.min_inlier_ratio;
+    Assessment {
+        epipolar,
+        floor,
+        supported,
+    }
+}
+
+/// Weight (1/m^2) of a pair's motion-cue equation for the normal equations.
+pub fn cue_weight(h: &Hypothesis, f: &FloorMotion, params: &AlignParams) -> f64 {
+    let s2 = params.lidar_translation_sigma.powi(2) + h.d * h.d * 2.0 * f.w_variance;
+    1.0 / s2.max(1e-12)
+}
+
+/// Adds a supported pair's floor motion to a hypothesis' normal equations.
+pub fn add_to_normal(
+    normal: &mut MotionCueNormal,
+    h: &Hypothesis,
+    pair: &PairObs,
+    f: &FloorMotion,
+    params: &AlignParams,
+) {
+    let m_w = h.motion_to_world(&pair.motion);
+    normal.add(f.theta, &m_w.translation(), &f.w, cue_weight(h, f, params));
+}
+
+/// Solves the normal equations around a hypothesis (weak prior on it).
+pub fn solve_normal(
+    h: &Hypothesis,
+    normal: &MotionCueNormal,
+    params: &AlignParams,
+) -> Option<Hypothesis> {
+    let ab = h.similarity_ab();
+    let x0 = Vector4::new(ab.x, ab.y, h.o.x, h.o.y);
+    let (d, phi, o) = normal.solve(&x0, 1.0).ok()?;
+    plausible(d, &o, params).then(|| Hypothesis {
+        d,
+        phi,
+        o,
+        ..h.clone()
+    })
+}
+
+fn plausible(d: f64, o: &Vector2<f64>, params: &AlignParams) -> bool {
+    d.is_finite()
+        && d >= params.min_height
+        && d <= params.max_height
+        && o.norm() <= params.max_offset
+}
+
+/// Why no hypothesis was generated.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum GenerateError {
+    /// A pair turns too little for the motion cue.
+    #[error(transparent)]
+    Degenerate(#[from] super::motion_cue::MotionCueError),
+    /// The two pairs' centres of rotation are too close for their noise
+    /// (eq. 2 ill-conditioned).
+    #[error("centres of rotation {sep:.3} m apart (snr {snr:.1}): ill-conditioned pair of pairs")]
+    CloseCentres {
+        /// |p_d1 - p_d2| (m).
+        sep: f64,
+        /// Separation over its standard deviation.
+        snr: f64,
+    },
+    /// Too few tracks below the horizon in a pair.
+    #[error("only {0} usable tracks in a pair")]
+    TooFewTracks(usize),
+    /// No sample gave a plausible, supported hypothesis.
+    #[error("no plausible hypothesis in {0} iterations")]
+    NoHypothesis(usize),
+}
+
+/// A generated hypothesis with its evidence.
+#[derive(Debug, Clone)]
+pub struct Generated {
+    /// The refitted hypothesis.
+    pub hypothesis: Hypothesis,
+    /// Its motion-cue normal equations over the two pairs.
+    pub normal: MotionCueNormal,
+    /// Epipolar inliers over both pairs, minimal-sample hypothesis.
+    pub sample_score: usize,
+    /// Assessment on the earlier pair after the refit.
+    pub assess_a: Assessment,
+    /// Assessment on the later pair after the refit.
+    pub assess_b: Assessment,
+    /// 0-based iteration whose sample won.
+    pub found_at: usize,
+    /// Iterations run.
+    pub iterations: usize,
+}
+
+struct Sampler {
+    idx: Vec<usize>,
+    q: Vec<(Vector2<f64>, Vector2<f64>)>,
+    cum: Vec<f64>,
+}
+
+impl Sampler {
+    fn new(pair: &PairObs, td: &TopDown) -> Self {
+        let (mut idx, mut q, mut cum) = (Vec::new(), Vec::new(), Vec::new());
+        let mut acc = 0.0;
+        for (i, t) in pair.tracks.iter().enumerate() {
+            if let (Some(a), Some(b)) = (td.to_q(&t.0), td.to_q(&t.1)) {
+                acc += pair.weights[i];
+                idx.push(i);
+                q.push((a, b));
+                cum.push(acc);
+            }
+        }
+        Self { idx, q, cum }
+    }
+
+    fn sample<R: Rng>(&self, rng: &mut R) -> usize {
+        let total = self.cum.last().copied().unwrap_or(0.0);
+        let u = rng.random::<f64>() * total;
+        self.cum
+            .partition_point(|c| *c <= u)
+            .min(self.cum.len() - 1)
+    }
+}
+
+/// Conditioning of two pairs for the minimal solver: the distance of their
+/// centres of rotation `p_d` over its standard deviation (the same for both
+/// handednesses; `sigma(p_d) = sigma_t / (2 sin(|theta|/2))` per pair).
+pub fn cue_snr(a: &PairObs, b: &PairObs, params: &AlignParams) -> f64 {
+    let (Ok(ca), Ok(cb)) = (
+        PairCue::new(&a.motion, false, 1e-6),
+        PairCue::new(&b.motion, false, 1e-6),
+    ) else {
+        return 0.0;
+    };
+    let sig = |p: &PairObs| params.lidar_translation_sigma / (2.0 * (p.rotation() * 0.5).sin());
+    (ca.p_d - cb.p_d).norm() / sig(a).hypot(sig(b)).max(1e-12)
+}
+
+/// RANSAC with `params.ransac_iterations` over tracks of two pairs (`a`
+/// earlier, `b` later), sampling one track per pair towards the bottom of the
+/// image, for each allowed handedness, scored by epipolar inliers on both
+/// pairs; the winner is refitted on the pairs' floor tracks.
+pub fn generate<R: Rng>(
+    a: &PairObs,
+    b: &PairObs,
+    r_g: &Matrix3<f64>,
+    k: &Intrinsics,
+    params: &AlignParams,
+    rng: &mut R,
+) -> Result<Generated, GenerateError> {
+    let td = TopDown::new(k, r_g);
+    let mut cues = Vec::new();
+    for &m in params.handedness.candidates() {
+        let ca = PairCue::new(&a.motion, m, params.min_pair_rotation)?;
+        let cb = PairCue::new(&b.motion, m, params.min_pair_rotation)?;
+        let sep = (ca.p_d - cb.p_d).norm();
+        let snr = cue_snr(a, b, params);
+        if sep < params.min_center_separation || snr < params.min_cue_snr {
+            return Err(GenerateError::CloseCentres { sep, snr });
+        }
+        cues.push((m, ca, cb));
+    }
+    let sa = Sampler::new(a, &td);
+    let sb = Sampler::new(b, &td);
+    let min_tracks = 5;
+    for s in [&sa, &sb] {
+        if s.idx.len() < min_tracks {
+            return Err(GenerateError::TooFewTracks(s.idx.len()));
+        }
+    }
+    let iterations = params.ransac_iterations.max(1);
+    let mut best: Option<(Hypothesis, usize, usize)> = None;
+    for it in 0..iterations {
+        let (ia, ib) = (sa.sample(rng), sb.sample(rng));
+        let (qa, qb) = (sa.q[ia], sb.q[ib]);
+        for (m, ca, cb) in &cues {
+            let ps_a = ca.p_s(&qa.0, &qa.1);
+            let ps_b = cb.p_s(&qb.0, &qb.1);
+            let Ok(sim) = Similarity2::from_two_points(
+                &ps_a,
+                &ps_b,
+                &ca.p_d,
+                &cb.p_d,
+                params.min_center_separation,
+            ) else {
+                continue;
+            };
+            if !plausible(sim.scale, &sim.t, params) {
+                continue;
+            }
+            let h = Hypothesis {
+                d: sim.scale,
+                phi: sim.angle,
+                o: sim.t,
+                mirrored: *m,
+                r_g: *r_g,
+            };
+            let score = evaluate(&h, k, &a.motion, &a.norm, &params.epipolar, None).inliers
+                + evaluate(&h, k, &b.motion, &b.norm, &params.epipolar, None).inliers;
+            if best.as_ref().is_none_or(|(_, s, _)| score > *s) {
+                best = Some((h, score, it));
+            }
+        }
+    }
+    let (h0, sample_score, found_at) = best.ok_or(GenerateError::NoHypothesis(iterations))?;
+    let (hypothesis, normal) =
+        local_refit(&h0, &[a, b], k, params).ok_or(GenerateError::NoHypothesis(iterations))?;
+    let assess_a = assess(&hypothesis, a, k, params);
+    let assess_b = assess(&hypothesis, b, k, params);
+    Ok(Generated {
+        hypothesis,
+        normal,
+        sample_score,
+        assess_a,
+        assess_b,
+        found_at,
+        iterations,
+    })
+}
+
+/// Local optimisation of a minimal-sample hypothesis: gate the floor tracks
+/// of each pair around its prediction (loose to tight), fit the floor motion,
+/// and solve the motion-cue equations of all pairs.
+pub fn local_refit(
+    h0: &Hypothesis,
+    pairs: &[&PairObs],
+    k: &Intrinsics,
+    params: &AlignParams,
+) -> Option<(Hypothesis, MotionCueNormal)> {
+    let g = params.floor_gate_px;
+    let mut h = h0.clone();
+    let mut out = None;
+    for gate in [(8.0 * g).max(25.0), 3.0 * g, g] {
+        let td = h.topdown(k);
+        let mut normal = MotionCueNormal::default();
+        for p in pairs {
+            let m_w = h.motion_to_world(&p.motion);
+            let w0 = h.predicted_w(&m_w);
+            let f = fit_floor_motion(&td, &p.tracks, m_w.theta, w0, &[gate])?;
+            if f.inliers < params.min_floor_inliers.min(8) {
+                return None;
+            }
+            add_to_normal(&mut normal, &h, p, &f, params);
+        }
+        h = solve_normal(&h, &normal, params)?;
+        out = Some((h.clone(), normal));
+    }
+    out
+}
+
+/// Heading (rad) and 3D angle between the camera rotations of two hypotheses,
+/// centre distance (m) and relative height difference.
+pub fn hypothesis_distance(a: &Hypothesis, b: &Hypothesis) -> (f64, f64, f64) {
+    let ra = a.camera_rotation_in_world();
+    let rb = b.camera_rotation_in_world();
+    let c = ((ra.transpose() * rb).trace() - 1.0) * 0.5;
+    let ang = c.clamp(-1.0, 1.0).acos();
+    let dist = (a.o - b.o).norm();
+    let dh = (a.d - b.d).abs() / a.d.max(b.d).max(1e-9);
+    (ang, dist, dh)
+}

@@ -1,0 +1,655 @@
+//! Recursive RANSAC over the keyframe stream (DESIGN.md step 5): a bounded set
+//! of hypotheses with decayed support; those a new keyframe pair supports are
+//! refitted with their accumulated inliers (motion-cue normal equations), a new
+//! one is generated ([`super::ransac::generate`]) when none is consistent,
+//! duplicates merge, stale ones expire, and the best is reported with a
+//! confidence, a state and an epoch. A bump (the camera moved on the robot)
+//! shows as the best failing new pairs and a newly generated one winning.
+
+use super::extrinsic::Hypothesis;
+use super::params::AlignParams;
+use super::ransac::{
+    add_to_normal, assess, generate, hypothesis_distance, solve_normal, GenerateError, PairObs,
+};
+use super::refine::{refine, BoundaryObservation, RefineParams};
+use super::similarity::MotionCueNormal;
+use super::Track;
+use crate::camera::Intrinsics;
+use crate::geometry::{Se2, Segment2};
+use nalgebra::{Matrix3, Point2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// What the alignment is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum AlignmentState {
+    /// No alignment established yet.
+    #[default]
+    Searching,
+    /// The best hypothesis explains the current keyframes.
+    Tracking,
+    /// The established alignment lost its support (a bump?): searching anew;
+    /// the old alignment must not be used for layout meanwhile.
+    Realigning,
+    /// No hypothesis has explained the data for a long time.
+    Lost,
+}
+
+/// Ground-wall boundary evidence of a keyframe for the refinement.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct BoundaryInput {
+    /// LiDAR points of the keyframe (LiDAR frame, as reported).
+    pub lidar_points: Vec<Point2<f64>>,
+    /// Detected ground-wall boundary candidates (image segments, pixels).
+    pub segments: Vec<Segment2>,
+}
+
+/// One keyframe: the pair it forms with the previous keyframe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KeyframeInput {
+    /// LiDAR motion from the previous keyframe `i` to this one `j`:
+    /// `x_j = R^l x_i + t^l` (ICP's output).
+    pub lidar_motion_from_prev: Se2,
+    /// KLT tracks from the previous keyframe's image to this one (pixels).
+    pub tracks: Vec<Track>,
+    /// The vision's current camera-to-top-down rotation (eq. 1).
+    pub r_g: Matrix3<f64>,
+    /// Optional boundary evidence for refinement.
+    pub boundary: Option<BoundaryInput>,
+}
+
+impl KeyframeInput {
+    /// The pair from LiDAR poses in the map (`pose` maps keyframe coordinates
+    /// to the map): motion `= pose_j^-1 * pose_i`.
+    pub fn from_poses(prev: &Se2, cur: &Se2, tracks: Vec<Track>, r_g: Matrix3<f64>) -> Self {
+        Self {
+            lidar_motion_from_prev: cur.inverse().compose(prev),
+            tracks,
+            r_g,
+            boundary: None,
+        }
+    }
+}
+
+/// A live hypothesis with its support.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackedHypothesis {
+    /// Stable identifier.
+    pub id: u64,
+    /// The alignment.
+    pub hypothesis: Hypothesis,
+    /// Accumulated motion-cue information (inliers of all supported pairs).
+    pub normal: MotionCueNormal,
+    /// Decayed sum of the epipolar inlier ratios of supported pairs.
+    pub support: f64,
+    /// Epipolar inlier ratio on the latest pair.
+    pub last_ratio: f64,
+    /// Consecutive pairs not supported.
+    pub failures: usize,
+    /// Pairs that supported it.
+    pub supported_pairs: u64,
+    /// Keyframe it was generated at.
+    pub born: u64,
+    /// Number of `R_g` measurements averaged into the hypothesis' `R_g`.
+    #[serde(default)]
+    pub r_g_count: u32,
+}
+
+/// Status after each keyframe (what the daemon publishes).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct AlignmentStatus {
+    /// Keyframes pushed so far.
+    pub keyframe: u64,
+    /// State machine.
+    pub state: AlignmentState,
+    /// Best hypothesis (kept while realigning, but then not usable).
+    pub best: Option<Hypothesis>,
+    /// Its id.
+    pub best_id: Option<u64>,
+    /// Whether the best may be used for layout (state Tracking).
+    pub usable: bool,
+    /// Confidence in [0, 1]: decayed inlier ratio times dominance over rivals.
+    pub confidence: f64,
+    /// The best's support (decayed sum of inlier ratios).
+    pub support: f64,
+    /// The best's inlier ratio on the latest pair.
+    pub inlier_ratio: f64,
+    /// Live hypotheses.
+    pub hypotheses: usize,
+    /// Increments each time a different hypothesis becomes best.
+    pub epoch: u64,
+    /// Keyframes since the epoch changed.
+    pub keyframes_since_change: u64,
+    /// RANSAC iterations run on this keyframe (0 when none).
+    pub ransac_iterations: usize,
+    /// Why generation failed on this keyframe, if it was attempted and failed.
+    pub generation_error: Option<String>,
+}
+
+/// The recursive-RANSAC alignment tracker.
+#[derive(Debug, Clone)]
+pub struct Aligner {
+    params: AlignParams,
+    refine_params: RefineParams,
+    k: Intrinsics,
+    rng: ChaCha8Rng,
+    window: VecDeque<PairObs>,
+    hyps: Vec<TrackedHypothesis>,
+    next_id: u64,
+    best_id: Option<u64>,
+    epoch: u64,
+    keyframe: u64,
+    epoch_keyframe: u64,
+    /// Pairs at or before this index are not used to generate (the best
+    /// stopped explaining the data there: a bump).
+    break_index: u64,
+    was_established: bool,
+    unsupported_run: usize,
+    status: AlignmentStatus,
+    /// Recent keyframes' boundary evidence (keyframe index, data).
+    boundaries: VecDeque<(u64, BoundaryInput)>,
+}
+
+impl Aligner {
+    /// A tracker for a camera with intrinsics `k`.
+    pub fn new(params: AlignParams, k: Intrinsics) -> Self {
+        let rng = ChaCha8Rng::seed_from_u64(params.seed);
+        Self {
+            params,
+            refine_params: RefineParams::default(),
+            k,
+            rng,
+            window: VecDeque::new(),
+            hyps: Vec::new(),
+            next_id: 1,
+            best_id: None,
+            epoch: 0,
+            keyframe: 0,
+            epoch_keyframe: 0,
+            break_index: 0,
+            was_established: false,
+            unsupported_run: 0,
+            status: AlignmentStatus::default(),
+            boundaries: VecDeque::new(),
+        }
+    }
+
+    /// Sets the refinement parameters used when keyframes carry boundaries.
+    pub fn set_refine_params(&mut self, p: RefineParams) {
+        self.refine_params = p;
+    }
+
+    /// Restores a persisted alignment as a prior: it starts with little
+    /// support, so new keyframes must confirm it (or a new one wins).
+    pub fn with_prior(mut self, h: Hypothesis) -> Self {
+        let id = self.next_id;
+        self.next_id += 1;
+        self.hyps.push(TrackedHypothesis {
+            id,
+            hypothesis: h,
+            normal: MotionCueNormal::default(),
+            support: 0.0,
+            last_ratio: 0.0,
+            failures: 0,
+            supported_pairs: 0,
+            born: 0,
+            r_g_count: 1,
+        });
+        self
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &AlignParams {
+        &self.params
+    }
+
+    /// The best hypothesis, if any.
+    pub fn best(&self) -> Option<&Hypothesis> {
+        self.best_tracked().map(|t| &t.hypothesis)
+    }
+
+    /// The best hypothesis with its support record.
+    pub fn best_tracked(&self) -> Option<&TrackedHypothesis> {
+        self.best_id
+            .and_then(|id| self.hyps.iter().find(|h| h.id == id))
+    }
+
+    /// All live hypotheses.
+    pub fn hypotheses(&self) -> &[TrackedHypothesis] {
+        &self.hyps
+    }
+
+    /// The status after the latest keyframe.
+    pub fn status(&self) -> &AlignmentStatus {
+        &self.status
+    }
+
+    /// Drops every hypothesis and the window: the next keyframes search anew
+    /// (state Realigning if an alignment had been established).
+    pub fn force_realign(&mut self) {
+        self.hyps.clear();
+        self.window.clear();
+        self.break_index = self.keyframe;
+        self.status.state = if self.was_established {
+            AlignmentState::Realigning
+        } else {
+            AlignmentState::Searching
+        };
+        self.status.usable = false;
+    }
+
+    /// Processes one keyframe (the pair with the previous one).
+    pub fn push(&mut self, input: KeyframeInput) -> AlignmentStatus {
+        self.keyframe += 1;
+        let mut generation_error = None;
+        let mut iterations = 0;
+        let pair = PairObs::new(
+            self.keyframe,
+            input.lidar_motion_from_prev,
+            input.tracks,
+            input.r_g,
+            &self.k,
+            &self.params,
+        );
+        let has_data = !pair.tracks.is_empty();
+        let decay = self.params.support_decay;
+
+        // 1. Average the vision's R_g into each hypothesis whose vertical
+        //    agrees (the camera is rigid on the robot, so R_g is constant until
+        //    a bump; a running geodesic mean beats any single frame's estimate).
+        let cap = self.params.r_g_average_window.max(1) as u32;
+        for t in &mut self.hyps {
+            let (a, b) = (t.hypothesis.r_g.row(2), input.r_g.row(2));
+            let c = (a.dot(&b) / (a.norm() * b.norm()).max(1e-12)).clamp(-1.0, 1.0);
+            if c.acos() >= self.params.r_g_adopt_angle || t.hypothesis.r_g == input.r_g {
+                continue;
+            }
+            let target =
+                if (t.hypothesis.r_g.determinant() > 0.0) == (input.r_g.determinant() > 0.0) {
+                    let rel = nalgebra::Rotation3::from_matrix_unchecked(
+                        t.hypothesis.r_g.transpose() * input.r_g,
+                    );
+                    let step = nalgebra::Rotation3::new(
+                        rel.scaled_axis() / f64::from(t.r_g_count.min(cap) + 1),
+                    );
+                    t.hypothesis.r_g * step.matrix()
+                } else {
+                    input.r_g
+                };
+            let (h, alpha) = t.hypothesis.with_r_g(target);
+            t.hypothesis = h;
+            t.normal.rotate_heading(alpha);
+            t.r_g_count = t.r_g_count.saturating_add(1);
+        }
+
+        // 2. Evaluate and update every hypothesis on the new pair.
+        let mut any_supported = false;
+        if has_data {
+            for t in &mut self.hyps {
+                let a = assess(&t.hypothesis, &pair, &self.k, &self.params);
+                t.last_ratio = a.epipolar.ratio();
+                t.support *= decay;
+                if a.supported {
+                    if let Some(f) = &a.floor {
+                        add_to_normal(&mut t.normal, &t.hypothesis, &pair, f, &self.params);
+                        if t.normal.pairs >= 2 {
+                            if let Some(h) = solve_normal(&t.hypothesis, &t.normal, &self.params) {
+                                t.hypothesis = h;
+                            }
+                        }
+                    }
+                    t.support += t.last_ratio;
+                    t.failures = 0;
+                    t.supported_pairs += 1;
+                    any_supported = true;
+                } else {
+                    t.failures += 1;
+                }
+            }
+        }
+
+        // A best that stops explaining the data marks a break: older pairs
+        // are not mixed with newer ones when generating.
+        if let Some(best) = self.best_tracked() {
+            if best.failures == 1 && has_data {
+                self.break_index = self.break_index.max(pair.index - 1);
+            }
+        }
+
+        // 3. Generate when nothing explains the pair (or nothing is established).
+        let best_ok = self
+            .best_tracked()
+            .is_some_and(|b| b.failures == 0 && b.support >= self.params.min_tracking_support);
+        if has_data && (!any_supported || !best_ok) {
+            match self.try_generate(&pair) {
+                Ok(Some((t, its))) => {
+                    iterations = its;
+                    self.hyps.push(t);
+                }
+                Ok(None) => {}
+                Err((e, its)) => {
+                    iterations = its;
+                    tracing::debug!(keyframe = self.keyframe, error = %e, "alignment: no hypothesis generated");
+                    generation_error = Some(e.to_string());
+                }
+            }
+        }
+
+        if has_data {
+            self.window.push_back(pair);
+            while self.window.len() > self.params.window.max(2) {
+                self.window.pop_front();
+            }
+        }
+
+        // 4. Merge duplicates, expire stale, bound the set.
+        self.merge_duplicates();
+        let expire = self.params.expire_after;
+        self.hyps.retain(|t| t.failures <= expire);
+        self.hyps.sort_by(|a, b| {
+            b.support
+                .partial_cmp(&a.support)
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        if self.hyps.len() > self.params.max_hypotheses.max(1) {
+            let keep = self.best_id;
+            let max = self.params.max_hypotheses.max(1);
+            let mut kept = 0;
+            self.hyps.retain(|t| {
+                kept += 1;
+                kept <= max || Some(t.id) == keep
+            });
+        }
+
+        // 5. Refine the best against ground-wall boundaries when given.
+        if let Some(b) = input.boundary {
+            if !b.lidar_points.is_empty() && !b.segments.is_empty() {
+                self.boundaries.push_back((self.keyframe, b));
+            }
+        }
+        let brk = self.break_index;
+        self.boundaries.retain(|(i, _)| *i > brk);
+        while self.boundaries.len() > self.refine_params.keyframes.max(1) {
+            self.boundaries.pop_front();
+        }
+        if let Some(id) = self.best_id {
+            if !self.boundaries.is_empty() {
+                self.refine_best(id);
+            }
+        }
+
+        // 6. Select the best, update the epoch and the state.
+        self.select_best();
+        if any_supported {
+            self.unsupported_run = 0;
+        } else if has_data {
+            self.unsupported_run += 1;
+        }
+        self.status = self.make_status(iterations, generation_error);
+        self.status.clone()
+    }
+
+    fn try_generate(
+        &mut self,
+        pair: &PairObs,
+    ) -> Result<Option<(TrackedHypothesis, usize)>, (GenerateError, usize)> {
+        if pair.rotation() < self.params.min_pair_rotation {
+            return Err((
+                GenerateError::Degenerate(super::motion_cue::MotionCueError::Degenerate {
+                    rotation: pair.rotation(),
+                    min: self.params.min_pair_rotation,
+                }),
+                0,
+            ));
+        }
+        let mut last_err = None;
+        let mut candidates: Vec<usize> = (0..self.window.len())
+            .rev()
+            .filter(|&i| {
+                let p = &self.window[i];
+                p.index > self.break_index && p.rotation() >= self.params.min_pair_rotation
+            })
+            .take(self.params.generation_lookback.max(1))
+            .collect();
+        // Best-conditioned partner first (centres of rotation far apart).
+        let snr: Vec<f64> = candidates
+            .iter()
+            .map(|&i| super::ransac::cue_snr(&self.window[i], pair, &self.params))
+            .collect();
+        let mut order: Vec<usize> = (0..candidates.len()).collect();
+        order.sort_by(|&a, &b| {
+            snr[b]
+                .partial_cmp(&snr[a])
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        candidates = order.into_iter().map(|o| candidates[o]).collect();
+        for i in candidates {
+            let partner = &self.window[i];
+            match generate(
+                partner,
+                pair,
+                &pair.r_g,
+                &self.k,
+                &self.params,
+                &mut self.rng,
+            ) {
+                Ok(g) => {
+                    let its = g.iterations;
+                    if !(g.assess_a.supported && g.assess_b.supported) {
+                        last_err = Some((GenerateError::NoHypothesis(its), its));
+                        continue;
+                    }
+                    let mut normal = g.normal;
+                    let mut h = g.hypothesis;
+                    let mut support = g.assess_a.epipolar.ratio() * self.params.support_decay
+                        + g.assess_b.epipolar.ratio();
+                    let mut supported = 2;
+                    // Gather support from the other recent pairs after the break.
+                    for (j, p) in self.window.iter().enumerate() {
+                        if j == i || p.index <= self.break_index {
+                            continue;
+                        }
+                        let a = assess(&h, p, &self.k, &self.params);
+                        if a.supported {
+                            if let Some(f) = &a.floor {
+                                add_to_normal(&mut normal, &h, p, f, &self.params);
+                            }
+                            let age = (pair.index - p.index) as i32;
+                            support += a.epipolar.ratio() * self.params.support_decay.powi(age);
+                            supported += 1;
+                        }
+                    }
+                    if let Some(h2) = solve_normal(&h, &normal, &self.params) {
+                        h = h2;
+                    }
+                    let id = self.next_id;
+                    self.next_id += 1;
+                    return Ok(Some((
+                        TrackedHypothesis {
+                            id,
+                            hypothesis: h,
+                            normal,
+                            support,
+                            last_ratio: g.assess_b.epipolar.ratio(),
+                            failures: 0,
+                            supported_pairs: supported,
+                            born: pair.index,
+                            r_g_count: 1,
+                        },
+                        its,
+                    )));
+                }
+                Err(e) => last_err = Some((e, self.params.ransac_iterations)),
+            }
+        }
+        match last_err {
+            Some(e) => Err(e),
+            None => Ok(None),
+        }
+    }
+
+    fn merge_duplicates(&mut self) {
+        let p = &self.params;
+        let mut i = 0;
+        while i < self.hyps.len() {
+            let mut j = i + 1;
+            while j < self.hyps.len() {
+                let (a, b) = (&self.hyps[i], &self.hyps[j]);
+                let (ang, dist, dh) = hypothesis_distance(&a.hypothesis, &b.hypothesis);
+                let dup = a.hypothesis.mirrored == b.hypothesis.mirrored
+                    && ang < p.merge_angle
+                    && dist < p.merge_distance
+                    && dh < p.merge_height_ratio;
+                if dup {
+                    // Keep the best's identity, else the stronger one.
+                    let keep_j = Some(b.id) == self.best_id
+                        || (Some(a.id) != self.best_id && b.support > a.support);
+                    let (keep, drop) = if keep_j { (j, i) } else { (i, j) };
+                    let dropped = self.hyps[drop].clone();
+                    let k = &mut self.hyps[keep];
+                    k.support = k.support.max(dropped.support);
+                    k.failures = k.failures.min(dropped.failures);
+                    if dropped.normal.pairs > k.normal.pairs {
+                        k.normal = dropped.normal;
+                    }
+                    self.hyps.remove(drop);
+                    if drop == i {
+                        j = i + 1;
+                        continue;
+                    }
+                } else {
+                    j += 1;
+                }
+            }
+            i += 1;
+        }
+    }
+
+    fn refine_best(&mut self, id: u64) {
+        let k = self.k;
+        let Some(t) = self.hyps.iter_mut().find(|t| t.id == id) else {
+            return;
+        };
+        if t.failures > 0 {
+            return;
+        }
+        // Only evidence gathered since this hypothesis was generated.
+        let obs: Vec<BoundaryObservation<'_>> = self
+            .boundaries
+            .iter()
+            .filter(|(i, _)| *i >= t.born)
+            .map(|(_, b)| BoundaryObservation {
+                lidar_points: &b.lidar_points,
+                segments: &b.segments,
+            })
+            .collect();
+        if obs.is_empty() {
+            return;
+        }
+        let prior = (t.normal.pairs >= 2).then_some(&t.normal);
+        if let Ok(r) = refine(&t.hypothesis, &k, &obs, &[], prior, &self.refine_params) {
+            if r.boundary_inliers >= self.refine_params.min_boundary_inliers {
+                let (h, alpha) = t.hypothesis.with_r_g(r.hypothesis.r_g);
+                // Keep the accumulated information in the refined heading.
+                t.normal.rotate_heading(alpha);
+                t.hypothesis = Hypothesis {
+                    d: r.hypothesis.d,
+                    phi: r.hypothesis.phi,
+                    o: r.hypothesis.o,
+                    ..h
+                };
+            }
+        }
+    }
+
+    fn select_best(&mut self) {
+        let p = &self.params;
+        let cand = self
+            .hyps
+            .iter()
+            .filter(|t| t.failures == 0)
+            .max_by(|a, b| {
+                a.support
+                    .partial_cmp(&b.support)
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            })
+            .map(|t| (t.id, t.support));
+        let current = self.best_tracked().map(|t| (t.id, t.support, t.failures));
+        let new_best = match (current, cand) {
+            (None, Some((id, _))) => Some(id),
+            (None, None) => None,
+            (Some((cid, cs, cf)), Some((id, s))) if id != cid => {
+                let lost = cf >= p.lost_support_after;
+                if (lost && s > cs) || s > cs * p.switch_margin {
+                    Some(id)
+                } else {
+                    Some(cid)
+                }
+            }
+            (Some((cid, _, _)), _) => Some(cid),
+        };
+        if new_best != self.best_id {
+            if new_best.is_some() {
+                self.epoch += 1;
+                self.epoch_keyframe = self.keyframe;
+                tracing::info!(
+                    keyframe = self.keyframe,
+                    epoch = self.epoch,
+                    id = new_best,
+                    previous = self.best_id,
+                    "alignment: new best hypothesis"
+                );
+            }
+            self.best_id = new_best;
+        }
+    }
+
+    fn make_status(
+        &mut self,
+        iterations: usize,
+        generation_error: Option<String>,
+    ) -> AlignmentStatus {
+        let p = &self.params;
+        let best = self.best_tracked().cloned();
+        let total: f64 = self.hyps.iter().map(|t| t.support).sum();
+        let state = match &best {
+            Some(b) if b.failures == 0 && b.support >= p.min_tracking_support => {
+                self.was_established = true;
+                AlignmentState::Tracking
+            }
+            _ if self.was_established => {
+                if self.unsupported_run >= p.lost_after {
+                    AlignmentState::Lost
+                } else {
+                    AlignmentState::Realigning
+                }
+            }
+            _ => AlignmentState::Searching,
+        };
+        let (confidence, support, ratio) = match &best {
+            Some(b) => {
+                let dominance = if total > 0.0 { b.support / total } else { 0.0 };
+                let mean_ratio = (b.support * (1.0 - p.support_decay)).clamp(0.0, 1.0);
+                (dominance * mean_ratio, b.support, b.last_ratio)
+            }
+            None => (0.0, 0.0, 0.0),
+        };
+        AlignmentStatus {
+            keyframe: self.keyframe,
+            state,
+            usable: state == AlignmentState::Tracking,
+            best: best.as_ref().map(|b| b.hypothesis.clone()),
+            best_id: best.as_ref().map(|b| b.id),
+            confidence,
+            support,
+            inlier_ratio: ratio,
+            hypotheses: self.hyps.len(),
+            epoch: self.epoch,
+            keyframes_since_change: self.keyframe - self.epoch_keyframe,
+            ransac_iterations: iterations,
+            generation_error,
+        }
+    }
+}

@@ -1,0 +1,410 @@
+//! The whole pipeline per keyframe (DESIGN.md steps 1-7), as two stages so a
+//! daemon can run them on separate threads:
+//!
+//! - [`ScanTracker`] runs on every LiDAR revolution (about 1 ms): filtering and
+//!   scan-to-local-map odometry; it decides which scans are keyframes (every
+//!   `keyframe_distance` of travel or `keyframe_angle` of turn).
+//! - [`KeyframeEngine`] runs on keyframes only: the vision front end (pyramid,
+//!   corners, KLT against the previous keyframe, lines, vertical vanishing
+//!   point), the recursive-RANSAC alignment, the wall map, the floor plan and
+//!   the segmentation.
+//!
+//! Both are pure and deterministic: the offline runner, the daemon, the tests
+//! and the benches drive the same code.
+//!
+//! Output frame: the *world* is the LiDAR map frame (the first keyframe's LiDAR
+//! frame), un-mirrored once the alignment has decided the LiDAR's handedness
+//! (y flipped for a mirrored LiDAR), z up, floor at z = 0. Until a hypothesis
+//! exists the outputs are in the LiDAR map frame as measured.
+
+mod layout;
+mod state;
+
+pub use layout::{FloorPlan, PlanWall};
+pub use state::EngineState;
+
+use crate::align::{self, AlignParams, Aligner, AlignmentStatus, Hypothesis, KeyframeInput};
+use crate::camera::Intrinsics;
+use crate::dataset::Return;
+use crate::geometry::Se2;
+use crate::lidar::filter::{filter_scan, FilterParams};
+use crate::lidar::lines::{extract_lines, LineParams as LidarLineParams};
+use crate::lidar::odometry::{LidarOdometry, OdometryError, OdometryParams, OdometryUpdate};
+use crate::lidar::wall_map::{WallMap, WallMapParams};
+use crate::render::{render_plan_labels, RenderOptions};
+use crate::vision::frontend::{Frame, FrontEnd, FrontEndParams};
+use crate::vision::topdown::floor_homography;
+use crate::vision::GrayView;
+use nalgebra::{Isometry3, Matrix2, Matrix3, Point2};
+use thiserror::Error;
+
+/// Every tuning parameter of the pipeline.
+#[derive(Debug, Clone)]
+pub struct EngineParams {
+    /// Camera intrinsics (the images are undistorted).
+    pub intrinsics: Intrinsics,
+    /// LiDAR return filtering.
+    pub filter: FilterParams,
+    /// Odometry, including the keyframe thresholds.
+    pub odometry: OdometryParams,
+    /// Wall lines per scan.
+    pub lidar_lines: LidarLineParams,
+    /// Wall map merging.
+    pub wall_map: WallMapParams,
+    /// The vision front end.
+    pub vision: FrontEndParams,
+    /// Alignment (RANSAC budget, thresholds, handedness, hypotheses).
+    pub align: AlignParams,
+    /// Floor plan extraction.
+    pub plan: layout::PlanParams,
+    /// Segmentation output: `None` disables it; otherwise the label image size.
+    pub segmentation_size: Option<(u32, u32)>,
+}
+
+impl EngineParams {
+    /// Defaults for a camera.
+    pub fn new(intrinsics: Intrinsics) -> Self {
+        Self {
+            intrinsics,
+            // Returns closer than 0.5 m are the robot's own structure on the
+            // paper's platform (seen at 0.25-0.45 m in every scan); they pull
+            // ICP towards zero motion in corridors.
+            filter: FilterParams {
+                min_range: 0.5,
+                ..FilterParams::default()
+            },
+            odometry: OdometryParams::default(),
+            lidar_lines: LidarLineParams::default(),
+            wall_map: WallMapParams::default(),
+            vision: FrontEndParams::default(),
+            align: AlignParams::default(),
+            plan: layout::PlanParams::default(),
+            segmentation_size: Some((intrinsics.width, intrinsics.height)),
+        }
+    }
+}
+
+/// Why a scan or keyframe could not be used (the state is unchanged).
+#[derive(Debug, Error)]
+pub enum EngineError {
+    /// The scan had too few usable returns or did not register.
+    #[error(transparent)]
+    Odometry(#[from] OdometryError),
+    /// The image could not be used.
+    #[error("keyframe {keyframe}: image: {message}")]
+    Image {
+        /// Keyframe id.
+        keyframe: u64,
+        /// What was wrong.
+        message: String,
+    },
+}
+
+/// A scan after tracking.
+#[derive(Debug, Clone)]
+pub struct TrackedScan {
+    /// The odometry result (pose, information, degeneracy, keyframe decision).
+    pub update: OdometryUpdate,
+    /// Filtered points in the LiDAR frame.
+    pub points: Vec<Point2<f64>>,
+}
+
+impl TrackedScan {
+    /// Whether the odometry made this scan a keyframe.
+    pub fn is_keyframe(&self) -> bool {
+        self.update.keyframe.is_some()
+    }
+}
+
+/// Stage 1: per-scan filtering and odometry.
+#[derive(Debug)]
+pub struct ScanTracker {
+    filter: FilterParams,
+    odometry: LidarOdometry,
+}
+
+impl ScanTracker {
+    /// A tracker with the pipeline's parameters.
+    pub fn new(params: &EngineParams) -> Self {
+        Self {
+            filter: params.filter.clone(),
+            odometry: LidarOdometry::new(params.odometry.clone()),
+        }
+    }
+
+    /// Filters and registers one revolution.
+    pub fn track(&mut self, returns: &[Return]) -> Result<TrackedScan, EngineError> {
+        let points = filter_scan(returns, &self.filter);
+        let update = self.odometry.process(&points, None)?;
+        Ok(TrackedScan { update, points })
+    }
+}
+
+/// A keyframe handed to stage 2.
+#[derive(Debug, Clone)]
+pub struct KeyframeData<'a> {
+    /// Keyframe id (consecutive from 0).
+    pub id: u64,
+    /// CLOCK_MONOTONIC ns of the scan (or the dataset index).
+    pub stamp_ns: u64,
+    /// LiDAR pose in the map.
+    pub pose: Se2,
+    /// Information of `pose` (x, y, theta).
+    pub pose_information: Matrix3<f64>,
+    /// Filtered points, LiDAR frame.
+    pub points: &'a [Point2<f64>],
+    /// The paired camera frame, 8-bit gray at the intrinsics' size.
+    pub image: GrayView<'a>,
+}
+
+/// What stage 2 produced for a keyframe.
+#[derive(Debug, Clone)]
+pub struct KeyframeOutput {
+    /// Keyframe id.
+    pub id: u64,
+    /// Stamp of the keyframe.
+    pub stamp_ns: u64,
+    /// LiDAR pose in the world (see the module doc).
+    pub lidar_pose: Se2,
+    /// Covariance of `lidar_pose` (inverse information, regularised).
+    pub lidar_covariance: Matrix3<f64>,
+    /// Camera pose in the world (`T_world_cam`, OpenCV camera axes), when aligned.
+    pub camera_pose: Option<Isometry3<f64>>,
+    /// The alignment status after this keyframe.
+    pub status: AlignmentStatus,
+    /// The floor plan in the world frame.
+    pub plan: FloorPlan,
+    /// Segmentation labels (0 floor, wall id, 255 unknown) at
+    /// `segmentation_size`, when enabled and aligned.
+    pub labels: Option<Vec<u8>>,
+    /// Tracks that passed the forward-backward check against the previous keyframe.
+    pub tracks: usize,
+}
+
+struct PrevKeyframe {
+    pose: Se2,
+    frame: Frame,
+}
+
+/// Stage 2: per-keyframe vision, alignment, map and layout.
+pub struct KeyframeEngine {
+    params: EngineParams,
+    front_end: FrontEnd,
+    aligner: Aligner,
+    walls: WallMap,
+    plan_builder: layout::PlanBuilder,
+    prev: Option<PrevKeyframe>,
+    keyframes: u64,
+}
+
+impl KeyframeEngine {
+    /// A fresh engine.
+    pub fn new(params: EngineParams) -> Self {
+        let front_end = FrontEnd::new(params.intrinsics, params.vision.clone());
+        let aligner = Aligner::new(params.align.clone(), params.intrinsics);
+        let walls = WallMap::new(params.wall_map.clone());
+        let plan_builder = layout::PlanBuilder::new(params.plan.clone());
+        Self {
+            params,
+            front_end,
+            aligner,
+            walls,
+            plan_builder,
+            prev: None,
+            keyframes: 0,
+        }
+    }
+
+    /// A fresh engine that starts from a saved state as a prior: the saved
+    /// alignment must be confirmed by new keyframes before it is trusted.
+    pub fn with_prior(params: EngineParams, state: &EngineState) -> Self {
+        let mut e = Self::new(params);
+        if let Some(h) = &state.alignment {
+            e.aligner =
+                Aligner::new(e.params.align.clone(), e.params.intrinsics).with_prior(h.clone());
+        }
+        e
+    }
+
+    /// The parameters in use.
+    pub fn params(&self) -> &EngineParams {
+        &self.params
+    }
+
+    /// Drops the current alignment and searches anew (hot re-alignment on request).
+    pub fn force_realign(&mut self) {
+        self.aligner.force_realign();
+    }
+
+    /// The current best alignment.
+    pub fn alignment(&self) -> Option<&Hypothesis> {
+        self.aligner.best()
+    }
+
+    /// The floor plan now, in the world frame (`mirrored`: the handedness to
+    /// un-mirror with).
+    pub fn plan(&self, mirrored: bool) -> FloorPlan {
+        self.plan_builder.plan(&self.walls, mirrored)
+    }
+
+    /// The alignment status of the last keyframe.
+    pub fn status(&self) -> &AlignmentStatus {
+        self.aligner.status()
+    }
+
+    /// What a restart needs: the alignment and the map.
+    pub fn state(&self) -> EngineState {
+        EngineState {
+            alignment: self.aligner.best().cloned(),
+            epoch: self.aligner.status().epoch,
+            walls: self
+                .walls
+                .walls()
+                .iter()
+                .map(|w| (w.id, w.segment))
+                .collect(),
+            keyframes: self.keyframes,
+        }
+    }
+
+    /// Processes one keyframe.
+    pub fn process(&mut self, kf: &KeyframeData) -> Result<KeyframeOutput, EngineError> {
+        let frame = self
+            .front_end
+            .process(&kf.image)
+            .map_err(|e| EngineError::Image {
+                keyframe: kf.id,
+                message: e.to_string(),
+            })?;
+
+        // Map: wall lines of this scan, merged in the LiDAR map frame.
+        let lines = extract_lines(kf.points, &self.params.lidar_lines);
+        self.walls.insert(&kf.pose, &lines, kf.id as usize);
+        self.plan_builder.add_scan(&kf.pose, kf.points);
+
+        // Alignment over the pair (previous keyframe, this one).
+        let mut tracks = 0;
+        if let (Some(prev), Some(td)) = (&self.prev, self.front_end.top_down()) {
+            let prior = self.floor_prior(&prev.pose, &kf.pose);
+            let klt = self.front_end.track(&prev.frame, &frame, prior.as_ref());
+            let pairs: Vec<align::Track> = klt
+                .iter()
+                .filter(|t| t.is_ok())
+                .map(|t| {
+                    (
+                        Point2::new(f64::from(t.p_i.x), f64::from(t.p_i.y)),
+                        Point2::new(f64::from(t.p_j.x), f64::from(t.p_j.y)),
+                    )
+                })
+                .collect();
+            tracks = pairs.len();
+            let input = KeyframeInput::from_poses(&prev.pose, &kf.pose, pairs, td.r_g);
+            self.aligner.push(input);
+        }
+        self.prev = Some(PrevKeyframe {
+            pose: kf.pose,
+            frame,
+        });
+        self.keyframes += 1;
+
+        let status = self.aligner.status().clone();
+        let best = if status.usable {
+            status.best.clone()
+        } else {
+            None
+        };
+        let mirrored = best.as_ref().is_some_and(|h| h.mirrored);
+        let lidar_pose = align::extrinsic::unmirror_se2(&kf.pose, mirrored);
+        let camera_pose = best.as_ref().map(|h| h.camera_pose_in_map(&kf.pose));
+        let plan = self.plan_builder.plan(&self.walls, mirrored);
+        let labels = match (&camera_pose, self.params.segmentation_size) {
+            (Some(t_world_cam), Some((w, h))) => self.render_labels(&plan, t_world_cam, w, h),
+            _ => None,
+        };
+        Ok(KeyframeOutput {
+            id: kf.id,
+            stamp_ns: kf.stamp_ns,
+            lidar_pose,
+            lidar_covariance: covariance(&kf.pose_information, mirrored),
+            camera_pose,
+            status,
+            plan,
+            labels,
+            tracks,
+        })
+    }
+
+    /// Renders the floor plan as seen by a camera at `t_world_cam` into a
+    /// `w x h` label image (nearest surface wins).
+    pub fn render_labels(
+        &self,
+        plan: &FloorPlan,
+        t_world_cam: &Isometry3<f64>,
+        w: u32,
+        h: u32,
+    ) -> Option<Vec<u8>> {
+        let intr = self.params.intrinsics.scaled(w, h);
+        let walls: Vec<(u8, crate::geometry::Segment2)> = plan
+            .walls
+            .iter()
+            .map(|pw| (pw.id.clamp(1, 254) as u8, pw.segment))
+            .collect();
+        if walls.is_empty() {
+            return None;
+        }
+        // Walls are labelled up to the top of the image (the ground truth of
+        // the paper's data labels no ceiling).
+        render_plan_labels(
+            &walls,
+            0.0,
+            1.0e3,
+            &intr,
+            t_world_cam,
+            &RenderOptions::default(),
+        )
+        .ok()
+    }
+
+    /// The floor homography predicted by the current alignment, image i to
+    /// image j: the KLT's initial guess, since floor features move by a
+    /// hundred pixels or more between keyframes. In the LiDAR frame a floor
+    /// point is `x_l = d M p_g + o_l` with `M = S R_phi D` and `o_l = S o`
+    /// (`S` mirrors a mirrored LiDAR, `D` turns the top-down view of a proper
+    /// `R_g` into the view from above; see [`crate::align`]).
+    fn floor_prior(&self, prev: &Se2, cur: &Se2) -> Option<Matrix3<f64>> {
+        if !self.aligner.status().usable {
+            return None;
+        }
+        let h = self.aligner.best()?;
+        let td = self.front_end.top_down()?;
+        let motion = crate::lidar::motion_between(prev, cur);
+        let s = if h.mirrored {
+            Matrix2::new(1.0, 0.0, 0.0, -1.0)
+        } else {
+            Matrix2::identity()
+        };
+        let dm = if td.r_g.determinant() > 0.0 {
+            Matrix2::new(1.0, 0.0, 0.0, -1.0)
+        } else {
+            Matrix2::identity()
+        };
+        let m = s * align::extrinsic::rot2(h.phi) * dm;
+        let o = s * h.o;
+        floor_homography(&td, &motion.rotation(), &motion.translation(), h.d, &m, &o)
+    }
+}
+
+/// Covariance from information, regularised so a degenerate direction gets a
+/// large but finite variance; un-mirrored like the pose.
+fn covariance(info: &Matrix3<f64>, mirrored: bool) -> Matrix3<f64> {
+    let reg = info + Matrix3::identity() * 1e-6;
+    let mut c = reg
+        .try_inverse()
+        .unwrap_or_else(|| Matrix3::identity() * 1e6);
+    if mirrored {
+        // S C S with S = diag(1, -1, -1): y and theta change sign.
+        let s = Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0));
+        c = s * c * s;
+    }
+    c
+}

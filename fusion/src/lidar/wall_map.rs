@@ -1,0 +1,322 @@
+//! The wall map: line segments from every keyframe merged into walls in the
+//! map frame (DESIGN step 1 "merge into the map", step 7 "floor plan").
+//!
+//! A new segment joins a wall when it faces the same way, lies on the wall's
+//! line (angle and perpendicular distance) and overlaps it along the line (or
+//! leaves a gap smaller than a tolerance). The wall is then refitted by total
+//! least squares over all its segments, weighted by length (each segment
+//! counts as a uniform distribution of points along it), and its extent is
+//! the union of the projections. Wall ids are stable: a wall keeps its id as
+//! it grows, and when a segment bridges two walls the younger one is folded
+//! into the older one, whose id survives; [`WallMap::resolve`] maps a retired
+//! id to the surviving one so downstream labels stay consistent.
+
+use super::lines::LineSegment;
+use super::normals::symmetric_eigen2;
+use crate::geometry::{Se2, Segment2};
+use nalgebra::{Matrix2, Point2, Vector2};
+use std::collections::BTreeMap;
+
+/// Merge tests of [`WallMap`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct WallMapParams {
+    /// Maximum angle between a segment and a wall (rad). Generous, because a
+    /// short segment seen at a grazing angle has a poor direction; the
+    /// endpoint distance test below is the tight one.
+    pub angle_tolerance: f64,
+    /// Maximum distance of the segment's endpoints from the wall's line (m).
+    pub distance_tolerance: f64,
+    /// Maximum gap along the line between the segment and the wall (m);
+    /// smaller than a doorway so openings stay open.
+    pub gap_tolerance: f64,
+}
+
+impl Default for WallMapParams {
+    fn default() -> Self {
+        Self {
+            angle_tolerance: 10f64.to_radians(),
+            distance_tolerance: 0.08,
+            gap_tolerance: 0.3,
+        }
+    }
+}
+
+/// A wall of the map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Wall {
+    /// Stable id (from 1).
+    pub id: u32,
+    /// Extent on the fitted line, map frame.
+    pub segment: Segment2,
+    /// Unit normal, pointing from the observed free space into the wall.
+    pub normal: Vector2<f64>,
+    /// `normal . x = offset` on the wall's line (m).
+    pub offset: f64,
+    /// Number of segments merged into it (a keyframe may contribute several
+    /// pieces of one wall, e.g. split by clutter in front of it).
+    pub support: u32,
+    /// First keyframe that saw it.
+    pub first_keyframe: usize,
+    /// Last keyframe that saw it.
+    pub last_keyframe: usize,
+    weight: f64,
+    sum: Vector2<f64>,
+    second: Matrix2<f64>,
+}
+
+impl Wall {
+    fn from_segment(id: u32, l: &LineSegment, keyframe: usize) -> Self {
+        let mut w = Wall {
+            id,
+            segment: l.segment,
+            normal: l.normal,
+            offset: l.offset,
+            support: 1,
+            first_keyframe: keyframe,
+            last_keyframe: keyframe,
+            weight: 0.0,
+            sum: Vector2::zeros(),
+            second: Matrix2::zeros(),
+        };
+        w.accumulate(&l.segment);
+        w
+    }
+
+    /// Adds a segment's length-weighted moments.
+    fn accumulate(&mut self, s: &Segment2) {
+        let len = s.length().max(1e-6);
+        let m = (s.a.coords + s.b.coords) * 0.5;
+        let d = s.b - s.a;
+        self.weight += len;
+        self.sum += m * len;
+        self.second += (m * m.transpose() + d * d.transpose() / 12.0) * len;
+    }
+
+    /// Refits the line from the moments; the extent is the union of the
+    /// projections of `endpoints`.
+    fn refit(&mut self, endpoints: &[Point2<f64>]) {
+        let mean = self.sum / self.weight;
+        let cov = self.second / self.weight - mean * mean.transpose();
+        let (_, _, mut n) = symmetric_eigen2(cov[(0, 0)], cov[(0, 1)], cov[(1, 1)]);
+        if n.dot(&self.normal) < 0.0 {
+            n = -n;
+        }
+        let dir = Vector2::new(-n.y, n.x);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for p in endpoints {
+            let t = dir.dot(&(p.coords - mean));
+            lo = lo.min(t);
+            hi = hi.max(t);
+        }
+        self.normal = n;
+        self.offset = n.dot(&mean);
+        self.segment = Segment2::new(Point2::from(mean + dir * lo), Point2::from(mean + dir * hi));
+    }
+
+    fn as_line(&self) -> LineSegment {
+        LineSegment {
+            segment: self.segment,
+            normal: self.normal,
+            offset: self.offset,
+            points: 0,
+            rms: 0.0,
+        }
+    }
+
+    fn matches(&self, l: &LineSegment, p: &WallMapParams) -> bool {
+        if self.normal.dot(&l.normal) < p.angle_tolerance.cos() {
+            return false;
+        }
+        let off = |q: &Point2<f64>| (self.normal.dot(&q.coords) - self.offset).abs();
+        if off(&l.segment.a) > p.distance_tolerance || off(&l.segment.b) > p.distance_tolerance {
+            return false;
+        }
+        let dir = self.segment.direction();
+        let (w0, w1) = (
+            dir.dot(&self.segment.a.coords),
+            dir.dot(&self.segment.b.coords),
+        );
+        let (s0, s1) = (dir.dot(&l.segment.a.coords), dir.dot(&l.segment.b.coords));
+        let gap = s0.min(s1) - w0.max(w1);
+        let gap = gap.max(w0.min(w1) - s0.max(s1));
+        gap <= p.gap_tolerance
+    }
+}
+
+/// Walls merged across keyframes.
+#[derive(Debug, Clone, Default)]
+pub struct WallMap {
+    params: WallMapParams,
+    walls: Vec<Wall>,
+    next_id: u32,
+    aliases: BTreeMap<u32, u32>,
+}
+
+impl WallMap {
+    /// An empty map.
+    pub fn new(params: WallMapParams) -> Self {
+        Self {
+            params,
+            walls: Vec::new(),
+            next_id: 1,
+            aliases: BTreeMap::new(),
+        }
+    }
+
+    /// All walls, ordered by id.
+    pub fn walls(&self) -> &[Wall] {
+        &self.walls
+    }
+
+    /// Walls seen by at least `min_support` keyframes.
+    pub fn confirmed(&self, min_support: u32) -> impl Iterator<Item = &Wall> {
+        self.walls.iter().filter(move |w| w.support >= min_support)
+    }
+
+    /// The wall with this id, following merges.
+    pub fn get(&self, id: u32) -> Option<&Wall> {
+        let id = self.resolve(id)?;
+        self.walls.iter().find(|w| w.id == id)
+    }
+
+    /// The surviving id of a (possibly merged) wall id.
+    pub fn resolve(&self, mut id: u32) -> Option<u32> {
+        while let Some(&to) = self.aliases.get(&id) {
+            id = to;
+        }
+        self.walls.iter().any(|w| w.id == id).then_some(id)
+    }
+
+    /// Folds wall `k` into wall `keep` (`keep < k`, so the older id
+    /// survives); returns the absorbed wall's endpoints. Call `refit` after.
+    fn absorb(&mut self, keep: usize, k: usize) -> [Point2<f64>; 2] {
+        debug_assert!(keep < k);
+        let other = self.walls.remove(k);
+        self.aliases.insert(other.id, self.walls[keep].id);
+        let w = &mut self.walls[keep];
+        w.weight += other.weight;
+        w.sum += other.sum;
+        w.second += other.second;
+        w.support += other.support;
+        w.first_keyframe = w.first_keyframe.min(other.first_keyframe);
+        w.last_keyframe = w.last_keyframe.max(other.last_keyframe);
+        [other.segment.a, other.segment.b]
+    }
+
+    /// Merges one keyframe's lines (in that keyframe's LiDAR frame) seen from
+    /// `pose` (map frame). Returns the wall id each line went to.
+    pub fn insert(&mut self, pose: &Se2, lines: &[LineSegment], keyframe: usize) -> Vec<u32> {
+        let mut ids = Vec::with_capacity(lines.len());
+        for line in lines {
+            let l = line.transformed(pose);
+            let hits: Vec<usize> = (0..self.walls.len())
+                .filter(|&k| self.walls[k].matches(&l, &self.params))
+                .collect();
+            let Some(&first) = hits.first() else {
+                let id = self.next_id;
+                self.next_id += 1;
+                self.walls.push(Wall::from_segment(id, &l, keyframe));
+                ids.push(id);
+                continue;
+            };
+            // `walls` is ordered by id, so `first` is the oldest: it survives.
+            let mut endpoints = vec![
+                self.walls[first].segment.a,
+                self.walls[first].segment.b,
+                l.segment.a,
+                l.segment.b,
+            ];
+            for &k in hits.iter().skip(1).rev() {
+                endpoints.extend(self.absorb(first, k));
+            }
+            let w = &mut self.walls[first];
+            w.accumulate(&l.segment);
+            w.support += 1;
+            w.last_keyframe = w.last_keyframe.max(keyframe);
+            w.refit(&endpoints);
+            let mut id = w.id;
+            // The refitted wall may now reach walls that no segment bridged
+            // yet (two pieces of one wall first seen apart): fold them in.
+            let mut keep = first;
+            loop {
+                let me = self.walls[keep].as_line();
+                let Some(other) = (0..self.walls.len())
+                    .find(|&k| k != keep && self.walls[k].matches(&me, &self.params))
+                else {
+                    break;
+                };
+                let (older, younger) = if other < keep {
+                    (other, keep)
+                } else {
+                    (keep, other)
+                };
+                let mut pts = vec![self.walls[older].segment.a, self.walls[older].segment.b];
+                pts.extend(self.absorb(older, younger));
+                self.walls[older].refit(&pts);
+                keep = older;
+                id = self.walls[older].id;
+            }
+            ids.push(id);
+        }
+        ids
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(a: (f64, f64), b: (f64, f64), normal: (f64, f64)) -> LineSegment {
+        let n = Vector2::new(normal.0, normal.1).normalize();
+        let s = Segment2::new(Point2::new(a.0, a.1), Point2::new(b.0, b.1));
+        LineSegment {
+            segment: s,
+            normal: n,
+            offset: n.dot(&s.a.coords),
+            points: 20,
+            rms: 0.005,
+        }
+    }
+
+    #[test]
+    fn overlapping_collinear_segments_merge_and_keep_the_old_id() {
+        let mut m = WallMap::new(WallMapParams::default());
+        let a = m.insert(
+            &Se2::identity(),
+            &[line((0.0, 2.0), (2.0, 2.0), (0.0, 1.0))],
+            0,
+        );
+        let b = m.insert(
+            &Se2::identity(),
+            &[line((1.5, 2.02), (4.0, 2.02), (0.0, 1.0))],
+            1,
+        );
+        assert_eq!(a, b);
+        let w = &m.walls()[0];
+        assert_eq!(w.support, 2);
+        assert!((w.segment.length() - 4.0).abs() < 0.01, "{:?}", w.segment);
+        assert!((w.offset - 2.0).abs() < 0.02);
+        // Opposite face (other side of a thin wall) and a far collinear piece stay apart.
+        m.insert(
+            &Se2::identity(),
+            &[line((0.0, 2.1), (2.0, 2.1), (0.0, -1.0))],
+            2,
+        );
+        let far = m.insert(
+            &Se2::identity(),
+            &[line((5.0, 2.0), (6.0, 2.0), (0.0, 1.0))],
+            3,
+        );
+        assert_eq!(m.walls().len(), 3);
+        // A bridging segment folds the younger wall into the older one.
+        let bridge = m.insert(
+            &Se2::identity(),
+            &[line((3.8, 2.0), (5.2, 2.0), (0.0, 1.0))],
+            4,
+        );
+        assert_eq!(bridge, a);
+        assert_eq!(m.resolve(far[0]), Some(a[0]));
+        assert_eq!(m.walls().len(), 2);
+        assert!((m.get(far[0]).expect("merged").segment.length() - 6.0).abs() < 0.02);
+    }
+}

@@ -1,0 +1,202 @@
+//! The per-keyframe vision front end: everything DESIGN.md step 2 computes
+//! for one frame (pyramid, corners, segments, vertical vanishing point) and
+//! for one keyframe pair (forward-backward KLT), with the vertical direction
+//! accumulated across frames.
+
+use nalgebra::{Matrix3, Point2, Vector3};
+use thiserror::Error;
+
+use super::corners::{self, CornerParams};
+use super::image::GrayView;
+use super::klt::{self, KltParams, Track};
+use super::lines::{self, LineParams, LineSegment};
+use super::pyramid::Pyramid;
+use super::topdown::TopDown;
+use super::vanishing::{
+    estimate_vertical_vp, VerticalEstimate, VpAccumulator, VpError, VpParams, VpUpdate,
+};
+use crate::camera::Intrinsics;
+
+/// Front-end settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrontEndParams {
+    /// Pyramid levels (KLT uses up to `klt.levels` of them).
+    pub pyramid_levels: usize,
+    /// Pyramid level the line detector runs on (1 = half size).
+    pub line_level: usize,
+    /// Corner detector.
+    pub corners: CornerParams,
+    /// Tracker.
+    pub klt: KltParams,
+    /// Line detector and vertical split.
+    pub lines: LineParams,
+    /// Vanishing point and accumulator.
+    pub vp: VpParams,
+}
+
+impl Default for FrontEndParams {
+    fn default() -> Self {
+        Self {
+            pyramid_levels: 5,
+            line_level: 1,
+            corners: CornerParams::default(),
+            klt: KltParams::default(),
+            lines: LineParams::default(),
+            vp: VpParams::default(),
+        }
+    }
+}
+
+/// Why a frame cannot be processed.
+#[derive(Debug, Error, Clone, PartialEq, Eq)]
+pub enum FrontEndError {
+    /// The image does not have the calibrated size.
+    #[error("image is {got_w}x{got_h}, the intrinsics are for {want_w}x{want_h}")]
+    SizeMismatch {
+        /// Image width.
+        got_w: usize,
+        /// Image height.
+        got_h: usize,
+        /// Calibrated width.
+        want_w: u32,
+        /// Calibrated height.
+        want_h: u32,
+    },
+}
+
+/// Everything the front end extracted from one frame.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Gray pyramid (kept for tracking against the next keyframe).
+    pub pyramid: Pyramid,
+    /// Corners to track from this frame, level-0 pixels.
+    pub corners: Vec<Point2<f32>>,
+    /// All detected segments, level-0 pixels.
+    pub segments: Vec<LineSegment>,
+    /// Vertical segments (vanishing point candidates).
+    pub vertical: Vec<LineSegment>,
+    /// Other segments (ground-wall boundary candidates).
+    pub other: Vec<LineSegment>,
+    /// This frame's own vertical estimate, if any.
+    pub vertical_estimate: Option<VerticalEstimate>,
+    /// Why there is none, if so.
+    pub vertical_error: Option<VpError>,
+    /// What the estimate did to the accumulated direction.
+    pub vp_update: Option<VpUpdate>,
+}
+
+/// The vision front end with its accumulated vertical direction.
+#[derive(Debug, Clone)]
+pub struct FrontEnd {
+    intr: Intrinsics,
+    params: FrontEndParams,
+    acc: VpAccumulator,
+    /// Consecutive frames without an estimate consistent with the prior.
+    misses: usize,
+}
+
+impl FrontEnd {
+    /// A front end for a calibrated camera.
+    pub fn new(intr: Intrinsics, params: FrontEndParams) -> Self {
+        let acc = VpAccumulator::new(params.vp.clone());
+        Self {
+            intr,
+            params,
+            acc,
+            misses: 0,
+        }
+    }
+
+    /// The settings.
+    pub fn params(&self) -> &FrontEndParams {
+        &self.params
+    }
+
+    /// Processes one frame: pyramid, corners, segments, vertical split and
+    /// vanishing point (with the accumulated direction as prior; after
+    /// `vp.change_frames` frames in a row where that finds nothing, once more
+    /// without, so that a bump can be detected).
+    pub fn process(&mut self, img: &GrayView) -> Result<Frame, FrontEndError> {
+        if img.width() != self.intr.width as usize || img.height() != self.intr.height as usize {
+            return Err(FrontEndError::SizeMismatch {
+                got_w: img.width(),
+                got_h: img.height(),
+                want_w: self.intr.width,
+                want_h: self.intr.height,
+            });
+        }
+        let p = &self.params;
+        let pyramid = Pyramid::build(img, p.pyramid_levels.max(p.line_level + 1));
+        let corners = corners::detect(&pyramid, &p.corners);
+        let ll = p.line_level.min(pyramid.num_levels() - 1);
+        let segments = lines::detect_segments(&pyramid.level(ll), (1u32 << ll) as f32, &p.lines);
+        let prior = self.acc.direction();
+        let prior_vp = prior.map(|d| self.intr.k() * d);
+        let (mut vertical, mut other) =
+            lines::split_vertical(&segments, prior_vp.as_ref(), &p.lines);
+        let mut result = estimate_vertical_vp(&vertical, &self.intr, prior.as_ref(), &p.vp);
+        // Without support around the prior for `change_frames` frames in a
+        // row, the camera may have been bumped by more than `prior_deg`:
+        // search without the prior and let the accumulator decide.
+        if result.is_err() && prior.is_some() {
+            self.misses += 1;
+        } else {
+            self.misses = 0;
+        }
+        if result.is_err() && prior.is_some() && self.misses >= p.vp.change_frames.max(1) {
+            let (v2, o2) = lines::split_vertical(&segments, None, &p.lines);
+            let r2 = estimate_vertical_vp(&v2, &self.intr, None, &p.vp);
+            if r2.is_ok() {
+                vertical = v2;
+                other = o2;
+                result = r2;
+            }
+        }
+        let (vertical_estimate, vertical_error, vp_update) = match result {
+            Ok(e) => {
+                let u = self.acc.push(&e);
+                (Some(e), None, Some(u))
+            }
+            Err(e) => (None, Some(e), None),
+        };
+        Ok(Frame {
+            pyramid,
+            corners,
+            segments,
+            vertical,
+            other,
+            vertical_estimate,
+            vertical_error,
+            vp_update,
+        })
+    }
+
+    /// Forward-backward KLT of `prev`'s corners into `next`; `prior` is a
+    /// floor homography from `prev` pixels to `next` pixels.
+    pub fn track(&self, prev: &Frame, next: &Frame, prior: Option<&Matrix3<f64>>) -> Vec<Track> {
+        klt::track(
+            &prev.pyramid,
+            &next.pyramid,
+            &prev.corners,
+            prior,
+            &self.params.klt,
+        )
+    }
+
+    /// The accumulated vertical direction (camera frame, towards the floor).
+    pub fn vertical(&self) -> Option<Vector3<f64>> {
+        self.acc.direction()
+    }
+
+    /// R_g and H_g (eq. 1) from the accumulated vertical direction.
+    pub fn top_down(&self) -> Option<TopDown> {
+        self.acc
+            .direction()
+            .and_then(|d| TopDown::from_vertical(&self.intr, &d))
+    }
+
+    /// The accumulator (frames, spread, detected changes).
+    pub fn accumulator(&self) -> &VpAccumulator {
+        &self.acc
+    }
+}

@@ -1,0 +1,587 @@
+//! Line segment detection, LSD-class (after von Gioi et al.'s Line Segment
+//! Detector): level-line field from a 2x2 gradient, pseudo-ordering by
+//! gradient magnitude, region growing over pixels whose level-line angle
+//! agrees within a tolerance, a rectangle fitted to each region by its
+//! weighted second moments, density-driven refinement, and a-contrario
+//! validation (the number of false alarms, NFA, of the rectangle's aligned
+//! pixel count under a binomial background model). Not Hough.
+//!
+//! Segments are split into vertical ones (candidates for the vertical
+//! vanishing point of eq. 1) and the others (ground-wall boundary candidates).
+
+use nalgebra::{Point2, Vector2, Vector3};
+
+use super::image::GrayView;
+
+const NOTDEF: f32 = -1024.0;
+
+/// Line detector and vertical split settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LineParams {
+    /// Gradient quantisation error bound q (LSD's 2.0), intensity levels.
+    pub quant: f32,
+    /// Level-line angle tolerance of region growing, degrees (LSD's 22.5).
+    pub angle_tolerance_deg: f32,
+    /// Minimum fraction of region pixels inside the fitted rectangle.
+    pub density: f32,
+    /// Detection threshold on -log10(NFA) (0 = at most one false alarm per image).
+    pub log_eps: f64,
+    /// Magnitude bins of the pseudo-ordering.
+    pub bins: usize,
+    /// Minimum segment length, level-0 pixels.
+    pub min_length: f32,
+    /// Without a vanishing point: a segment is vertical if it is within this
+    /// angle of the image y axis, degrees.
+    pub vertical_tolerance_deg: f32,
+    /// With a vanishing point: a segment is vertical if the line from its
+    /// midpoint to the vanishing point is within this angle, degrees.
+    pub vp_tolerance_deg: f32,
+    /// Minimum length of vertical segments, level-0 pixels.
+    pub min_vertical_length: f32,
+}
+
+impl Default for LineParams {
+    fn default() -> Self {
+        Self {
+            quant: 2.0,
+            angle_tolerance_deg: 22.5,
+            density: 0.7,
+            log_eps: 0.0,
+            bins: 1024,
+            min_length: 10.0,
+            vertical_tolerance_deg: 20.0,
+            vp_tolerance_deg: 2.0,
+            min_vertical_length: 40.0,
+        }
+    }
+}
+
+/// A detected segment, level-0 pixel coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineSegment {
+    /// First endpoint.
+    pub a: Point2<f32>,
+    /// Second endpoint.
+    pub b: Point2<f32>,
+    /// Width of the supporting rectangle, level-0 pixels.
+    pub width: f32,
+    /// -log10(NFA) of the rectangle: larger is more significant.
+    pub significance: f32,
+}
+
+impl LineSegment {
+    /// Length, pixels.
+    pub fn length(&self) -> f32 {
+        (self.b - self.a).norm()
+    }
+
+    /// Midpoint.
+    pub fn midpoint(&self) -> Point2<f32> {
+        Point2::from((self.a.coords + self.b.coords) * 0.5)
+    }
+
+    /// Unit direction from `a` to `b`.
+    pub fn direction(&self) -> Vector2<f32> {
+        (self.b - self.a).normalize()
+    }
+
+    /// Angle between the segment and the line from its midpoint to a
+    /// homogeneous image point `v` (a vanishing point, possibly at infinity), radians.
+    pub fn angle_to_point(&self, v: &Vector3<f64>) -> f64 {
+        let m = self.midpoint();
+        let to = Vector2::new(v.x - v.z * m.x as f64, v.y - v.z * m.y as f64);
+        let d = Vector2::new((self.b.x - self.a.x) as f64, (self.b.y - self.a.y) as f64);
+        let (nt, nd) = (to.norm(), d.norm());
+        if nt < 1e-12 || nd < 1e-12 {
+            return 0.0;
+        }
+        (to.perp(&d).abs() / (nt * nd)).clamp(0.0, 1.0).asin()
+    }
+}
+
+/// ln Gamma(x) for x > 0 (Lanczos, g = 7).
+fn ln_gamma(x: f64) -> f64 {
+    const C: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        // Reflection.
+        let pi = std::f64::consts::PI;
+        return (pi / (pi * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let mut a = C[0];
+    let t = x + 7.5;
+    for (i, c) in C.iter().enumerate().skip(1) {
+        a += c / (x + i as f64);
+    }
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+}
+
+/// -log10(NFA) of `k` aligned pixels out of `n` with alignment probability
+/// `p`, for `log_nt` = log10 of the number of tests.
+pub fn significance(n: usize, k: usize, p: f64, log_nt: f64) -> f64 {
+    if n == 0 || k == 0 {
+        return -log_nt;
+    }
+    let (nf, kf) = (n as f64, k as f64);
+    let ln_term = ln_gamma(nf + 1.0) - ln_gamma(kf + 1.0) - ln_gamma(nf - kf + 1.0)
+        + kf * p.ln()
+        + (nf - kf) * (1.0 - p).ln();
+    // Sum of the tail relative to its first term.
+    let mut rel = 1.0f64;
+    let mut term = 1.0f64;
+    let r = p / (1.0 - p);
+    for i in k..n {
+        term *= (nf - i as f64) / (i as f64 + 1.0) * r;
+        rel += term;
+        if term < 1e-12 * rel {
+            break;
+        }
+    }
+    let log10_tail = ln_term / std::f64::consts::LN_10 + rel.log10();
+    -log10_tail - log_nt
+}
+
+/// A fitted rectangle.
+#[derive(Debug, Clone, Copy)]
+struct Rect {
+    x1: f64,
+    y1: f64,
+    x2: f64,
+    y2: f64,
+    width: f64,
+    theta: f64,
+    dx: f64,
+    dy: f64,
+    prec: f64,
+    p: f64,
+}
+
+fn angle_diff(a: f64, b: f64) -> f64 {
+    let mut d = (a - b).abs() % (2.0 * std::f64::consts::PI);
+    if d > std::f64::consts::PI {
+        d = 2.0 * std::f64::consts::PI - d;
+    }
+    d
+}
+
+struct Field {
+    w: usize,
+    h: usize,
+    angle: Vec<f32>,
+    mag: Vec<f32>,
+}
+
+impl Field {
+    fn new(img: &GrayView, threshold: f32) -> (Self, f32) {
+        let (w, h) = (img.width(), img.height());
+        let mut angle = vec![NOTDEF; w * h];
+        let mut mag = vec![0.0f32; w * h];
+        let mut max = 0.0f32;
+        for y in 0..h - 1 {
+            let r0 = img.row(y);
+            let r1 = img.row(y + 1);
+            let am = &mut angle[y * w..(y + 1) * w];
+            let mm = &mut mag[y * w..(y + 1) * w];
+            for x in 0..w - 1 {
+                let a = r0[x] as f32;
+                let b = r0[x + 1] as f32;
+                let c = r1[x] as f32;
+                let d = r1[x + 1] as f32;
+                let com1 = d - a;
+                let com2 = b - c;
+                let gx = com1 + com2;
+                let gy = com1 - com2;
+                let m = 0.5 * (gx * gx + gy * gy).sqrt();
+                mm[x] = m;
+                if m > threshold {
+                    am[x] = gx.atan2(-gy);
+                    max = max.max(m);
+                }
+            }
+        }
+        (Self { w, h, angle, mag }, max)
+    }
+}
+
+/// Region pixels and the region's mean level-line angle.
+fn grow_region(f: &Field, used: &mut [u8], seed: usize, prec: f64, reg: &mut Vec<usize>) -> f64 {
+    reg.clear();
+    reg.push(seed);
+    used[seed] = 1;
+    let a0 = f.angle[seed] as f64;
+    let (mut sx, mut sy) = (a0.cos(), a0.sin());
+    let mut reg_angle = a0;
+    let mut i = 0;
+    while i < reg.len() {
+        let idx = reg[i];
+        let (x, y) = ((idx % f.w) as isize, (idx / f.w) as isize);
+        for yy in (y - 1).max(0)..=(y + 1).min(f.h as isize - 1) {
+            for xx in (x - 1).max(0)..=(x + 1).min(f.w as isize - 1) {
+                let j = yy as usize * f.w + xx as usize;
+                if used[j] != 0 {
+                    continue;
+                }
+                let a = f.angle[j];
+                if a == NOTDEF {
+                    continue;
+                }
+                let a = a as f64;
+                if angle_diff(a, reg_angle) <= prec {
+                    used[j] = 1;
+                    reg.push(j);
+                    sx += a.cos();
+                    sy += a.sin();
+                    reg_angle = sy.atan2(sx);
+                }
+            }
+        }
+        i += 1;
+    }
+    reg_angle
+}
+
+fn region_to_rect(f: &Field, reg: &[usize], reg_angle: f64, prec: f64, p: f64) -> Rect {
+    let (mut sw, mut sx, mut sy) = (0.0f64, 0.0f64, 0.0f64);
+    for &i in reg {
+        let w = f.mag[i] as f64;
+        sw += w;
+        sx += w * ((i % f.w) as f64 + 0.5);
+        sy += w * ((i / f.w) as f64 + 0.5);
+    }
+    let (cx, cy) = (sx / sw, sy / sw);
+    let (mut sxx, mut sxy, mut syy) = (0.0f64, 0.0f64, 0.0f64);
+    for &i in reg {
+        let w = f.mag[i] as f64;
+        let dx = (i % f.w) as f64 + 0.5 - cx;
+        let dy = (i / f.w) as f64 + 0.5 - cy;
+        sxx += w * dx * dx;
+        sxy += w * dx * dy;
+        syy += w * dy * dy;
+    }
+    let mut theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    if angle_diff(theta, reg_angle) > prec {
+        theta += std::f64::consts::PI;
+    }
+    let (dx, dy) = (theta.cos(), theta.sin());
+    let (mut l_min, mut l_max, mut w_min, mut w_max) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for &i in reg {
+        let px = (i % f.w) as f64 + 0.5 - cx;
+        let py = (i / f.w) as f64 + 0.5 - cy;
+        let l = px * dx + py * dy;
+        let w = -px * dy + py * dx;
+        l_min = l_min.min(l);
+        l_max = l_max.max(l);
+        w_min = w_min.min(w);
+        w_max = w_max.max(w);
+    }
+    // As LSD: the line passes through the weighted centroid (a stray pixel
+    // widens the rectangle but does not move the line).
+    let (ccx, ccy) = (cx, cy);
+    Rect {
+        x1: ccx + l_min * dx,
+        y1: ccy + l_min * dy,
+        x2: ccx + l_max * dx,
+        y2: ccy + l_max * dy,
+        width: (w_max - w_min).max(1.0),
+        theta,
+        dx,
+        dy,
+        prec,
+        p,
+    }
+}
+
+/// Pixels inside the rectangle and how many are aligned with it.
+fn rect_counts(f: &Field, r: &Rect) -> (usize, usize) {
+    let hw = 0.5 * r.width;
+    let xs = [
+        r.x1 - r.dy * hw,
+        r.x1 + r.dy * hw,
+        r.x2 - r.dy * hw,
+        r.x2 + r.dy * hw,
+    ];
+    let ys = [
+        r.y1 + r.dx * hw,
+        r.y1 - r.dx * hw,
+        r.y2 + r.dx * hw,
+        r.y2 - r.dx * hw,
+    ];
+    let x0 = xs.iter().cloned().fold(f64::MAX, f64::min).floor().max(0.0) as usize;
+    let x1 = (xs.iter().cloned().fold(f64::MIN, f64::max).ceil() as isize).min(f.w as isize - 1);
+    let y0 = ys.iter().cloned().fold(f64::MAX, f64::min).floor().max(0.0) as usize;
+    let y1 = (ys.iter().cloned().fold(f64::MIN, f64::max).ceil() as isize).min(f.h as isize - 1);
+    if x1 < 0 || y1 < 0 {
+        return (0, 0);
+    }
+    let half_len = 0.5 * ((r.x2 - r.x1).powi(2) + (r.y2 - r.y1).powi(2)).sqrt();
+    let (mx, my) = (0.5 * (r.x1 + r.x2), 0.5 * (r.y1 + r.y2));
+    let (mut n, mut k) = (0usize, 0usize);
+    for y in y0..=y1 as usize {
+        for x in x0..=x1 as usize {
+            let px = x as f64 + 0.5 - mx;
+            let py = y as f64 + 0.5 - my;
+            let l = px * r.dx + py * r.dy;
+            let w = -px * r.dy + py * r.dx;
+            if l.abs() > half_len + 0.5 || w.abs() > hw {
+                continue;
+            }
+            n += 1;
+            let a = f.angle[y * f.w + x];
+            if a != NOTDEF && angle_diff(a as f64, r.theta) <= r.prec {
+                k += 1;
+            }
+        }
+    }
+    (n, k)
+}
+
+fn rect_significance(f: &Field, r: &Rect, log_nt: f64) -> f64 {
+    let (n, k) = rect_counts(f, r);
+    significance(n, k, r.p, log_nt)
+}
+
+/// LSD's rectangle improvement: finer precision, then thinner rectangles.
+fn improve_rect(f: &Field, r: &mut Rect, log_nt: f64) -> f64 {
+    let mut best = rect_significance(f, r, log_nt);
+    let mut cand = *r;
+    for _ in 0..5 {
+        cand.p *= 0.5;
+        cand.prec = cand.p * std::f64::consts::PI;
+        let s = rect_significance(f, &cand, log_nt);
+        if s > best {
+            best = s;
+            *r = cand;
+        }
+    }
+    let mut cand = *r;
+    for _ in 0..5 {
+        if cand.width - 0.5 < 1.0 {
+            break;
+        }
+        cand.width -= 0.5;
+        let s = rect_significance(f, &cand, log_nt);
+        if s > best {
+            best = s;
+            *r = cand;
+        }
+    }
+    best
+}
+
+fn density(reg_len: usize, r: &Rect) -> f64 {
+    let len = ((r.x2 - r.x1).powi(2) + (r.y2 - r.y1).powi(2)).sqrt();
+    reg_len as f64 / (len * r.width).max(1.0)
+}
+
+/// Detects line segments in `img` (typically pyramid level 1) and returns
+/// them in level-0 pixels: a pixel position p of `img` maps to `scale * p`.
+pub fn detect_segments(img: &GrayView, scale: f32, params: &LineParams) -> Vec<LineSegment> {
+    let (w, h) = (img.width(), img.height());
+    if w < 3 || h < 3 {
+        return Vec::new();
+    }
+    let tau = (params.angle_tolerance_deg as f64).to_radians();
+    let p = tau / std::f64::consts::PI;
+    let threshold = (params.quant as f64 / tau.sin()) as f32;
+    let (field, max_mag) = Field::new(img, threshold);
+    if max_mag <= 0.0 {
+        return Vec::new();
+    }
+    let log_nt = 2.5 * ((w as f64).log10() + (h as f64).log10()) + 11f64.log10();
+    let min_reg = (-log_nt / p.log10()).ceil() as usize;
+
+    // Pseudo-ordering: counting sort of the defined pixels by magnitude, strongest first.
+    let bins = params.bins.max(2);
+    let bin_of = |m: f32| ((m / max_mag * (bins - 1) as f32) as usize).min(bins - 1);
+    let mut counts = vec![0usize; bins + 1];
+    for (i, &a) in field.angle.iter().enumerate() {
+        if a != NOTDEF {
+            counts[bins - 1 - bin_of(field.mag[i])] += 1;
+        }
+    }
+    let mut start = vec![0usize; bins + 1];
+    for b in 0..bins {
+        start[b + 1] = start[b] + counts[b];
+    }
+    let mut order = vec![0usize; start[bins]];
+    let mut fill = start.clone();
+    for (i, &a) in field.angle.iter().enumerate() {
+        if a != NOTDEF {
+            let b = bins - 1 - bin_of(field.mag[i]);
+            order[fill[b]] = i;
+            fill[b] += 1;
+        }
+    }
+
+    let mut used = vec![0u8; w * h];
+    let mut reg = Vec::with_capacity(1024);
+    let mut out = Vec::new();
+    let min_len = (params.min_length / scale) as f64;
+    for &seed in &order {
+        if used[seed] != 0 {
+            continue;
+        }
+        let reg_angle = grow_region(&field, &mut used, seed, tau, &mut reg);
+        if reg.len() < min_reg {
+            continue;
+        }
+        let mut rect = region_to_rect(&field, &reg, reg_angle, tau, p);
+        // Refinement: a region much wider than its pixels (a curve, or two
+        // lines joined) is regrown with a tighter tolerance, then shrunk
+        // around its seed until it is dense enough.
+        if density(reg.len(), &rect) < params.density as f64 {
+            for &i in &reg {
+                used[i] = 0;
+            }
+            let tau2 = tau * 0.5;
+            let ang2 = grow_region(&field, &mut used, seed, tau2, &mut reg);
+            if reg.len() < 2 {
+                continue;
+            }
+            rect = region_to_rect(&field, &reg, ang2, tau, p);
+            let (sx, sy) = ((seed % w) as f64 + 0.5, (seed / w) as f64 + 0.5);
+            let mut radius =
+                0.5 * ((rect.x2 - rect.x1).powi(2) + (rect.y2 - rect.y1).powi(2)).sqrt();
+            while density(reg.len(), &rect) < params.density as f64 {
+                radius *= 0.75;
+                let r2 = radius * radius;
+                let before = reg.len();
+                reg.retain(|&i| {
+                    let dx = (i % w) as f64 + 0.5 - sx;
+                    let dy = (i / w) as f64 + 0.5 - sy;
+                    let keep = dx * dx + dy * dy <= r2;
+                    if !keep {
+                        used[i] = 0;
+                    }
+                    keep
+                });
+                if reg.len() < 2 || reg.len() == before && radius < 1.0 {
+                    break;
+                }
+                rect = region_to_rect(&field, &reg, ang2, tau, p);
+            }
+            if reg.len() < 2 || density(reg.len(), &rect) < params.density as f64 {
+                continue;
+            }
+        }
+        let sig = improve_rect(&field, &mut rect, log_nt);
+        if sig <= params.log_eps {
+            continue;
+        }
+        let len = ((rect.x2 - rect.x1).powi(2) + (rect.y2 - rect.y1).powi(2)).sqrt();
+        if len < min_len {
+            continue;
+        }
+        out.push(LineSegment {
+            a: Point2::new(rect.x1 as f32 * scale, rect.y1 as f32 * scale),
+            b: Point2::new(rect.x2 as f32 * scale, rect.y2 as f32 * scale),
+            width: rect.width as f32 * scale,
+            significance: sig as f32,
+        });
+    }
+    out
+}
+
+/// Splits segments into (vertical, other). Without a vanishing point, vertical
+/// means within `vertical_tolerance_deg` of the image y axis; with one
+/// (homogeneous pixels, possibly at infinity), pointing at it within
+/// `vp_tolerance_deg`. Vertical segments shorter than `min_vertical_length`
+/// go to neither list (too short to constrain the vanishing point, too
+/// vertical to be a ground-wall boundary).
+pub fn split_vertical(
+    segs: &[LineSegment],
+    vp: Option<&Vector3<f64>>,
+    params: &LineParams,
+) -> (Vec<LineSegment>, Vec<LineSegment>) {
+    let mut vert = Vec::new();
+    let mut other = Vec::new();
+    let sin_tol = (params.vertical_tolerance_deg as f64).to_radians().sin();
+    let vp_tol = (params.vp_tolerance_deg as f64).to_radians();
+    for s in segs {
+        let is_vert = match vp {
+            Some(v) => s.angle_to_point(v) <= vp_tol,
+            None => {
+                let d = s.b - s.a;
+                (d.x.abs() as f64) <= sin_tol * d.norm() as f64
+            }
+        };
+        if is_vert {
+            if s.length() >= params.min_vertical_length {
+                vert.push(*s);
+            }
+        } else {
+            other.push(*s);
+        }
+    }
+    (vert, other)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::image::GrayImage;
+
+    #[test]
+    fn ln_gamma_values() {
+        assert!((ln_gamma(5.0) - 24f64.ln()).abs() < 1e-10);
+        assert!((ln_gamma(0.5) - std::f64::consts::PI.sqrt().ln()).abs() < 1e-10);
+        assert!((ln_gamma(101.0) - 363.739_375_555_563_5).abs() < 1e-8);
+    }
+
+    #[test]
+    fn significance_grows_with_alignment() {
+        let a = significance(100, 20, 0.125, 10.0);
+        let b = significance(100, 60, 0.125, 10.0);
+        assert!(b > a);
+        assert!(b > 10.0);
+        // k = n: tail = p^n exactly.
+        let c = significance(10, 10, 0.125, 0.0);
+        assert!((c + 10.0 * 0.125f64.log10()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn finds_the_edges_of_a_rectangle() {
+        // A bright axis-aligned box on a dark background, slightly noisy.
+        let mut s = 99u32;
+        let img = GrayImage::from_fn(200, 160, |x, y| {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            let n = (s >> 29) as u8;
+            if (50..150).contains(&x) && (40..120).contains(&y) {
+                180 + n
+            } else {
+                60 + n
+            }
+        });
+        let segs = detect_segments(&img.view(), 1.0, &LineParams::default());
+        // Four long sides.
+        let long: Vec<_> = segs.iter().filter(|s| s.length() > 60.0).collect();
+        assert!(long.len() >= 4, "{segs:?}");
+        let (vert, other) = split_vertical(&segs, None, &LineParams::default());
+        // Edges lie between pixel centres 49|50, 149|150, 39|40 and 119|120.
+        assert!(vert
+            .iter()
+            .any(|s| (s.midpoint().x - 49.5).abs() < 0.05 && s.length() > 70.0));
+        assert!(vert
+            .iter()
+            .any(|s| (s.midpoint().x - 149.5).abs() < 0.05 && s.length() > 70.0));
+        let top: f32 = other
+            .iter()
+            .filter(|s| (s.midpoint().y - 39.5).abs() < 0.05)
+            .map(|s| s.length())
+            .sum();
+        assert!(top > 80.0, "top edge covered by {top} px");
+        assert!(other
+            .iter()
+            .any(|s| (s.midpoint().y - 119.5).abs() < 0.05 && s.length() > 90.0));
+    }
+}

@@ -1,0 +1,229 @@
+//! Vertical vanishing point: synthetic segment sets and a rendered room with
+//! known camera tilt and roll, and the per-frame agreement on the paper's data.
+
+mod vision_common;
+
+use layoutd_fusion::camera::Intrinsics;
+use layoutd_fusion::vision::corners::CornerParams;
+use layoutd_fusion::vision::lines::{detect_segments, split_vertical, LineParams, LineSegment};
+use layoutd_fusion::vision::pyramid::Pyramid;
+use layoutd_fusion::vision::topdown::TopDown;
+use layoutd_fusion::vision::vanishing::{angle_deg, estimate_vertical_vp, VpParams};
+use layoutd_fusion::vision::{FrontEnd, FrontEndParams, GrayImage};
+use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// World (z up) to camera rotation for a camera looking along world +x,
+/// pitched down by `pitch` and rolled by `roll` (degrees).
+fn camera_rotation(pitch: f64, roll: f64) -> Matrix3<f64> {
+    // Level camera: x_c = -y_w (right), y_c = -z_w (down), z_c = x_w (forward).
+    let level = Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0);
+    let pitch = Rotation3::from_axis_angle(&Vector3::x_axis(), pitch.to_radians());
+    let roll = Rotation3::from_axis_angle(&Vector3::z_axis(), roll.to_radians());
+    roll.matrix() * pitch.matrix() * level
+}
+
+fn true_down(r_cw: &Matrix3<f64>) -> Vector3<f64> {
+    r_cw * Vector3::new(0.0, 0.0, -1.0)
+}
+
+#[test]
+fn synthetic_segments_with_known_tilt() {
+    let intr = Intrinsics::paper_dataset();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for (pitch, roll) in [(20.0, 0.0), (25.0, 3.0), (10.0, -5.0), (35.0, 1.5)] {
+        let r = camera_rotation(pitch, roll);
+        let c = Vector3::new(0.0, 0.0, 1.0);
+        let mut segs = Vec::new();
+        // Vertical 3D segments in front of the camera, endpoint noise 0.5 px,
+        // plus 30 % slanted clutter.
+        while segs.len() < 60 {
+            let x = rng.random_range(1.0..6.0);
+            let y = rng.random_range(-3.0..3.0);
+            let z0 = rng.random_range(0.0..1.0);
+            let z1 = z0 + rng.random_range(0.3..1.5);
+            let clutter = segs.len() % 10 < 3;
+            let (dx, dy) = if clutter {
+                (rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5))
+            } else {
+                (0.0, 0.0)
+            };
+            let a = r * (Vector3::new(x, y, z0) - c);
+            let b = r * (Vector3::new(x + dx, y + dy, z1) - c);
+            let (Some(pa), Some(pb)) = (intr.project(&a), intr.project(&b)) else {
+                continue;
+            };
+            let inside = |p: &Point2<f64>| p.x > 0.0 && p.y > 0.0 && p.x < 1920.0 && p.y < 1080.0;
+            if !inside(&pa) || !inside(&pb) || (pa - pb).norm() < 40.0 {
+                continue;
+            }
+            let mut n = || rng.random_range(-0.5..0.5) as f32;
+            segs.push(LineSegment {
+                a: Point2::new(pa.x as f32 + n(), pa.y as f32 + n()),
+                b: Point2::new(pb.x as f32 + n(), pb.y as f32 + n()),
+                width: 1.0,
+                significance: 10.0,
+            });
+        }
+        let est = estimate_vertical_vp(&segs, &intr, None, &VpParams::default()).expect("estimate");
+        let err = angle_deg(&est.direction, &true_down(&r));
+        println!(
+            "pitch {pitch} roll {roll}: error {err:.4} deg, {} inliers of {}",
+            est.inliers.len(),
+            segs.len()
+        );
+        assert!(err < 0.2, "error {err} deg");
+        assert!(est.inliers.len() >= 35);
+        // The top-down frame built from it has e_Z along the true vertical.
+        let td = TopDown::from_vertical(&intr, &est.direction).expect("valid");
+        assert!(angle_deg(&td.e_z(), &true_down(&r)) < 0.2);
+        assert!(
+            td.e_z().dot(&true_down(&r)) > 0.0,
+            "e_Z points to the floor"
+        );
+    }
+}
+
+/// Renders a box room (walls with vertical stripes, plain floor and ceiling)
+/// seen by a camera at `c` with rotation `r_cw`, 3x3 supersampled.
+fn render_room(intr: &Intrinsics, r_cw: &Matrix3<f64>, c: &Vector3<f64>) -> GrayImage {
+    let kinv = intr.k_inv();
+    let r_wc = r_cw.transpose();
+    let (hx, hy, hz) = (3.0, 2.5, 2.6);
+    let shade = |px: f64, py: f64| -> f64 {
+        let d = r_wc * (kinv * Vector3::new(px, py, 1.0));
+        let mut best = (f64::INFINITY, 0.0);
+        let mut hit = |t: f64, v: f64| {
+            if t > 1e-9 && t < best.0 {
+                best = (t, v);
+            }
+        };
+        let stripe = |s: f64| {
+            if (s / 0.3).floor() as i64 % 2 == 0 {
+                60.0
+            } else {
+                190.0
+            }
+        };
+        for (sgn, axis) in [(1.0, 0), (-1.0, 0), (1.0, 1), (-1.0, 1)] {
+            let (lim, dd, cc) = if axis == 0 {
+                (hx, d.x, c.x)
+            } else {
+                (hy, d.y, c.y)
+            };
+            if dd.abs() > 1e-12 {
+                let t = (sgn * lim - cc) / dd;
+                let p = c + d * t;
+                let along = if axis == 0 { p.y } else { p.x };
+                hit(t, stripe(along + 10.0));
+            }
+        }
+        if d.z.abs() > 1e-12 {
+            hit(-c.z / d.z, 110.0);
+            hit((hz - c.z) / d.z, 225.0);
+        }
+        best.1
+    };
+    let (w, h) = (intr.width as usize, intr.height as usize);
+    GrayImage::from_fn(w, h, |x, y| {
+        let mut s = 0.0;
+        for j in 0..3 {
+            for i in 0..3 {
+                s += shade(
+                    x as f64 + (i as f64 - 1.0) / 3.0,
+                    y as f64 + (j as f64 - 1.0) / 3.0,
+                );
+            }
+        }
+        (s / 9.0).round() as u8
+    })
+}
+
+#[test]
+fn rendered_room_with_known_tilt() {
+    // Half the dataset's resolution keeps the render quick.
+    let intr = Intrinsics::paper_dataset().scaled(960, 540);
+    for (pitch, roll) in [(22.0, 2.0), (15.0, -4.0)] {
+        let r = camera_rotation(pitch, roll);
+        let img = render_room(&intr, &r, &Vector3::new(-1.0, 0.3, 1.0));
+        let pyr = Pyramid::build(&img.view(), 2);
+        let params = LineParams::default();
+        let segs = detect_segments(&pyr.level(1), 2.0, &params);
+        let (vert, _) = split_vertical(&segs, None, &params);
+        let est = estimate_vertical_vp(&vert, &intr, None, &VpParams::default()).expect("estimate");
+        let err = angle_deg(&est.direction, &true_down(&r));
+        println!(
+            "rendered pitch {pitch} roll {roll}: {} segments, {} vertical, {} inliers, error {err:.4} deg",
+            segs.len(),
+            vert.len(),
+            est.inliers.len()
+        );
+        assert!(err < 0.2, "error {err} deg");
+        // Re-splitting with the vanishing point keeps the inliers vertical.
+        let (vert2, _) = split_vertical(&segs, Some(&est.vp), &params);
+        assert!(vert2.len() >= est.inliers.len() * 9 / 10);
+    }
+}
+
+/// Per-frame estimates on the paper's scenes, run as the front end runs
+/// them (the accumulated direction is the prior of the next frame).
+#[test]
+fn dataset_frames_agree() {
+    let Some(root) = vision_common::dataset_dir() else {
+        return;
+    };
+    let intr = Intrinsics::paper_dataset();
+    for scene in ["noncluttered-scene", "cluttered-scene"] {
+        let dir = root.join(scene);
+        let n = vision_common::image_count(&dir);
+        if n == 0 {
+            println!("skipped: no images in {}", dir.display());
+            continue;
+        }
+        let step = if n > 60 { 7 } else { 3 };
+        let params = FrontEndParams {
+            corners: CornerParams {
+                max_corners: 0,
+                ..CornerParams::default()
+            },
+            ..FrontEndParams::default()
+        };
+        let mut fe = FrontEnd::new(intr, params);
+        let mut dirs = Vec::new();
+        let frames: Vec<usize> = (1..=n).step_by(step).collect();
+        for &k in &frames {
+            let img = vision_common::load_gray(&dir, k).expect("readable image");
+            let f = fe.process(&img.view()).expect("calibrated size");
+            match (&f.vertical_estimate, &f.vertical_error) {
+                (Some(e), _) => dirs.push(e.direction),
+                (None, Some(e)) => println!("{scene} frame {k}: {e}"),
+                (None, None) => unreachable!("an estimate or an error"),
+            }
+        }
+        let acc_dir = fe.vertical().expect("some estimate");
+        // Standard deviation of the per-frame directions about their own mean.
+        let mean = dirs.iter().fold(Vector3::zeros(), |a, d| a + d).normalize();
+        let devs: Vec<f64> = dirs.iter().map(|d| angle_deg(d, &mean)).collect();
+        let sd = (devs.iter().map(|d| d * d).sum::<f64>() / devs.len() as f64).sqrt();
+        let pitch = mean.z.atan2(mean.y).to_degrees();
+        let roll = mean.x.atan2(mean.y).to_degrees();
+        println!(
+            "{scene}: {} of {} frames estimated, angular standard deviation {sd:.3} deg (max deviation {:.3}), pitch {pitch:.2} deg, roll {roll:.2} deg, accumulated direction {:.3} deg from the mean, mount changes {}",
+            dirs.len(),
+            frames.len(),
+            devs.iter().cloned().fold(0.0, f64::max),
+            angle_deg(&acc_dir, &mean),
+            fe.accumulator().changes()
+        );
+        assert!(dirs.len() * 10 >= frames.len() * 7, "too few estimates");
+        // Target 0.3 deg; measured 0.31 (non-cluttered) and 0.37 (cluttered)
+        // with these settings: the bound guards against regressions.
+        assert!(sd < 0.45, "{scene}: per-frame spread {sd} deg");
+        assert_eq!(
+            fe.accumulator().changes(),
+            0,
+            "the camera is rigid in the dataset"
+        );
+    }
+}
