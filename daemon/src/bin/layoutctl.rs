@@ -1,1 +1,4 @@
-fn main() {}
+//! `layoutctl`: see `layoutd::ctl`.
+fn main() -> std::process::ExitCode {
+    layoutd::ctl::main()
+}

@@ -1,0 +1,138 @@
+//! `layoutctl`: the command-line tool. Each subcommand lives in its own
+//! module; `status`, `realign`, `run`, `eval` and `sim` are added next to
+//! these as further [`Command`] variants.
+
+pub mod config_cmd;
+pub mod control_cmd;
+pub mod echo;
+pub mod json;
+pub mod offline_cmd;
+pub mod services;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use layoutd_ipc::DEFAULT_ROOT;
+
+/// The command line.
+#[derive(Debug, Parser)]
+#[command(name = "layoutctl", version, about = "Inspect and control layoutd")]
+pub struct Cli {
+    /// Options shared by every subcommand.
+    #[command(flatten)]
+    pub global: GlobalArgs,
+    /// The subcommand.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Where the services live.
+#[derive(Debug, Clone, clap::Args)]
+pub struct GlobalArgs {
+    /// Service root (default: the config's `ipc.root`, else "layoutd").
+    #[arg(long, global = true)]
+    pub root: Option<String>,
+    /// iceoryx2 config file (default: the config's `ipc.iceoryx2_config`).
+    #[arg(long, global = true)]
+    pub iceoryx2_config: Option<PathBuf>,
+    /// layoutd config file to take the root and iceoryx2 config from.
+    #[arg(long, global = true)]
+    pub config: Option<PathBuf>,
+}
+
+/// Where to connect, resolved from flags and config.
+#[derive(Debug, Clone)]
+pub struct Target {
+    /// Service root.
+    pub root: String,
+    /// iceoryx2 config file.
+    pub iceoryx2_config: Option<PathBuf>,
+}
+
+impl GlobalArgs {
+    /// Resolves flags over the config file over the defaults.
+    pub fn target(&self) -> anyhow::Result<Target> {
+        let (mut root, mut iox) = (DEFAULT_ROOT.to_string(), None);
+        if let Some(path) = &self.config {
+            let cfg = layoutd_config::load_file(path)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            root = cfg.ipc.root.clone();
+            iox = cfg.ipc.iceoryx2_config.clone();
+        }
+        if let Some(r) = &self.root {
+            root = r.clone();
+        }
+        if let Some(p) = &self.iceoryx2_config {
+            iox = Some(p.clone());
+        }
+        Ok(Target {
+            root,
+            iceoryx2_config: iox,
+        })
+    }
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print the messages of a topic (scan, frame, pose, layout, alignment, labels).
+    Echo(echo::EchoArgs),
+    /// Configuration files.
+    #[command(subcommand)]
+    Config(config_cmd::ConfigCommand),
+    /// List the live layoutd services under the root and the iceoryx2 nodes.
+    Services(services::ServicesArgs),
+    /// Ask the running daemon for its alignment status (control service).
+    Status(control_cmd::ControlArgs),
+    /// Drop the current alignment and search anew (hot re-alignment on request).
+    Realign(control_cmd::ControlArgs),
+    /// Run the whole engine offline over a dataset folder, writing the output contract.
+    Run(offline_cmd::RunArgs),
+    /// Score a run against the dataset's ground truth with the paper's metrics.
+    Eval(offline_cmd::EvalArgs),
+    /// Write a simulated dataset (built-in scenario or TOML file).
+    Sim(offline_cmd::SimArgs),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Echo(a) => echo::run(&cli.global.target()?, &a),
+        Command::Config(c) => config_cmd::run(&c),
+        Command::Services(a) => services::run(&cli.global.target()?, &a),
+        Command::Status(a) => control_cmd::run(
+            &cli.global.target()?,
+            layoutd_ipc::ControlCommand::Status,
+            &a,
+        ),
+        Command::Realign(a) => control_cmd::run(
+            &cli.global.target()?,
+            layoutd_ipc::ControlCommand::Realign,
+            &a,
+        ),
+        Command::Run(a) => offline_cmd::run(cli.global.config.as_ref(), &a),
+        Command::Eval(a) => offline_cmd::eval(&a),
+        Command::Sim(a) => offline_cmd::sim(&a),
+    }
+}
+
+/// The `layoutctl` entry point: parses the arguments, runs, maps errors to
+/// exit code 1 with the message (and its causes) on stderr.
+pub fn main() -> ExitCode {
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("LAYOUTD_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .try_init();
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("layoutctl: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,157 @@
+//! `layoutctl run`, `layoutctl eval` and `layoutctl sim`: the offline side.
+
+use crate::offline::{evaluate, run_dataset, RunOptions};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// `layoutctl run --dataset DIR --out OUT`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Dataset folder in the paper's layout (or the simulator's output).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Output folder (the offline output contract).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// LiDAR handedness relative to the camera: auto, upright or mirrored
+    /// (default: the config's daemon.alignment.handedness).
+    #[arg(long)]
+    pub handedness: Option<String>,
+    /// Skip segmentation/*.png.
+    #[arg(long)]
+    pub no_segmentation: bool,
+    /// Skip overlays/.
+    #[arg(long)]
+    pub no_overlays: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `layoutctl eval --dataset DIR --out OUT`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Dataset folder with ground truth (floorPlan.txt, segmentGT/, truth.json).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// The output folder of `layoutctl run`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `layoutctl sim --scenario NAME|FILE --out DIR`.
+#[derive(Debug, clap::Args)]
+pub struct SimArgs {
+    /// A built-in scenario name or a scenario TOML file.
+    #[arg(long)]
+    pub scenario: String,
+    /// Output dataset folder.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs `layoutctl run`.
+pub fn run(config: Option<&PathBuf>, a: &RunArgs) -> Result<ExitCode> {
+    let mut cfg = match config {
+        Some(p) => layoutd_config::load_file(p).map_err(|e| anyhow::anyhow!("{e}"))?,
+        None => layoutd_config::Config::default(),
+    };
+    if let Some(h) = &a.handedness {
+        cfg.daemon.alignment.handedness = match h.as_str() {
+            "auto" => layoutd_config::Handedness::Auto,
+            "upright" => layoutd_config::Handedness::Upright,
+            "mirrored" => layoutd_config::Handedness::Mirrored,
+            other => anyhow::bail!("--handedness {other}: expected auto, upright or mirrored"),
+        };
+    }
+    let params = crate::daemon::convert::engine_params(&cfg, None);
+    let opts = RunOptions {
+        params,
+        segmentation: !a.no_segmentation,
+        overlays: !a.no_overlays,
+        progress: !a.quiet,
+    };
+    let t = std::time::Instant::now();
+    let s = run_dataset(&a.dataset, &a.out, &opts)?;
+    eprintln!(
+        "{} keyframes in {:.1} s -> {}",
+        s.keyframes,
+        t.elapsed().as_secs_f64(),
+        s.out.display()
+    );
+    for k in &s.skipped {
+        eprintln!("skipped: {k}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map(|x| format!("{:.1} %", 100.0 * x)).unwrap_or_else(|| "-".into())
+}
+
+fn metres(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.3} m")).unwrap_or_else(|| "-".into())
+}
+
+/// Runs `layoutctl eval`.
+pub fn eval(a: &EvalArgs) -> Result<ExitCode> {
+    let r = evaluate(&a.dataset, &a.out)?;
+    std::fs::write(a.out.join("eval.json"), serde_json::to_string_pretty(&r)?)
+        .with_context(|| format!("writing {}", a.out.join("eval.json").display()))?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("metric                                   value");
+    println!(
+        "segmentation, planes ({:>3} frames)        {}",
+        r.segmentation_frames,
+        pct(r.segmentation_planes)
+    );
+    println!(
+        "segmentation, floor/wall                 {}",
+        pct(r.segmentation_floor_wall)
+    );
+    println!(
+        "RMSE of wall intersections               {}",
+        metres(r.corner_rmse_m)
+    );
+    println!("F-score of floor area (GT extent)        {}", pct(r.f_score));
+    println!(
+        "F-score of floor area (all explored)     {}",
+        pct(r.f_score_unclipped)
+    );
+    if let Some(rot) = r.extrinsic_rotation_deg {
+        println!("extrinsic rotation error                 {rot:.3} deg");
+        println!(
+            "extrinsic position error                 {}",
+            metres(r.extrinsic_position_m)
+        );
+        println!(
+            "camera height error                      {}",
+            metres(r.extrinsic_height_m)
+        );
+    }
+    if let Some(h) = r.handedness_correct {
+        println!("handedness correct                       {h}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Runs `layoutctl sim`.
+pub fn sim(a: &SimArgs) -> Result<ExitCode> {
+    let scenario = layoutd_sim::Scenario::resolve(&a.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let s = layoutd_sim::write_dataset(&scenario, &a.out).map_err(|e| anyhow::anyhow!("{e}"))?;
+    eprintln!(
+        "{}: {} keyframes, {} mount epochs -> {}",
+        a.scenario,
+        s.keyframes,
+        s.epochs,
+        s.out_dir.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

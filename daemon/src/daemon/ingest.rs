@@ -1,0 +1,390 @@
+//! The ingest thread: sleeps in one WaitSet on the scan and frame services
+//! (no busy waiting; a 100 ms timeout bounds the reaction to a stop or a
+//! reload), runs the LiDAR odometry ([`ScanTracker`]) on every revolution,
+//! and pairs each keyframe scan with the frame nearest in time.
+//!
+//! Frames are read in place in shared memory. At most two are borrowed at a
+//! time (the frame service's `subscriber_borrowed`): the newest, and the one
+//! being received. A frame that is not a keyframe's is released as soon as a
+//! newer one arrives, so the camera driver never runs out of chunks; only a
+//! keyframe's frame is copied out (and then released at once), because the
+//! engine works on it for tens of milliseconds on another thread.
+//!
+//! A keyframe scan's stamp is the middle of its revolution. When the newest
+//! frame is older than that, a newer one may still come that is nearer: the
+//! keyframe waits for it (at most the pairing tolerance), then takes the
+//! nearer of the two.
+
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+use iceoryx2::prelude::CallbackProgression;
+use iceoryx2::waitset::WaitSetRunResult;
+use layoutd_config::Config;
+use layoutd_fusion::dataset::Return;
+use layoutd_fusion::engine::{EngineError, ScanTracker};
+use layoutd_fusion::geometry::Se2;
+use layoutd_ipc::transport::{FrameSubscriber, Ipc, IpcOptions, Sample};
+use layoutd_ipc::{FrameHeader, FOURCC_GREY, FOURCC_YUYV};
+use nalgebra::{Matrix3, Point2};
+
+use super::convert::{engine_params, returns_from_samples};
+use super::shared::Shared;
+use super::DaemonError;
+use crate::keyframe::FramePairer;
+
+/// Wake at least this often to check the stop flag and reloads.
+const TICK: Duration = Duration::from_millis(100);
+
+/// A camera frame copied out of shared memory, 8-bit gray, rows packed.
+#[derive(Debug, Clone)]
+pub struct OwnedFrame {
+    /// Capture stamp, ns.
+    pub stamp_ns: u64,
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// `width * height` gray pixels.
+    pub pixels: Vec<u8>,
+}
+
+/// A keyframe candidate for the engine thread.
+#[derive(Debug, Clone)]
+pub struct Candidate {
+    /// Stamp of the scan (middle of the revolution), ns.
+    pub stamp_ns: u64,
+    /// LiDAR pose in the map from the odometry.
+    pub pose: Se2,
+    /// Its information (x, y, theta).
+    pub pose_information: Matrix3<f64>,
+    /// Filtered points, LiDAR frame.
+    pub points: Vec<Point2<f64>>,
+    /// The paired frame; `None` when no frame was within the tolerance
+    /// (camera stale): the engine thread then publishes a LiDAR-only pose.
+    pub frame: Option<OwnedFrame>,
+}
+
+/// What the ingest thread needs.
+pub struct IngestSetup {
+    /// Service root.
+    pub root: String,
+    /// iceoryx2 config file.
+    pub iceoryx2_config: Option<std::path::PathBuf>,
+    /// The config at start.
+    pub config: Config,
+    /// Shared counters and flags.
+    pub shared: Arc<Shared>,
+    /// Candidates to the engine.
+    pub candidates: Sender<Candidate>,
+    /// The same channel's receiving end, to drop the oldest when it is full.
+    pub candidates_oldest: Receiver<Candidate>,
+    /// Live config reloads.
+    pub reloads: Receiver<Config>,
+}
+
+type FrameSample = Sample<layoutd_ipc::transport::IpcService, [u8], FrameHeader>;
+
+struct Pending {
+    candidate: Candidate,
+    deadline: Instant,
+}
+
+struct Ingest {
+    shared: Arc<Shared>,
+    tx: Sender<Candidate>,
+    oldest: Receiver<Candidate>,
+    tracker: ScanTracker,
+    pairer: FramePairer<FrameSample>,
+    tolerance: Duration,
+    stale_timeout: Duration,
+    pending: Option<Pending>,
+    returns: Vec<Return>,
+    odometry_failures: u64,
+    warned_format: bool,
+}
+
+/// Runs the ingest thread until a stop is requested. `ready` gets `Ok` once
+/// the subscribers exist.
+pub fn run(setup: IngestSetup, ready: Sender<Result<(), String>>) -> Result<(), DaemonError> {
+    let opened = (|| {
+        let ipc = Ipc::open_with(
+            &setup.root,
+            &IpcOptions::new("layoutd-ingest").iceoryx2_config(setup.iceoryx2_config.as_deref()),
+        )?;
+        let scans = ipc.scan_subscriber()?;
+        let frames = ipc.frame_subscriber()?;
+        let waitset = ipc.waitset()?;
+        Ok::<_, layoutd_ipc::transport::IpcError>((ipc, scans, frames, waitset))
+    })();
+    let (_ipc, scans, frames, waitset) = match opened {
+        Ok(o) => {
+            let _ = ready.send(Ok(()));
+            o
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e.to_string()));
+            return Err(e.into());
+        }
+    };
+    let wait_err =
+        |e: String| DaemonError::Ipc(layoutd_ipc::transport::IpcError::Wait { reason: e });
+    let scan_guard = waitset
+        .attach_notification(scans.listener())
+        .map_err(|e| wait_err(format!("attach scan listener: {e:?}")))?;
+    let frame_guard = waitset
+        .attach_notification(frames.listener())
+        .map_err(|e| wait_err(format!("attach frame listener: {e:?}")))?;
+
+    let cfg = &setup.config;
+    let params = engine_params(cfg, None);
+    let tolerance = cfg.daemon.pairing.tolerance();
+    let mut ing = Ingest {
+        shared: setup.shared.clone(),
+        tx: setup.candidates.clone(),
+        oldest: setup.candidates_oldest.clone(),
+        tracker: ScanTracker::new(&params),
+        // Two borrowed frames at most (see the module doc).
+        pairer: FramePairer::new(tolerance.as_nanos() as u64, 2),
+        tolerance,
+        stale_timeout: cfg.daemon.stale_sensor_timeout(),
+        pending: None,
+        returns: Vec::with_capacity(2048),
+        odometry_failures: 0,
+        warned_format: false,
+    };
+
+    while !ing.shared.stopping() {
+        ing.shared.ingest_beat();
+        while let Ok(c) = setup.reloads.try_recv() {
+            ing.reload(&c);
+        }
+        let timeout = match &ing.pending {
+            Some(p) => p
+                .deadline
+                .saturating_duration_since(Instant::now())
+                .min(TICK),
+            None => TICK,
+        };
+        let result = waitset
+            .wait_and_process_once_with_timeout(|_id| CallbackProgression::Continue, timeout)
+            .map_err(|e| wait_err(format!("{e:?}")))?;
+        if matches!(result, WaitSetRunResult::TerminationRequest) {
+            break;
+        }
+        let _ = (&scan_guard, &frame_guard);
+        scans.take_announcements()?;
+        frames.take_announcements()?;
+        // Frames first: a keyframe scan then finds the newest frame.
+        ing.drain_frames(&frames)?;
+        while let Some(sample) = scans.receive()? {
+            ing.shared.scan_arrived();
+            let h = *sample.user_header();
+            let n = (h.sample_count as usize).min(sample.payload().len());
+            returns_from_samples(&sample.payload()[..n], &mut ing.returns);
+            drop(sample);
+            let stamp = h.stamp_start_ns / 2 + h.stamp_end_ns / 2;
+            ing.on_scan(stamp);
+        }
+        ing.expire_pending();
+    }
+    // A keyframe still waiting for its frame goes to the engine as it is.
+    if let Some(p) = ing.pending.take() {
+        ing.resolve(p.candidate);
+    }
+    tracing::debug!("ingest thread stopped");
+    Ok(())
+}
+
+impl Ingest {
+    fn reload(&mut self, c: &Config) {
+        self.tolerance = c.daemon.pairing.tolerance();
+        self.pairer.set_tolerance(self.tolerance.as_nanos() as u64);
+        self.stale_timeout = c.daemon.stale_sensor_timeout();
+    }
+
+    fn drain_frames(&mut self, frames: &FrameSubscriber) -> Result<(), DaemonError> {
+        loop {
+            // Keep one frame before receiving another: at most two borrowed.
+            drop(self.pairer.retain_newest(1));
+            let Some(sample) = frames.receive()? else {
+                return Ok(());
+            };
+            self.shared.frame_arrived();
+            let stamp = sample.user_header().stamp_ns;
+            drop(self.pairer.push(stamp, sample));
+            if let Some(p) = self.pending.take() {
+                if stamp >= p.candidate.stamp_ns {
+                    // The frame after the scan is here: the nearest is one of the two held.
+                    self.resolve(p.candidate);
+                } else {
+                    self.pending = Some(p);
+                }
+            }
+        }
+    }
+
+    fn on_scan(&mut self, stamp_ns: u64) {
+        let tracked = match self.tracker.track(&self.returns) {
+            Ok(t) => t,
+            Err(e) => {
+                self.odometry_failures += 1;
+                log_odometry_failure(&e, self.odometry_failures);
+                return;
+            }
+        };
+        if !tracked.is_keyframe() {
+            return;
+        }
+        if let Some(p) = self.pending.take() {
+            self.resolve(p.candidate);
+        }
+        let candidate = Candidate {
+            stamp_ns,
+            pose: tracked.update.pose,
+            pose_information: tracked.update.pose_information,
+            points: tracked.points,
+            frame: None,
+        };
+        let newest_after = self.pairer.newest_stamp().is_some_and(|s| s >= stamp_ns);
+        let camera_alive = self.shared.frame_age() < self.stale_timeout;
+        if newest_after || !camera_alive {
+            self.resolve(candidate);
+        } else {
+            self.pending = Some(Pending {
+                candidate,
+                deadline: Instant::now() + self.tolerance,
+            });
+        }
+    }
+
+    fn expire_pending(&mut self) {
+        if self
+            .pending
+            .as_ref()
+            .is_some_and(|p| Instant::now() >= p.deadline)
+        {
+            if let Some(p) = self.pending.take() {
+                self.resolve(p.candidate);
+            }
+        }
+    }
+
+    /// Pairs the candidate with the nearest held frame (copied out, then
+    /// released) and hands it to the engine.
+    fn resolve(&mut self, mut candidate: Candidate) {
+        if let Some((stamp, sample)) = self.pairer.take_nearest(candidate.stamp_ns) {
+            candidate.frame = self.copy_frame(stamp, &sample);
+        }
+        if candidate.frame.is_none() {
+            self.shared
+                .unpaired_keyframes
+                .fetch_add(1, Ordering::Relaxed);
+        }
+        self.send(candidate);
+    }
+
+    fn copy_frame(&mut self, stamp_ns: u64, sample: &FrameSample) -> Option<OwnedFrame> {
+        let h = sample.user_header();
+        let (w, ht, stride) = (h.width as usize, h.height as usize, h.stride as usize);
+        let data = sample.payload();
+        let bpp = match h.fourcc {
+            FOURCC_GREY => 1,
+            FOURCC_YUYV => 2,
+            other => {
+                if !self.warned_format {
+                    self.warned_format = true;
+                    tracing::warn!(
+                        fourcc = %String::from_utf8_lossy(&other.to_le_bytes()),
+                        "frames are not GREY or YUYV: keyframes go on without images"
+                    );
+                }
+                return None;
+            }
+        };
+        if w == 0 || ht == 0 || stride < w * bpp || data.len() < stride * (ht - 1) + w * bpp {
+            tracing::warn!(
+                width = w,
+                height = ht,
+                stride,
+                bytes = data.len(),
+                "frame header does not match its payload; frame ignored"
+            );
+            return None;
+        }
+        let mut pixels = Vec::with_capacity(w * ht);
+        for row in data.chunks(stride).take(ht) {
+            if bpp == 1 {
+                pixels.extend_from_slice(&row[..w]);
+            } else {
+                // YUYV: the luma is every other byte.
+                pixels.extend(row[..2 * w].iter().step_by(2));
+            }
+        }
+        Some(OwnedFrame {
+            stamp_ns,
+            width: h.width,
+            height: h.height,
+            pixels,
+        })
+    }
+
+    /// Sends without blocking; when the engine is behind, the oldest waiting
+    /// candidate is dropped and counted.
+    fn send(&mut self, candidate: Candidate) {
+        if send_dropping_oldest(&self.tx, &self.oldest, candidate) {
+            let n = self
+                .shared
+                .dropped_keyframes
+                .fetch_add(1, Ordering::Relaxed)
+                + 1;
+            tracing::warn!(
+                dropped_total = n,
+                "engine behind: dropped the oldest keyframe candidate"
+            );
+        }
+    }
+}
+
+/// Sends `item` on a bounded channel without blocking: when it is full, the
+/// oldest queued item (taken through `oldest`, a receiver of the same
+/// channel) makes room. Returns true when an item was dropped.
+pub fn send_dropping_oldest<T>(tx: &Sender<T>, oldest: &Receiver<T>, item: T) -> bool {
+    let mut item = item;
+    let mut dropped = false;
+    loop {
+        match tx.try_send(item) {
+            Ok(()) | Err(TrySendError::Disconnected(_)) => return dropped,
+            Err(TrySendError::Full(back)) => {
+                dropped |= oldest.try_recv().is_ok();
+                item = back;
+            }
+        }
+    }
+}
+
+fn log_odometry_failure(e: &EngineError, n: u64) {
+    // The first few, then every hundredth: a blocked LiDAR must not flood the journal.
+    if n <= 3 || n.is_multiple_of(100) {
+        tracing::warn!(failures = n, "scan not registered: {e}");
+    } else {
+        tracing::debug!(failures = n, "scan not registered: {e}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_full_queue_drops_its_oldest() {
+        let (tx, rx) = crossbeam_channel::bounded(2);
+        assert!(!send_dropping_oldest(&tx, &rx, 1));
+        assert!(!send_dropping_oldest(&tx, &rx, 2));
+        assert!(send_dropping_oldest(&tx, &rx, 3));
+        assert!(send_dropping_oldest(&tx, &rx, 4));
+        assert_eq!(rx.try_iter().collect::<Vec<_>>(), vec![3, 4]);
+    }
+}

@@ -1,0 +1,11 @@
+//! The offline runner (`layoutctl run`) and evaluator (`layoutctl eval`): the
+//! same engine as the daemon, driven deterministically over a dataset folder
+//! (the paper's layout, or the simulator's output), writing the offline output
+//! contract of DESIGN.md.
+
+mod eval;
+mod outputs;
+mod run;
+
+pub use eval::{evaluate, EvalReport};
+pub use run::{run_dataset, RunOptions, RunSummary};

@@ -1,0 +1,229 @@
+//! Runs the engine over a dataset folder.
+//!
+//! Every scan of a dataset is a keyframe (the robot stopped there), so the
+//! odometry's keyframe thresholds are set to zero. The trajectory, floor plan
+//! and segmentation are written with the *final* alignment: offline, the
+//! whole sequence is known, so every keyframe is rendered with the best
+//! hypothesis found (the per-keyframe history of the online state is kept in
+//! alignment.json).
+
+use super::outputs;
+use anyhow::{bail, Context, Result};
+use layoutd_drivers::replay::dataset::{load_keyframe, Dataset};
+use layoutd_fusion::align::extrinsic::unmirror_se2;
+use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
+use layoutd_fusion::geometry::Se2;
+use layoutd_fusion::vision::GrayView;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Options of a run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Engine parameters (intrinsics, tuning).
+    pub params: EngineParams,
+    /// Write segmentation PNGs.
+    pub segmentation: bool,
+    /// Write overlay pictures.
+    pub overlays: bool,
+    /// Print a progress bar on stderr.
+    pub progress: bool,
+}
+
+/// One keyframe's record in alignment.json's history.
+#[derive(Debug, Clone, Serialize)]
+pub struct HistoryEntry {
+    /// Dataset index N.
+    pub scan: u64,
+    /// Keyframe id.
+    pub keyframe: u64,
+    /// Alignment state name.
+    pub state: String,
+    /// Alignment epoch.
+    pub epoch: u64,
+    /// Live hypotheses.
+    pub hypotheses: usize,
+    /// RANSAC iterations spent at this keyframe.
+    pub iterations: usize,
+    /// Inlier ratio of the best on this pair.
+    pub inlier_ratio: f64,
+    /// Support of the best.
+    pub support: f64,
+    /// Confidence of the best.
+    pub confidence: f64,
+    /// The best hypothesis (d, phi, o, mirrored), if any.
+    pub best: Option<(f64, f64, [f64; 2], bool)>,
+    /// KLT tracks that passed the forward-backward check.
+    pub tracks: usize,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// Keyframes processed.
+    pub keyframes: usize,
+    /// Keyframes skipped (malformed files, failed registration).
+    pub skipped: Vec<String>,
+    /// Output folder.
+    pub out: PathBuf,
+}
+
+pub(super) struct KeyframeRecord {
+    pub scan: u64,
+    pub stem: String,
+    pub raw_pose: Se2,
+}
+
+/// Runs the engine over `dataset` and writes the outputs under `out`.
+pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunSummary> {
+    let ds =
+        Dataset::open(dataset).with_context(|| format!("opening dataset {}", dataset.display()))?;
+    let mut params = opts.params.clone();
+    params.odometry.keyframe_distance = 0.0;
+    params.odometry.keyframe_angle = 0.0;
+    params.segmentation_size = None; // rendered at the end with the final alignment
+    let mut tracker = ScanTracker::new(&params);
+    let mut engine = KeyframeEngine::new(params.clone());
+    let (w, h) = (
+        params.intrinsics.width as usize,
+        params.intrinsics.height as usize,
+    );
+
+    let mut records: Vec<KeyframeRecord> = Vec::new();
+    let mut history: Vec<HistoryEntry> = Vec::new();
+    let mut skipped = Vec::new();
+    let total = ds.keyframes.len();
+    for (k, files) in ds.keyframes.iter().enumerate() {
+        if opts.progress {
+            outputs::progress(k + 1, total);
+        }
+        let kf = match load_keyframe(files) {
+            Ok(kf) => kf,
+            Err(e) => {
+                tracing::warn!("skipping keyframe {}: {e}", files.index);
+                skipped.push(format!("{}: {e}", files.index));
+                continue;
+            }
+        };
+        if kf.image.width() as usize != w || kf.image.height() as usize != h {
+            bail!(
+                "{}: image is {}x{}, the camera intrinsics are for {w}x{h}",
+                files.image.as_deref().unwrap_or(Path::new("?")).display(),
+                kf.image.width(),
+                kf.image.height()
+            );
+        }
+        let tracked = match tracker.track(&kf.returns) {
+            Ok(t) => t,
+            Err(e) => {
+                tracing::warn!("skipping keyframe {}: {e}", files.index);
+                skipped.push(format!("{}: {e}", files.index));
+                continue;
+            }
+        };
+        let image = GrayView::new(kf.image.as_raw(), w, h, w)
+            .map_err(|e| anyhow::anyhow!("keyframe {}: {e}", files.index))?;
+        let id = records.len() as u64;
+        let outk = engine.process(&KeyframeData {
+            id,
+            stamp_ns: files.index,
+            pose: tracked.update.pose,
+            pose_information: tracked.update.pose_information,
+            points: &tracked.points,
+            image,
+        });
+        let outk = match outk {
+            Ok(o) => o,
+            Err(e) => {
+                tracing::warn!("keyframe {}: {e}", files.index);
+                skipped.push(format!("{}: {e}", files.index));
+                continue;
+            }
+        };
+        let st = &outk.status;
+        history.push(HistoryEntry {
+            scan: files.index,
+            keyframe: id,
+            state: format!("{:?}", st.state),
+            epoch: st.epoch,
+            hypotheses: st.hypotheses,
+            iterations: st.ransac_iterations,
+            inlier_ratio: st.inlier_ratio,
+            support: st.support,
+            confidence: st.confidence,
+            best: st
+                .best
+                .as_ref()
+                .map(|b| (b.d, b.phi, [b.o.x, b.o.y], b.mirrored)),
+            tracks: outk.tracks,
+        });
+        let stem = files
+            .image
+            .as_ref()
+            .and_then(|p| p.file_stem())
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| format!("{}", files.index));
+        records.push(KeyframeRecord {
+            scan: files.index,
+            stem,
+            raw_pose: tracked.update.pose,
+        });
+    }
+    if opts.progress {
+        eprintln!();
+    }
+    if records.is_empty() {
+        bail!("no keyframe of {} could be used", dataset.display());
+    }
+
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let best = engine.alignment().cloned();
+    let mirrored = best.as_ref().is_some_and(|b| b.mirrored);
+    let plan = engine.plan(mirrored);
+    let poses: Vec<(u64, Se2)> = records
+        .iter()
+        .map(|r| (r.scan, unmirror_se2(&r.raw_pose, mirrored)))
+        .collect();
+    outputs::write_floorplan(out, &plan)?;
+    outputs::write_trajectory(out, &poses)?;
+    outputs::write_alignment(out, best.as_ref(), engine.status(), &history)?;
+    outputs::write_floorplan_svg(out, &plan, &poses)?;
+    if let Some(b) = &best {
+        if opts.segmentation || opts.overlays {
+            for (k, r) in records.iter().enumerate() {
+                if opts.progress {
+                    outputs::progress(k + 1, records.len());
+                }
+                let t = b.camera_pose_in_map(&r.raw_pose);
+                let labels = engine.render_labels(&plan, &t, w as u32, h as u32);
+                let Some(labels) = labels else { continue };
+                if opts.segmentation {
+                    outputs::write_labels(out, &r.stem, &labels, w as u32, h as u32)?;
+                }
+                if opts.overlays {
+                    let files = ds.keyframes.iter().find(|f| f.index == r.scan);
+                    if let Some(img) = files.and_then(|f| load_keyframe(f).ok()) {
+                        outputs::write_overlay(
+                            out,
+                            &r.stem,
+                            img.image.as_raw(),
+                            &labels,
+                            w as u32,
+                            h as u32,
+                        )?;
+                    }
+                }
+            }
+            if opts.progress {
+                eprintln!();
+            }
+        }
+    } else {
+        tracing::warn!("no alignment was found: no segmentation written");
+    }
+    Ok(RunSummary {
+        keyframes: records.len(),
+        skipped,
+        out: out.to_path_buf(),
+    })
+}

@@ -1,0 +1,668 @@
+//! layoutd as a real process, fed by a real sensor process.
+//!
+//! This test binary has its own `main` (`harness = false`) so that it can
+//! also be the sensor publisher: `daemon_process --feeder ROOT START_NS SPEED`
+//! streams the simulator's room (scans and 480x270 gray frames) over
+//! iceoryx2 like the drivers do, and the tests start it as a child process
+//! that can be SIGKILLed. Every test uses its own service root and state
+//! directory. Nothing synchronises by sleeping: the tests wait for messages,
+//! log lines or process exits, each with a deadline.
+
+use std::fs;
+use std::io::Read;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use layoutd_ipc::transport::{FrameGeometry, Ipc, IpcOptions};
+use layoutd_ipc::{
+    AlignedPose, AlignmentStatus, ControlCommand, FrameHeader, LidarSample, ScanHeader, ScanMode,
+    CONTROL_OK, FOURCC_GREY, SAMPLE_FLAG_NO_RETURN, SCHEMA_VERSION, STALE_LIDAR,
+};
+use layoutd_sim::scenario::IntrinsicsSpec;
+use layoutd_sim::{Scenario, Simulator};
+
+/// Sensor stamps are `BASE_NS + simulated time`.
+const BASE_NS: u64 = 1_000_000_000_000;
+/// Frame size of the feeder (the paper's camera at a quarter size).
+const W: u32 = 480;
+const H: u32 = 270;
+/// Simulated time runs this much faster than real time.
+const SPEED: f64 = 3.0;
+/// The daemon's stale-sensor timeout in these tests.
+const STALE_S: f64 = 0.5;
+
+// ------------------------------------------------------------------ feeder
+
+fn feeder(args: &[String]) -> ExitCode {
+    let (Some(root), Some(start), Some(speed)) = (args.first(), args.get(1), args.get(2)) else {
+        eprintln!("usage: --feeder ROOT START_NS SPEED");
+        return ExitCode::from(2);
+    };
+    let start_ns: u64 = start.parse().expect("START_NS is an integer");
+    let speed: f64 = speed.parse().expect("SPEED is a number");
+    let mut scenario = Scenario::builtin("room").expect("builtin room");
+    let k = layoutd_fusion::camera::Intrinsics::paper_dataset().scaled(W, H);
+    scenario.spec.camera.intrinsics = Some(IntrinsicsSpec {
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+        skew: k.skew,
+        width: W,
+        height: H,
+    });
+    scenario.spec.camera.supersample = 1;
+    let sim = Simulator::new(scenario).expect("simulator");
+    let ipc = Ipc::open_with(root, &IpcOptions::new("test-feeder")).expect("ipc");
+    let scans = ipc.scan_publisher().expect("scan publisher");
+    let frames = ipc
+        .frame_publisher(FrameGeometry {
+            width: W,
+            height: H,
+            bytes_per_pixel: 1,
+        })
+        .expect("frame publisher");
+    let rev = sim.revolution_ns();
+    let end = sim.duration_ns();
+    let t0 = Instant::now();
+    for k in 0u64.. {
+        // The robot stands still at the end of its path.
+        let t = (start_ns + k * rev).min(end);
+        let scan = sim.scan_at(t);
+        let mid = scan.start_ns / 2 + scan.end_ns / 2;
+        let frame = sim.frame_at(mid);
+        let fh = FrameHeader {
+            schema_version: SCHEMA_VERSION,
+            sequence: k,
+            stamp_ns: BASE_NS + mid,
+            width: W,
+            height: H,
+            stride: W,
+            fourcc: FOURCC_GREY,
+            payload_len: u64::from(W * H),
+            ..Default::default()
+        };
+        frames.publish_copy(&fh, &frame.pixels).expect("frame sent");
+        let n = scan.samples.len();
+        let mut loan = scans.loan(n).expect("scan loan");
+        *loan.header_mut() = ScanHeader {
+            schema_version: SCHEMA_VERSION,
+            sequence: k,
+            stamp_start_ns: BASE_NS + scan.start_ns,
+            stamp_end_ns: BASE_NS + scan.end_ns,
+            sample_count: n as u32,
+            scan_mode: ScanMode::Replay as u32,
+            ..Default::default()
+        };
+        loan.write_from_fn(|i| {
+            let s = &scan.samples[i];
+            LidarSample {
+                angle_rad: s.angle as f32,
+                range_m: s.range as f32,
+                offset_ns: s.t_ns.saturating_sub(scan.start_ns) as u32,
+                quality: s.quality,
+                flags: if s.range > 0.0 {
+                    0
+                } else {
+                    SAMPLE_FLAG_NO_RETURN
+                },
+                _reserved: 0,
+            }
+        })
+        .send()
+        .expect("scan sent");
+        // Pace the stream like a sensor (this is the producer's rate, not a
+        // synchronisation).
+        let due = t0 + Duration::from_secs_f64((k + 1) as f64 * rev as f64 * 1e-9 / speed);
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+    }
+    ExitCode::SUCCESS
+}
+
+// ------------------------------------------------------------------ helpers
+
+/// A child process killed when the test ends, however it ends.
+struct Proc {
+    child: Child,
+    name: &'static str,
+}
+
+impl Proc {
+    fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        let r = unsafe { libc::kill(self.pid(), sig) };
+        assert_eq!(r, 0, "kill {} {sig}", self.name);
+    }
+
+    fn alive(&mut self) -> bool {
+        self.child.try_wait().expect("try_wait").is_none()
+    }
+
+    /// Waits for the exit up to `limit`; returns the status and the time.
+    fn wait_exit(&mut self, limit: Duration) -> (std::process::ExitStatus, Duration) {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().expect("try_wait") {
+                return (s, t0.elapsed());
+            }
+            assert!(
+                t0.elapsed() < limit,
+                "{} did not exit within {limit:?}",
+                self.name
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Env {
+    name: String,
+    root: String,
+    dir: PathBuf,
+}
+
+impl Env {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("layoutd-dp-{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(dir.join("state")).expect("tmp dir");
+        let env = Self {
+            name: name.to_string(),
+            root: format!("layoutd-test/{name}-{}", std::process::id()),
+            dir,
+        };
+        env.write_config(STALE_S);
+        env
+    }
+
+    fn config_path(&self) -> PathBuf {
+        self.dir.join("layoutd.toml")
+    }
+
+    fn state_path(&self) -> PathBuf {
+        self.dir.join("state").join("state.json")
+    }
+
+    fn log_path(&self, n: u32) -> PathBuf {
+        self.dir.join(format!("layoutd-{n}.log"))
+    }
+
+    fn write_config(&self, stale_s: f64) {
+        // The intrinsics stay the paper's 1920x1080 camera: the daemon scales
+        // them to the 480x270 frames it receives.
+        let text = format!(
+            "[ipc]\nroot = \"{}\"\n\n[log]\nlevel = \"info\"\n\n[daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = {stale_s}\n\n[daemon.keyframe]\ndistance_m = 0.15\n",
+            self.root
+        );
+        fs::write(self.config_path(), text).expect("config");
+    }
+
+    fn layoutd(&self, n: u32) -> Proc {
+        self.layoutd_with(n, &[])
+    }
+
+    fn layoutd_with(&self, n: u32, env: &[(&str, &str)]) -> Proc {
+        let log = fs::File::create(self.log_path(n)).expect("log file");
+        // Through `sh -c 'exec'` so WATCHDOG_PID can name the daemon's own pid
+        // (systemd sets it; sd-notify ignores WATCHDOG_USEC without it).
+        let mut cmd = Command::new("/bin/sh");
+        cmd.arg("-c")
+            .arg(if env.iter().any(|(k, _)| *k == "WATCHDOG_USEC") {
+                "WATCHDOG_PID=$$ exec \"$0\" \"$@\""
+            } else {
+                "exec \"$0\" \"$@\""
+            })
+            .arg(env!("CARGO_BIN_EXE_layoutd"))
+            .arg("--config")
+            .arg(self.config_path())
+            .env_remove("RUST_LOG")
+            .env_remove("NOTIFY_SOCKET")
+            .env_remove("WATCHDOG_USEC")
+            .env_remove("WATCHDOG_PID");
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
+        let child = cmd
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .expect("spawn layoutd");
+        Proc {
+            child,
+            name: "layoutd",
+        }
+    }
+
+    fn feeder(&self, start_ns: u64) -> Proc {
+        let child = Command::new(std::env::current_exe().expect("test exe"))
+            .args([
+                "--feeder",
+                &self.root,
+                &start_ns.to_string(),
+                &SPEED.to_string(),
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("spawn feeder");
+        Proc {
+            child,
+            name: "feeder",
+        }
+    }
+
+    fn ipc(&self) -> Ipc {
+        Ipc::open_with(&self.root, &IpcOptions::new(&format!("test-{}", self.name))).expect("ipc")
+    }
+
+    fn log(&self, n: u32) -> String {
+        let mut s = String::new();
+        if let Ok(mut f) = fs::File::open(self.log_path(n)) {
+            let _ = f.read_to_string(&mut s);
+        }
+        s
+    }
+
+    /// Waits until the log of run `n` contains `needle`.
+    fn wait_log(&self, n: u32, needle: &str, limit: Duration) {
+        let t0 = Instant::now();
+        while !self.log(n).contains(needle) {
+            assert!(
+                t0.elapsed() < limit,
+                "no {needle:?} in the log within {limit:?}:\n{}",
+                self.log(n)
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+impl Drop for Env {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// Receives from `sub` until `pred` holds or the deadline passes.
+macro_rules! wait_for {
+    ($sub:expr, $limit:expr, |$m:ident| $pred:expr) => {{
+        let limit: Duration = $limit;
+        let t0 = Instant::now();
+        loop {
+            let left = limit.saturating_sub(t0.elapsed());
+            assert!(!left.is_zero(), "no matching message within {limit:?}");
+            if let Some(sample) = $sub.receive_timeout(left).expect("receive") {
+                let $m = *sample.payload();
+                if $pred {
+                    break ($m, t0.elapsed());
+                }
+            }
+        }
+    }};
+}
+
+// ------------------------------------------------------------------ tests
+
+/// Keyframes flow end to end; control round trips; SIGTERM saves the state
+/// within 2 s; a restart restores it.
+fn pipeline_control_shutdown_restart() {
+    let env = Env::new("pipeline");
+    let ipc = env.ipc();
+    let poses = ipc.pose_subscriber().expect("pose sub");
+    let layouts = ipc.layout_subscriber().expect("layout sub");
+    let statuses = ipc.alignment_subscriber().expect("status sub");
+    let mut daemon = env.layoutd(1);
+    let _feeder = env.feeder(0);
+
+    // Count keyframes: every pose has its layout and its status.
+    let mut pose_ids = Vec::new();
+    let t0 = Instant::now();
+    while pose_ids.len() < 6 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(40),
+            "only {} keyframes:\n{}",
+            pose_ids.len(),
+            env.log(1)
+        );
+        if let Some(p) = poses
+            .receive_timeout(Duration::from_millis(200))
+            .expect("recv")
+        {
+            let p: AlignedPose = *p.payload();
+            assert_eq!(p.schema_version, SCHEMA_VERSION);
+            assert!(p.stamp_ns >= BASE_NS, "stamps are the sensors'");
+            pose_ids.push(p.keyframe_id);
+        }
+    }
+    // The status follows the pose and the layout of each keyframe.
+    let last_id = *pose_ids.last().expect("poses");
+    let mut status_ids = Vec::new();
+    let t1 = Instant::now();
+    while status_ids.last().is_none_or(|id| id < &last_id) {
+        assert!(
+            t1.elapsed() < Duration::from_secs(5),
+            "statuses {status_ids:?}, poses {pose_ids:?}"
+        );
+        if let Some(s) = statuses
+            .receive_timeout(Duration::from_millis(200))
+            .expect("recv")
+        {
+            status_ids.push(s.payload().keyframe_id);
+        }
+    }
+    let mut layout_ids = Vec::new();
+    while let Some(l) = layouts.receive().expect("recv") {
+        layout_ids.push(l.payload().keyframe_id);
+    }
+    for w in pose_ids.windows(2) {
+        assert!(w[1] > w[0], "keyframe ids increase: {pose_ids:?}");
+    }
+    // Queues keep the newest: the layout's 2, the status' 8, the pose's 16.
+    assert!(!layout_ids.is_empty(), "layouts published");
+    for id in &layout_ids {
+        assert!(
+            pose_ids.contains(id) || *id > last_id,
+            "layout {id} has a pose: {pose_ids:?}"
+        );
+    }
+    assert!(
+        layout_ids.contains(&last_id),
+        "layout of the last keyframe: {layout_ids:?}"
+    );
+    for id in pose_ids.iter().rev().take(4) {
+        assert!(
+            status_ids.contains(id),
+            "a status per keyframe: poses {pose_ids:?}, statuses {status_ids:?}"
+        );
+    }
+
+    // Control round trips.
+    let control = ipc.control_client().expect("control client");
+    let r = control
+        .request(ControlCommand::Status, Duration::from_secs(2))
+        .expect("status");
+    assert_eq!(r.result, CONTROL_OK);
+    assert!(r.message().contains("state "), "{}", r.message());
+    assert!(r.status.keyframe_id >= *pose_ids.last().expect("poses"));
+    let r = control
+        .request(ControlCommand::SaveState, Duration::from_secs(2))
+        .expect("save");
+    assert_eq!(r.result, CONTROL_OK, "{}", r.message());
+    let saved: serde_json::Value =
+        serde_json::from_slice(&fs::read(env.state_path()).expect("state.json written"))
+            .expect("json");
+    assert_eq!(saved["format"], "layoutd-state");
+    let r = control
+        .request(ControlCommand::Realign, Duration::from_secs(2))
+        .expect("realign");
+    assert_eq!(r.result, CONTROL_OK, "{}", r.message());
+    assert!(r.message().contains("re-alignment"), "{}", r.message());
+    env.wait_log(1, "re-alignment requested", Duration::from_secs(2));
+
+    // SIGTERM: a clean exit within 2 s, the state saved.
+    fs::remove_file(env.state_path()).expect("remove state");
+    daemon.signal(libc::SIGTERM);
+    let (status, took) = daemon.wait_exit(Duration::from_secs(2));
+    assert!(status.success(), "exit {status:?}:\n{}", env.log(1));
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    let saved: serde_json::Value = serde_json::from_slice(
+        &fs::read(env.state_path()).expect("state.json written at shutdown"),
+    )
+    .expect("json");
+    assert_eq!(saved["format"], "layoutd-state");
+    let walls = saved["state"]["walls"].as_array().map_or(0, Vec::len);
+    assert!(env.log(1).contains("state saved (shutdown)"));
+
+    // A restart restores it as a prior.
+    let mut daemon = env.layoutd(2);
+    env.wait_log(
+        2,
+        "restored saved state as a prior",
+        Duration::from_secs(10),
+    );
+    assert!(
+        env.log(2).contains(&format!("walls={walls}")),
+        "{}",
+        env.log(2)
+    );
+    let (s, _) = wait_for!(statuses, Duration::from_secs(10), |m| m.keyframe_id < 3);
+    let _: AlignmentStatus = s;
+    daemon.signal(libc::SIGTERM);
+    let (status, _) = daemon.wait_exit(Duration::from_secs(2));
+    assert!(status.success());
+}
+
+/// SIGKILL of the sensor process: the daemon stays up, reports the LiDAR
+/// stale within about a second of the timeout, and resumes with a new one.
+fn stale_sensor_and_resume() {
+    let env = Env::new("stale");
+    let ipc = env.ipc();
+    let poses = ipc.pose_subscriber().expect("pose sub");
+    let statuses = ipc.alignment_subscriber().expect("status sub");
+    let mut daemon = env.layoutd(1);
+    let mut feeder = env.feeder(0);
+    // Flowing: a keyframe and a status without stale bits.
+    let (p, _) = wait_for!(poses, Duration::from_secs(40), |m| m.keyframe_id >= 2);
+    wait_for!(statuses, Duration::from_secs(5), |m| m.stale_sensors == 0
+        && m.keyframe_id >= 1);
+
+    feeder.signal(libc::SIGKILL);
+    let _ = feeder.wait_exit(Duration::from_secs(2));
+    let (s, after) = wait_for!(statuses, Duration::from_secs(5), |m| m.stale_sensors
+        & STALE_LIDAR
+        != 0);
+    assert!(
+        after <= Duration::from_secs_f64(STALE_S + 1.0),
+        "stale reported after {after:?} (timeout {STALE_S} s)"
+    );
+    assert_eq!(s.state, layoutd_ipc::AlignmentState::Lost as u32);
+    assert!(
+        daemon.alive(),
+        "layoutd survives its sensor:\n{}",
+        env.log(1)
+    );
+    env.wait_log(1, "LiDAR stale", Duration::from_secs(2));
+
+    // A new sensor process takes over; the stale bits clear and keyframes go on.
+    let mut last = p;
+    while let Some(m) = poses.receive().expect("recv") {
+        last = *m.payload();
+    }
+    let _feeder2 = env.feeder(last.stamp_ns - BASE_NS);
+    wait_for!(statuses, Duration::from_secs(20), |m| m.stale_sensors == 0);
+    wait_for!(poses, Duration::from_secs(20), |m| m.keyframe_id
+        > last.keyframe_id);
+    env.wait_log(1, "LiDAR data resumed", Duration::from_secs(2));
+    assert!(daemon.alive());
+    daemon.signal(libc::SIGTERM);
+    let (status, _) = daemon.wait_exit(Duration::from_secs(2));
+    assert!(status.success());
+}
+
+/// A corrupt state file is set aside (renamed, content kept); SIGHUP with a
+/// bad file is refused and a good one applied.
+fn corrupt_state_and_reload() {
+    let env = Env::new("corrupt");
+    let garbage = b"{\"format\": \"layoutd-state\", \"version\": 1, \"sta";
+    fs::write(env.state_path(), garbage).expect("write");
+    let ipc = env.ipc();
+    let statuses = ipc.alignment_subscriber().expect("status sub");
+    let mut daemon = env.layoutd(1);
+    // Up: its first status arrives (history 1 or live).
+    wait_for!(statuses, Duration::from_secs(10), |m| m.schema_version
+        == SCHEMA_VERSION);
+    env.wait_log(1, "set aside as", Duration::from_secs(2));
+    let aside: Vec<PathBuf> = fs::read_dir(env.state_path().parent().expect("dir"))
+        .expect("dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.to_string_lossy().contains("state.json.rejected-"))
+        .collect();
+    assert_eq!(aside.len(), 1, "{aside:?}");
+    assert_eq!(fs::read(&aside[0]).expect("kept"), garbage, "content kept");
+    assert!(!env.state_path().exists());
+
+    // SIGHUP with a bad value: refused, the daemon stays.
+    fs::write(
+        env.config_path(),
+        format!("[ipc]\nroot = \"{}\"\n[daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = 1000.0\n", env.root),
+    )
+    .expect("config");
+    daemon.signal(libc::SIGHUP);
+    env.wait_log(1, "config reload refused", Duration::from_secs(5));
+    assert!(
+        env.log(1).contains("stale_sensor_timeout_s"),
+        "{}",
+        env.log(1)
+    );
+    assert!(daemon.alive());
+    // A good one: the live key is applied, a restart-only one warned about.
+    fs::write(
+        env.config_path(),
+        format!(
+            "[ipc]\nroot = \"{}\"\n[daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = 0.7\n[daemon.queues]\nkeyframes = 9\n",
+            env.root
+        ),
+    )
+    .expect("config");
+    daemon.signal(libc::SIGHUP);
+    env.wait_log(1, "config reloaded", Duration::from_secs(5));
+    let log = env.log(1);
+    assert!(
+        log.contains("daemon.queues.keyframes")
+            && log.contains("not applied until layoutd restarts"),
+        "{log}"
+    );
+    daemon.signal(libc::SIGINT);
+    let (status, _) = daemon.wait_exit(Duration::from_secs(2));
+    assert!(status.success());
+    assert!(
+        env.state_path().exists(),
+        "a fresh state written at shutdown"
+    );
+}
+
+/// systemd's side of `Type=notify` with a watchdog: READY=1 once the
+/// services are up, WATCHDOG=1 at about half of WATCHDOG_USEC, STOPPING=1
+/// on SIGTERM.
+fn notify_ready_watchdog_stopping() {
+    use std::os::unix::net::UnixDatagram;
+    let env = Env::new("notify");
+    let sock_path = env.dir.join("notify.sock");
+    let sock = UnixDatagram::bind(&sock_path).expect("bind notify socket");
+    let mut daemon = env.layoutd_with(
+        1,
+        &[
+            ("NOTIFY_SOCKET", sock_path.to_str().expect("utf-8 path")),
+            ("WATCHDOG_USEC", "400000"),
+        ],
+    );
+    let mut buf = [0u8; 4096];
+    let mut recv = |limit: Duration| -> String {
+        sock.set_read_timeout(Some(limit)).expect("timeout");
+        let n = sock.recv(&mut buf).expect("a notification in time");
+        String::from_utf8_lossy(&buf[..n]).into_owned()
+    };
+    let first = recv(Duration::from_secs(10));
+    assert!(first.lines().any(|l| l == "READY=1"), "{first:?}");
+    // The services are up once READY=1 is sent: control answers at once.
+    let ipc = env.ipc();
+    let control = ipc.control_client().expect("control client");
+    let r = control
+        .request(ControlCommand::Status, Duration::from_secs(2))
+        .expect("status");
+    assert_eq!(r.result, CONTROL_OK);
+    // layoutctl status / realign use the same service.
+    for (cmd, needle) in [
+        ("status", "\"ok\":true"),
+        ("realign", "re-alignment started"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_layoutctl"))
+            .args(["--root", &env.root, cmd, "--json"])
+            .output()
+            .expect("layoutctl");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "layoutctl {cmd}: {text} {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            text.contains(needle) && text.contains("\"topic\":\"alignment\""),
+            "{text}"
+        );
+    }
+    // Pings at half the interval (200 ms): three arrive well within 2 s.
+    let t0 = Instant::now();
+    let mut pings = 0;
+    while pings < 3 {
+        let m = recv(Duration::from_secs(2));
+        pings += usize::from(m.lines().any(|l| l == "WATCHDOG=1"));
+    }
+    assert!(t0.elapsed() < Duration::from_secs(2), "{:?}", t0.elapsed());
+    daemon.signal(libc::SIGTERM);
+    let mut stopping = false;
+    while !stopping {
+        stopping = recv(Duration::from_secs(2))
+            .lines()
+            .any(|l| l == "STOPPING=1");
+    }
+    let (status, _) = daemon.wait_exit(Duration::from_secs(2));
+    assert!(status.success());
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("--feeder") {
+        return feeder(&args[2..]);
+    }
+    let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
+    let tests: [(&str, fn()); 4] = [
+        (
+            "notify_ready_watchdog_stopping",
+            notify_ready_watchdog_stopping,
+        ),
+        (
+            "pipeline_control_shutdown_restart",
+            pipeline_control_shutdown_restart,
+        ),
+        ("stale_sensor_and_resume", stale_sensor_and_resume),
+        ("corrupt_state_and_reload", corrupt_state_and_reload),
+    ];
+    let mut failed = 0;
+    let mut ran = 0;
+    for (name, f) in tests {
+        if filter.as_deref().is_some_and(|flt| !name.contains(flt)) {
+            continue;
+        }
+        ran += 1;
+        let t0 = Instant::now();
+        let ok = catch_unwind(AssertUnwindSafe(f)).is_ok();
+        println!(
+            "test {name} ... {} ({:.1} s)",
+            if ok { "ok" } else { "FAILED" },
+            t0.elapsed().as_secs_f64()
+        );
+        failed += usize::from(!ok);
+    }
+    println!("test result: {} passed; {failed} failed", ran - failed);
+    if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
