@@ -6,7 +6,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DATA ?= ../shared/data/lidar-camera-dataset
 OUT ?= out
 
-.PHONY: all deps build test fmt-check clippy unit bench eval soak demo install clean
+.PHONY: all deps build test fmt-check clippy unit bench eval demo install clean
 
 all: build
 
@@ -36,6 +36,31 @@ test: deps fmt-check clippy unit
 # Criterion benches (long; figures go in the README).
 bench: deps
 	$(CARGO) bench --workspace
+
+# The paper's three scenes through `layoutctl run` and `layoutctl eval`.
+eval: deps
+	$(CARGO) build --release -p layoutd --bin layoutctl
+	@for s in noncluttered-scene cluttered-scene long-corridor; do \
+		echo "== $$s"; \
+		target/release/layoutctl run --quiet --dataset $(DATA)/$$s --out $(OUT)/$$s || exit 1; \
+		target/release/layoutctl eval --dataset $(DATA)/$$s --out $(OUT)/$$s || true; \
+	done
+
+# Simulator -> replay-driver -> layoutd -> layoutctl echo, then the offline
+# outputs and the errors against the truth. DATA=dir plays a dataset instead.
+demo: deps
+	scripts/demo.sh
+
+# Installs binaries, units, config and snippets on a robot (as root).
+PREFIX ?= /usr
+install:
+	$(CARGO) build --release -p layoutd -p layoutd-drivers --bins
+	install -Dm755 target/release/layoutd target/release/layoutctl target/release/rplidar-driver target/release/camera-driver target/release/replay-driver -t $(DESTDIR)$(PREFIX)/bin
+	install -Dm644 systemd/layoutd.target systemd/layoutd.service systemd/layoutd-rplidar.service systemd/layoutd-camera.service -t $(DESTDIR)/lib/systemd/system
+	install -Dm644 systemd/layoutd.sysusers.conf $(DESTDIR)/usr/lib/sysusers.d/layoutd.conf
+	install -Dm644 systemd/layoutd.tmpfiles.conf $(DESTDIR)/usr/lib/tmpfiles.d/layoutd.conf
+	install -Dm644 config/layoutd.toml $(DESTDIR)/etc/layoutd/layoutd.toml
+	install -Dm644 config/iceoryx2.toml $(DESTDIR)/etc/layoutd/iceoryx2.toml
 
 clean:
 	$(CARGO) clean

@@ -90,7 +90,8 @@ pub fn run(config: Option<&PathBuf>, a: &RunArgs) -> Result<ExitCode> {
 }
 
 fn pct(v: Option<f64>) -> String {
-    v.map(|x| format!("{:.1} %", 100.0 * x)).unwrap_or_else(|| "-".into())
+    v.map(|x| format!("{:.1} %", 100.0 * x))
+        .unwrap_or_else(|| "-".into())
 }
 
 fn metres(v: Option<f64>) -> String {
@@ -120,7 +121,10 @@ pub fn eval(a: &EvalArgs) -> Result<ExitCode> {
         "RMSE of wall intersections               {}",
         metres(r.corner_rmse_m)
     );
-    println!("F-score of floor area (GT extent)        {}", pct(r.f_score));
+    println!(
+        "F-score of floor area (GT extent)        {}",
+        pct(r.f_score)
+    );
     println!(
         "F-score of floor area (all explored)     {}",
         pct(r.f_score_unclipped)
@@ -144,7 +148,8 @@ pub fn eval(a: &EvalArgs) -> Result<ExitCode> {
 
 /// Runs `layoutctl sim`.
 pub fn sim(a: &SimArgs) -> Result<ExitCode> {
-    let scenario = layoutd_sim::Scenario::resolve(&a.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let scenario =
+        layoutd_sim::Scenario::resolve(&a.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
     let s = layoutd_sim::write_dataset(&scenario, &a.out).map_err(|e| anyhow::anyhow!("{e}"))?;
     eprintln!(
         "{}: {} keyframes, {} mount epochs -> {}",

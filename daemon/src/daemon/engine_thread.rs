@@ -167,10 +167,11 @@ impl EngineLoop {
             self.shared.engine_beat();
             while let Ok(c) = reloads.try_recv() {
                 let (old, new) = (&self.config.daemon, &c.daemon);
-                if old.keyframe != new.keyframe || old.alignment != new.alignment {
-                    // The engine (fusion) has no live setters for these yet.
+                // daemon.keyframe applies live (the ingest thread's odometry);
+                // the alignment's tuning has no live setter in the engine yet.
+                if old.alignment != new.alignment {
                     tracing::warn!(
-                        "daemon.keyframe and daemon.alignment changes are accepted but reach the odometry and the alignment only at the next restart"
+                        "daemon.alignment changes are accepted but reach the alignment only at the next restart"
                     );
                 }
                 self.config = c;

@@ -203,6 +203,8 @@ impl Ingest {
         self.tolerance = c.daemon.pairing.tolerance();
         self.pairer.set_tolerance(self.tolerance.as_nanos() as u64);
         self.stale_timeout = c.daemon.stale_sensor_timeout();
+        self.tracker
+            .set_keyframe_thresholds(c.daemon.keyframe.distance_m, c.daemon.keyframe.rotation_rad);
     }
 
     fn drain_frames(&mut self, frames: &FrameSubscriber) -> Result<(), DaemonError> {

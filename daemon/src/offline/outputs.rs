@@ -15,8 +15,13 @@ use std::path::Path;
 /// A one-line progress bar on stderr, redrawn only when it changes.
 pub fn progress(done: usize, total: usize) {
     let width = 40;
-    let filled = (done * width).checked_div(total).unwrap_or(width).min(width);
-    let prev = (done.saturating_sub(1) * width).checked_div(total).unwrap_or(width);
+    let filled = (done * width)
+        .checked_div(total)
+        .unwrap_or(width)
+        .min(width);
+    let prev = (done.saturating_sub(1) * width)
+        .checked_div(total)
+        .unwrap_or(width);
     if done > 1 && done < total && filled == prev {
         return;
     }

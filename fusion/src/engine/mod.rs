@@ -132,6 +132,11 @@ impl ScanTracker {
         }
     }
 
+    /// Changes the keyframe thresholds (live reload).
+    pub fn set_keyframe_thresholds(&mut self, distance_m: f64, angle_rad: f64) {
+        self.odometry.set_keyframe_thresholds(distance_m, angle_rad);
+    }
+
     /// Filters and registers one revolution.
     pub fn track(&mut self, returns: &[Return]) -> Result<TrackedScan, EngineError> {
         let points = filter_scan(returns, &self.filter);

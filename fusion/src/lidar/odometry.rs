@@ -183,6 +183,13 @@ impl LidarOdometry {
             .collect()
     }
 
+    /// Changes the keyframe thresholds (a live config reload); the next scan
+    /// is judged against the last keyframe with the new values.
+    pub fn set_keyframe_thresholds(&mut self, distance: f64, angle: f64) {
+        self.params.keyframe_distance = distance;
+        self.params.keyframe_angle = angle;
+    }
+
     /// Registers one filtered scan (LiDAR frame; see
     /// [`crate::lidar::filter::filter_scan`]). `prior` is an optional
     /// predicted `(R^l, t^l)` from the last keyframe to this scan (same
