@@ -3,8 +3,10 @@
 //! - [`rplidar`]: the RPLIDAR wire protocol (pure), the serial session, the emulator.
 //! - [`camera`]: V4L2 capture into shared memory.
 //! - [`replay`]: publishing a recorded dataset into the same services.
+//! - [`notify`]: systemd readiness and watchdog.
 #![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
 pub mod camera;
+pub mod notify;
 pub mod replay;
 pub mod rplidar;

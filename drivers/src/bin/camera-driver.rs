@@ -9,6 +9,7 @@
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
+use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
@@ -123,7 +124,11 @@ fn main() -> anyhow::Result<()> {
     let settings = CaptureSettings::from_config(&cfg.camera);
     tracing::info!(device = %settings.path.display(), root = %cfg.ipc.root, "camera-driver starting");
     let mut driver = CameraDriver::new(settings, publisher, stop);
+    // The capture loop has no hook to beat from: the watchdog proves the
+    // process alive; stalls and unplugs are the driver's own to recover.
+    let notifier = layoutd_drivers::notify::Notifier::ready(Duration::MAX);
     let result = driver.run();
+    notifier.stopping();
     tracing::info!(
         published = driver.published(),
         dropped = driver.dropped(),

@@ -190,41 +190,47 @@ fn run(args: Args) -> Result<()> {
     let mut samples: Vec<LidarSample> = Vec::with_capacity(8192);
     let mut logged_info = false;
     let mut last_error = String::new();
-    let result = supervise(&scfg, policy, &stop, |ev| match ev {
-        SupervisorEvent::Connected {
-            report,
-            mode,
-            connects,
-        } => {
-            if !logged_info {
-                logged_info = true;
-                for line in report.describe().lines() {
-                    info!("device {line}");
+    let notifier = layoutd_drivers::notify::Notifier::ready(policy.max + Duration::from_secs(5));
+    let result = supervise(&scfg, policy, &stop, |ev| {
+        notifier.beat();
+        match ev {
+            SupervisorEvent::Connected {
+                report,
+                mode,
+                connects,
+            } => {
+                if !logged_info {
+                    logged_info = true;
+                    for line in report.describe().lines() {
+                        info!("device {line}");
+                    }
+                } else {
+                    info!(connects, serial = %report.info.serial_hex(), "reconnected");
                 }
-            } else {
-                info!(connects, serial = %report.info.serial_hex(), "reconnected");
+                info!(mode = %mode.name, us_per_sample = mode.us_per_sample, "scanning");
+                last_error.clear();
             }
-            info!(mode = %mode.name, us_per_sample = mode.us_per_sample, "scanning");
-            last_error.clear();
-        }
-        SupervisorEvent::Revolution(rev, mode) => {
-            let header = to_scan_message(rev, mode, device_id, sequence, min_quality, &mut samples);
-            sequence += 1;
-            let n = samples.len().min(publisher.max_len());
-            if let Err(e) = publisher.publish_copy(&header, &samples[..n]) {
-                warn!("publishing scan {}: {e}", header.sequence);
+            SupervisorEvent::Revolution(rev, mode) => {
+                let header =
+                    to_scan_message(rev, mode, device_id, sequence, min_quality, &mut samples);
+                sequence += 1;
+                let n = samples.len().min(publisher.max_len());
+                if let Err(e) = publisher.publish_copy(&header, &samples[..n]) {
+                    warn!("publishing scan {}: {e}", header.sequence);
+                }
             }
-        }
-        SupervisorEvent::Failed { error, retry_in } => {
-            let msg = error.to_string();
-            if msg != last_error {
-                warn!("{msg}; retrying in {retry_in:?}");
-                last_error = msg;
-            } else {
-                tracing::debug!("{msg}; retrying in {retry_in:?}");
+            SupervisorEvent::Failed { error, retry_in } => {
+                let msg = error.to_string();
+                if msg != last_error {
+                    warn!("{msg}; retrying in {retry_in:?}");
+                    last_error = msg;
+                } else {
+                    tracing::debug!("{msg}; retrying in {retry_in:?}");
+                }
             }
         }
     });
+    notifier.stopping();
     match result {
         Ok(()) => {
             info!(scans = sequence, "stopped");
