@@ -311,7 +311,7 @@ fn heading_wiggle<R: Rng>(heading: &[f64], s: &[f64], key_s: &[f64], rng: &mut R
             out.push(0.0);
             continue;
         }
-        let side = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let side = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
         let w = side * rng.random_range(lo..=hi);
         let prev = out[k - 1];
         let path_turn = interp_heading(heading, s, q) - interp_heading(heading, s, key_s[k - 1]);

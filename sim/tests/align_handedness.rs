@@ -3,7 +3,7 @@
 //! LiDAR) and `mirrored` (the same rig with the LiDAR upside down) — the
 //! engine, fed exactly as the offline runner and the daemon feed it, finds
 //! the true handedness and an extrinsic near the truth within the first
-//! keyframes. The simulator was written independently of the alignment, so
+//! keyframes (issue 7: 0.3 deg, 2 cm, 1 cm). The simulator was written independently of the alignment, so
 //! this checks the alignment's frame conventions against a second model of
 //! the physics, not against its own synthetic generator.
 
@@ -84,9 +84,9 @@ fn check(name: &str, truth_mirrored: bool) {
         o.mirrored, o.rotation_deg, o.position_m, o.height_m
     );
     assert_eq!(o.mirrored, Some(truth_mirrored), "{name}: handedness");
-    assert!(o.rotation_deg < 0.5, "{name}: rotation {}", o.rotation_deg);
-    assert!(o.position_m < 0.03, "{name}: position {}", o.position_m);
-    assert!(o.height_m < 0.015, "{name}: height {}", o.height_m);
+    assert!(o.rotation_deg < 0.3, "{name}: rotation {}", o.rotation_deg);
+    assert!(o.position_m < 0.02, "{name}: position {}", o.position_m);
+    assert!(o.height_m < 0.01, "{name}: height {}", o.height_m);
     // Forcing the wrong handedness finds nothing that explains the data.
     let wrong = if truth_mirrored {
         HandednessMode::Upright
@@ -94,7 +94,10 @@ fn check(name: &str, truth_mirrored: bool) {
         HandednessMode::Mirrored
     };
     let w = run(name, wrong);
-    assert_eq!(w.mirrored, None, "{name}: the wrong handedness was accepted");
+    assert_eq!(
+        w.mirrored, None,
+        "{name}: the wrong handedness was accepted"
+    );
 }
 
 #[test]

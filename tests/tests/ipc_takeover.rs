@@ -61,10 +61,25 @@ fn service_owned_only_by_a_killed_process_is_recreated() -> anyhow::Result<()> {
     // The dead node is listed as dead until someone cleans it: opening an
     // Ipc does (unless a parallel test's process did first: nodes are global).
     let ipc = Ipc::open_with(&root, &IpcOptions::new("test-subscriber"))?;
-    assert!(!ipc
-        .nodes()?
-        .iter()
-        .any(|n| n.pid == dead_pid && n.liveness == NodeLiveness::Dead));
+    // A parallel test's process may be cleaning the same global node list at
+    // that moment and leave this node half-removed for the next cleanup:
+    // clean again (bounded) before judging.
+    let listed = |ipc: &Ipc| -> anyhow::Result<bool> {
+        Ok(ipc
+            .nodes()?
+            .iter()
+            .any(|n| n.pid == dead_pid && n.liveness == NodeLiveness::Dead))
+    };
+    for _ in 0..3 {
+        if !listed(&ipc)? {
+            break;
+        }
+        ipc.cleanup_dead_nodes();
+    }
+    assert!(
+        !listed(&ipc)?,
+        "dead pid {dead_pid} still listed after cleanup"
+    );
     let scans = ipc.scan_subscriber()?;
     let mut second = Peer::spawn("second publisher", PEER, &["peer", &root])?;
     second.expect("READY", T)?;

@@ -187,6 +187,11 @@ impl FreeGrid {
     /// Clears the cells along a segment, 8-connected, so no 4-connected
     /// flood crosses it.
     fn block_line(&mut self, a: &Point2<f64>, b: &Point2<f64>) {
+        self.line(a, b, false);
+    }
+
+    /// Sets (`free`) or clears the cells along a segment as a 4-connected run.
+    fn line(&mut self, a: &Point2<f64>, b: &Point2<f64>, free: bool) {
         let (ax, ay) = self.cell_of(a);
         let (bx, by) = self.cell_of(b);
         let n = (bx - ax).abs().max((by - ay).abs()).max(1);
@@ -197,18 +202,18 @@ impl FreeGrid {
             if let Some((px, py)) = prev {
                 // A diagonal step leaves a 4-connected gap: close it.
                 if px != x && py != y {
-                    self.clear(x, py);
+                    self.mark(x, py, free);
                 }
             }
-            self.clear(x, y);
+            self.mark(x, y, free);
             prev = Some((x, y));
         }
     }
 
-    fn clear(&mut self, x: i64, y: i64) {
+    fn mark(&mut self, x: i64, y: i64, free: bool) {
         let (gx, gy) = (x - self.x0, y - self.y0);
         if gx >= 0 && gy >= 0 && (gx as usize) < self.w && (gy as usize) < self.h {
-            self.data[gy as usize * self.w + gx as usize] = 0;
+            self.data[gy as usize * self.w + gx as usize] = u8::from(free);
         }
     }
 
@@ -470,7 +475,12 @@ impl PlanBuilder {
                 for g in closed_openings(&chosen, &self.path, self.params.max_opening) {
                     grid.block_line(&g.a, &g.b);
                 }
-                // The start cell itself is never blocked.
+                // Where the robot drove is free, whatever a (possibly
+                // misplaced) wall says: this also keeps every visited part
+                // connected to the start.
+                for w in self.path.windows(2) {
+                    grid.line(&w[0], &w[1], true);
+                }
                 let (cx, cy) = grid.cell_of(&f);
                 grid.set(cx - grid.x0, cy - grid.y0);
                 let outline = grid.outline((cx - grid.x0, cy - grid.y0));
