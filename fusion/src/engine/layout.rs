@@ -41,7 +41,13 @@ impl Default for PlanParams {
         Self {
             min_wall_support: 2,
             min_wall_length: 0.3,
-            corners: CornerParams::default(),
+            // Walls of a real scan often stop short of their corner (dark
+            // corners, occlusion by clutter): allow a wider gap than the
+            // per-scan default.
+            corners: CornerParams {
+                max_gap: 0.8,
+                ..CornerParams::default()
+            },
             cell: 0.05,
             max_range: 8.0,
             simplify: 0.05,
@@ -443,6 +449,19 @@ impl PlanBuilder {
             poly.push(*p);
         }
         self.grid.fill_polygon(&poly);
+    }
+
+    /// Whether the robot's path crosses `wall` (world frame; `mirrored` as
+    /// for [`Self::plan`]). A wall cannot stand where the robot drove: such a
+    /// segment is a bad merge or an outlier line in the map.
+    pub fn path_crosses(&self, wall: &Segment2, mirrored: bool) -> bool {
+        self.path.windows(2).any(|s| {
+            let seg = Segment2::new(
+                unmirror_point(s[0], mirrored),
+                unmirror_point(s[1], mirrored),
+            );
+            segments_cross(wall, &seg)
+        })
     }
 
     /// The floor plan of a wall map in the world frame.

@@ -349,9 +349,12 @@ impl KeyframeEngine {
         h: u32,
     ) -> Option<Vec<u8>> {
         let intr = self.params.intrinsics.scaled(w, h);
+        let mirrored = self.aligner.best().is_some_and(|b| b.mirrored);
+        // Walls the robot drove through would occlude everything behind them.
         let walls: Vec<(u8, crate::geometry::Segment2)> = plan
             .walls
             .iter()
+            .filter(|pw| !self.plan_builder.path_crosses(&pw.segment, mirrored))
             .map(|pw| (pw.id.clamp(1, 254) as u8, pw.segment))
             .collect();
         if walls.is_empty() {
