@@ -48,31 +48,46 @@ impl Default for CornerParams {
     }
 }
 
-/// Box sum of radius `r` along x then y of a w x h f32 image, in place.
+/// Box sum of radius `r` along x then y of a w x h f32 image, in place
+/// (the window is cut at the image border).
+///
+/// Both passes add whole shifted rows, tap by tap in window order, so the
+/// inner loops are element-wise and vectorise; the sums are the same as
+/// adding each window left to right.
 fn box_filter(data: &mut [f32], w: usize, h: usize, r: usize, tmp: &mut Vec<f32>) {
     tmp.clear();
     tmp.resize(w.max(h), 0.0);
     for y in 0..h {
         let row = &mut data[y * w..(y + 1) * w];
         tmp[..w].copy_from_slice(row);
-        for (x, o) in row.iter_mut().enumerate() {
+        if w > 2 * r {
+            // Interior: x - r >= 0 and x + r < w.
+            let n = w - 2 * r;
+            let o = &mut row[r..r + n];
+            o.copy_from_slice(&tmp[..n]);
+            for k in 1..=2 * r {
+                for (o, &v) in o.iter_mut().zip(&tmp[k..k + n]) {
+                    *o += v;
+                }
+            }
+        }
+        for x in (0..r.min(w)).chain(w.saturating_sub(r).max(r.min(w))..w) {
             let lo = x.saturating_sub(r);
             let hi = (x + r).min(w - 1);
-            *o = tmp[lo..=hi].iter().sum();
+            row[x] = tmp[lo..=hi].iter().sum();
         }
     }
-    let mut acc = vec![0.0f32; w];
     let mut out = vec![0.0f32; w * h];
     for y in 0..h {
-        acc.iter_mut().for_each(|a| *a = 0.0);
         let lo = y.saturating_sub(r);
         let hi = (y + r).min(h - 1);
-        for yy in lo..=hi {
+        let acc = &mut out[y * w..(y + 1) * w];
+        acc.copy_from_slice(&data[lo * w..(lo + 1) * w]);
+        for yy in lo + 1..=hi {
             for (a, v) in acc.iter_mut().zip(&data[yy * w..(yy + 1) * w]) {
                 *a += *v;
             }
         }
-        out[y * w..(y + 1) * w].copy_from_slice(&acc);
     }
     data.copy_from_slice(&out);
 }

@@ -88,29 +88,63 @@ impl Track {
 }
 
 /// Reusable per-call buffers (no allocation per feature).
+///
+/// Window rows are stored with a stride of `n` rounded up to the SIMD width
+/// ([`LANES`]): every row is then whole vectors, where a 21-wide row would
+/// leave a 5-pixel scalar remainder per row. The padding columns of the
+/// template gradients are zero, so they add nothing to the sums; `mask` is 1
+/// on the window's columns and 0 on the padding (for the patch mean).
 struct Scratch {
     n: usize,
+    /// Row stride of the window buffers.
+    stride: usize,
+    mask: Vec<f32>,
     patch: Vec<f32>,
     t: Vec<f32>,
     gx: Vec<f32>,
     gy: Vec<f32>,
+    /// The level-0 template while the coarser levels use `t`, `gx`, `gy`.
+    t0: Vec<f32>,
+    gx0: Vec<f32>,
+    gy0: Vec<f32>,
 }
 
 impl Scratch {
     fn new(n: usize) -> Self {
+        let stride = n.div_ceil(LANES) * LANES;
+        let len = n * stride;
         Self {
             n,
-            patch: vec![0.0; (n + 2) * (n + 2)],
-            t: vec![0.0; n * n],
-            gx: vec![0.0; n * n],
-            gy: vec![0.0; n * n],
+            stride,
+            mask: (0..len)
+                .map(|i| if i % stride < n { 1.0 } else { 0.0 })
+                .collect(),
+            patch: vec![0.0; ((n + 2) * (stride + 2)).max(len)],
+            t: vec![0.0; len],
+            gx: vec![0.0; len],
+            gy: vec![0.0; len],
+            t0: vec![0.0; len],
+            gx0: vec![0.0; len],
+            gy0: vec![0.0; len],
         }
+    }
+
+    /// Exchanges the working template with the stashed level-0 one (buffer
+    /// swaps, no copy).
+    fn swap_level0(&mut self) {
+        std::mem::swap(&mut self.t, &mut self.t0);
+        std::mem::swap(&mut self.gx, &mut self.gx0);
+        std::mem::swap(&mut self.gy, &mut self.gy0);
     }
 }
 
-/// Samples a `size` x `size` patch whose top-left sample is at (x0, y0).
+/// SIMD width the window buffers are laid out for (AVX2: 8 floats).
+const LANES: usize = 8;
+
+/// Samples a `rows` x `size` patch (row-major, stride `size`) whose top-left
+/// sample is at (x0, y0).
 #[inline(always)]
-fn sample_translated(img: &GrayView, x0: f32, y0: f32, size: usize, out: &mut [f32]) {
+fn sample_translated(img: &GrayView, x0: f32, y0: f32, rows: usize, size: usize, out: &mut [f32]) {
     let fx = x0.floor();
     let fy = y0.floor();
     let (ax, ay) = (x0 - fx, y0 - fy);
@@ -120,9 +154,9 @@ fn sample_translated(img: &GrayView, x0: f32, y0: f32, size: usize, out: &mut [f
     let w10 = ax * (1.0 - ay);
     let w01 = (1.0 - ax) * ay;
     let w11 = ax * ay;
-    if ix >= 0 && iy >= 0 && ix + size as isize + 1 < w && iy + size as isize + 1 < h {
+    if ix >= 0 && iy >= 0 && ix + size as isize + 1 < w && iy + rows as isize + 1 < h {
         let (ix, iy) = (ix as usize, iy as usize);
-        for r in 0..size {
+        for r in 0..rows {
             let r0 = &img.row(iy + r)[ix..ix + size + 1];
             let r1 = &img.row(iy + r + 1)[ix..ix + size + 1];
             let o = &mut out[r * size..(r + 1) * size];
@@ -136,7 +170,7 @@ fn sample_translated(img: &GrayView, x0: f32, y0: f32, size: usize, out: &mut [f
     } else {
         let cx = |v: isize| v.clamp(0, w - 1) as usize;
         let cy = |v: isize| v.clamp(0, h - 1) as usize;
-        for r in 0..size {
+        for r in 0..rows {
             let y = iy + r as isize;
             let r0 = img.row(cy(y));
             let r1 = img.row(cy(y + 1));
@@ -152,26 +186,27 @@ fn sample_translated(img: &GrayView, x0: f32, y0: f32, size: usize, out: &mut [f
     }
 }
 
-/// `(sum (j - t) gx, sum (j - t) gy, sum j)` over a patch, with independent
-/// lane accumulators so that the compiler vectorises the reduction.
+/// `(sum (j - t) gx, sum (j - t) gy, sum mask j)` over a patch, with
+/// independent lane accumulators so that the compiler vectorises the reduction.
 #[inline(always)]
-fn residual_sums(j: &[f32], t: &[f32], gx: &[f32], gy: &[f32]) -> (f32, f32, f32) {
-    const L: usize = 8;
+fn residual_sums(j: &[f32], t: &[f32], gx: &[f32], gy: &[f32], mask: &[f32]) -> (f32, f32, f32) {
+    const L: usize = LANES;
     let m = j.len() / L * L;
     let mut ax = [0.0f32; L];
     let mut ay = [0.0f32; L];
     let mut aj = [0.0f32; L];
-    for (((jc, tc), xc), yc) in j[..m]
+    for ((((jc, tc), xc), yc), mc) in j[..m]
         .chunks_exact(L)
         .zip(t[..m].chunks_exact(L))
         .zip(gx[..m].chunks_exact(L))
         .zip(gy[..m].chunks_exact(L))
+        .zip(mask[..m].chunks_exact(L))
     {
         for l in 0..L {
             let e = jc[l] - tc[l];
             ax[l] += e * xc[l];
             ay[l] += e * yc[l];
-            aj[l] += jc[l];
+            aj[l] += jc[l] * mc[l];
         }
     }
     let (mut bx, mut by, mut sj) = (
@@ -183,14 +218,105 @@ fn residual_sums(j: &[f32], t: &[f32], gx: &[f32], gy: &[f32]) -> (f32, f32, f32
         let e = j[k] - t[k];
         bx += e * gx[k];
         by += e * gy[k];
-        sj += j[k];
+        sj += j[k] * mask[k];
     }
     (bx, by, sj)
 }
 
-/// Samples a `size` x `size` patch at `center + A (c - half, r - half)`.
+/// Bilinear sampling of the `n` x `stride` patch of `img` whose top-left
+/// sample is at (x0, y0), fused with [`residual_sums`]: one pass, 8 pixels a
+/// step, no patch buffer. `None` when the patch is not entirely inside `img`
+/// (the caller then takes the clamped path).
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn sample_residual_avx2(
+    img: &GrayView,
+    x0: f32,
+    y0: f32,
+    n: usize,
+    stride: usize,
+    t: &[f32],
+    gx: &[f32],
+    gy: &[f32],
+    mask: &[f32],
+) -> Option<(f32, f32, f32)> {
+    use std::arch::x86_64::*;
+    let fx = x0.floor();
+    let fy = y0.floor();
+    let (ax, ay) = (x0 - fx, y0 - fy);
+    let (ix, iy) = (fx as isize, fy as isize);
+    let (w, h) = (img.width() as isize, img.height() as isize);
+    if !(ix >= 0 && iy >= 0 && ix + stride as isize + 1 < w && iy + n as isize + 1 < h) {
+        return None;
+    }
+    debug_assert!(stride.is_multiple_of(LANES));
+    let len = n * stride;
+    assert!(t.len() >= len && gx.len() >= len && gy.len() >= len && mask.len() >= len);
+    let (ix, iy) = (ix as usize, iy as usize);
+    let w00 = _mm256_set1_ps((1.0 - ax) * (1.0 - ay));
+    let w10 = _mm256_set1_ps(ax * (1.0 - ay));
+    let w01 = _mm256_set1_ps((1.0 - ax) * ay);
+    let w11 = _mm256_set1_ps(ax * ay);
+    let (mut sx, mut sy, mut sj) = (
+        _mm256_setzero_ps(),
+        _mm256_setzero_ps(),
+        _mm256_setzero_ps(),
+    );
+    // SAFETY (all unaligned loads below): row `iy + r` and `iy + r + 1`
+    // exist (r < n, iy + n + 1 < h) and hold at least `ix + stride + 1`
+    // bytes (checked above), so each 8-byte load at `ix + k` and
+    // `ix + k + 1` with k + 8 <= stride is in bounds; the float loads read
+    // `r * stride + k .. + 8 <= len`, asserted above.
+    unsafe {
+        let ld = |p: *const u8| {
+            _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(p as *const __m128i)))
+        };
+        for r in 0..n {
+            let r0 = img.row(iy + r)[ix..].as_ptr();
+            let r1 = img.row(iy + r + 1)[ix..].as_ptr();
+            let mut k = 0;
+            while k < stride {
+                let a = ld(r0.add(k));
+                let b = ld(r0.add(k + 1));
+                let c = ld(r1.add(k));
+                let d = ld(r1.add(k + 1));
+                let j = _mm256_fmadd_ps(
+                    w11,
+                    d,
+                    _mm256_fmadd_ps(w01, c, _mm256_fmadd_ps(w10, b, _mm256_mul_ps(w00, a))),
+                );
+                let o = r * stride + k;
+                let e = _mm256_sub_ps(j, _mm256_loadu_ps(t.as_ptr().add(o)));
+                sx = _mm256_fmadd_ps(e, _mm256_loadu_ps(gx.as_ptr().add(o)), sx);
+                sy = _mm256_fmadd_ps(e, _mm256_loadu_ps(gy.as_ptr().add(o)), sy);
+                sj = _mm256_fmadd_ps(j, _mm256_loadu_ps(mask.as_ptr().add(o)), sj);
+                k += LANES;
+            }
+        }
+        let hsum = |v: __m256| {
+            let mut a = [0.0f32; 8];
+            _mm256_storeu_ps(a.as_mut_ptr(), v);
+            a.iter().sum::<f32>()
+        };
+        Some((hsum(sx), hsum(sy), hsum(sj)))
+    }
+}
+
+/// Samples a `size` x `size` patch at `center + A (c - half, r - half)`
+/// into rows of `stride` (>= `size`) floats; the padding is left as is.
 #[inline(always)]
-fn sample_affine(img: &GrayView, center: (f32, f32), a: &[f32; 4], size: usize, out: &mut [f32]) {
+fn sample_affine(
+    img: &GrayView,
+    center: (f32, f32),
+    a: &[f32; 4],
+    size: usize,
+    stride: usize,
+    out: &mut [f32],
+) {
     let half = (size / 2) as f32;
     let (w, h) = (img.width() as isize, img.height() as isize);
     for r in 0..size {
@@ -208,7 +334,7 @@ fn sample_affine(img: &GrayView, center: (f32, f32), a: &[f32; 4], size: usize, 
             let yb = (fy as isize + 1).clamp(0, h - 1) as usize;
             let r0 = img.row(ya);
             let r1 = img.row(yb);
-            out[r * size + c] = (1.0 - ay) * ((1.0 - ax) * r0[xa] as f32 + ax * r0[xb] as f32)
+            out[r * stride + c] = (1.0 - ay) * ((1.0 - ax) * r0[xa] as f32 + ax * r0[xb] as f32)
                 + ay * ((1.0 - ax) * r1[xa] as f32 + ax * r1[xb] as f32);
         }
     }
@@ -258,11 +384,163 @@ impl Template {
     }
 }
 
+/// Template gradients and sums from the sampled apron patch in `s.patch`
+/// (portable path): see [`template`].
+#[inline(always)]
+fn template_core(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 6] {
+    let (n, st) = (s.n, s.stride);
+    let m = st + 2;
+    let nn = n * st;
+    for r in 0..n {
+        let pm = &s.patch[r * m..(r + 1) * m];
+        let p0 = &s.patch[(r + 1) * m..(r + 2) * m];
+        let pp = &s.patch[(r + 2) * m..(r + 3) * m];
+        let tr = &mut s.t[r * st..(r + 1) * st];
+        let gxr = &mut s.gx[r * st..(r + 1) * st];
+        let gyr = &mut s.gy[r * st..(r + 1) * st];
+        // Equal-length shifted slices: bounds-check free, vectorisable.
+        let (pm0, pm1, pm2) = (&pm[..st], &pm[1..st + 1], &pm[2..st + 2]);
+        let (p00, p01, p02) = (&p0[..st], &p0[1..st + 1], &p0[2..st + 2]);
+        let (pp0, pp1, pp2) = (&pp[..st], &pp[1..st + 1], &pp[2..st + 2]);
+        tr.copy_from_slice(p01);
+        for c in 0..st {
+            // Scharr: [3 10 3]/32 smoothing times a central difference.
+            gxr[c] = (3.0 * (pm2[c] - pm0[c]) + 10.0 * (p02[c] - p00[c]) + 3.0 * (pp2[c] - pp0[c]))
+                * (1.0 / 32.0);
+            gyr[c] = (3.0 * (pp0[c] - pm0[c]) + 10.0 * (pp1[c] - pm1[c]) + 3.0 * (pp2[c] - pm2[c]))
+                * (1.0 / 32.0);
+        }
+        // Padding columns: no contribution to any sum.
+        tr[n..].fill(0.0);
+        gxr[n..].fill(0.0);
+        gyr[n..].fill(0.0);
+    }
+    if let Some(a) = ait {
+        // Gradient of the warped image j: A^-T grad(I).
+        for (gx, gy) in s.gx[..nn].iter_mut().zip(&mut s.gy[..nn]) {
+            let (u, v) = (*gx, *gy);
+            *gx = a[0] * u + a[1] * v;
+            *gy = a[2] * u + a[3] * v;
+        }
+    }
+    const L: usize = 8;
+    let mm = nn / L * L;
+    let mut acc = [[0.0f32; L]; 6];
+    for ((tc, xc), yc) in s.t[..mm]
+        .chunks_exact(L)
+        .zip(s.gx[..mm].chunks_exact(L))
+        .zip(s.gy[..mm].chunks_exact(L))
+    {
+        for l in 0..L {
+            let (gx, gy) = (xc[l], yc[l]);
+            acc[0][l] += gx * gx;
+            acc[1][l] += gx * gy;
+            acc[2][l] += gy * gy;
+            acc[3][l] += gx;
+            acc[4][l] += gy;
+            acc[5][l] += tc[l];
+        }
+    }
+    let mut sums = acc.map(|a| a.iter().sum::<f32>());
+    for k in mm..nn {
+        let (gx, gy) = (s.gx[k], s.gy[k]);
+        sums[0] += gx * gx;
+        sums[1] += gx * gy;
+        sums[2] += gy * gy;
+        sums[3] += gx;
+        sums[4] += gy;
+        sums[5] += s.t[k];
+    }
+    sums
+}
+
+/// [`template_core`] with AVX2: gradients, `A^-T` mapping, padding mask and
+/// the six sums in one pass, 8 pixels a step.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn template_core_avx2(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 6] {
+    use std::arch::x86_64::*;
+    let (n, st) = (s.n, s.stride);
+    let m = st + 2;
+    assert!(s.patch.len() >= (n + 2) * m && s.t.len() >= n * st);
+    assert!(s.gx.len() >= n * st && s.gy.len() >= n * st && s.mask.len() >= n * st);
+    debug_assert!(st.is_multiple_of(LANES));
+    let mut acc = [_mm256_setzero_ps(); 6];
+    // SAFETY: for r < n and k + 8 <= st, the patch reads at rows r..r+2,
+    // columns k..k+10 are below (n + 2) * m (m = st + 2), and the window
+    // buffers' offsets r * st + k + 8 <= n * st, all asserted above.
+    unsafe {
+        let p = s.patch.as_ptr();
+        let c3 = _mm256_set1_ps(3.0 / 32.0);
+        let c10 = _mm256_set1_ps(10.0 / 32.0);
+        let a = ait.map(|a| a.map(|v| _mm256_set1_ps(v)));
+        for r in 0..n {
+            let (pm, p0, pp) = (p.add(r * m), p.add((r + 1) * m), p.add((r + 2) * m));
+            let mut k = 0;
+            while k < st {
+                let ld = |q: *const f32, o: usize| _mm256_loadu_ps(q.add(k + o));
+                let o = r * st + k;
+                let mk = _mm256_loadu_ps(s.mask.as_ptr().add(o));
+                // Scharr: [3 10 3]/32 smoothing times a central difference.
+                let gx = _mm256_fmadd_ps(
+                    c3,
+                    _mm256_add_ps(
+                        _mm256_sub_ps(ld(pm, 2), ld(pm, 0)),
+                        _mm256_sub_ps(ld(pp, 2), ld(pp, 0)),
+                    ),
+                    _mm256_mul_ps(c10, _mm256_sub_ps(ld(p0, 2), ld(p0, 0))),
+                );
+                let gy = _mm256_fmadd_ps(
+                    c3,
+                    _mm256_add_ps(
+                        _mm256_sub_ps(ld(pp, 0), ld(pm, 0)),
+                        _mm256_sub_ps(ld(pp, 2), ld(pm, 2)),
+                    ),
+                    _mm256_mul_ps(c10, _mm256_sub_ps(ld(pp, 1), ld(pm, 1))),
+                );
+                let (gx, gy) = match &a {
+                    None => (gx, gy),
+                    Some(a) => (
+                        _mm256_fmadd_ps(a[0], gx, _mm256_mul_ps(a[1], gy)),
+                        _mm256_fmadd_ps(a[2], gx, _mm256_mul_ps(a[3], gy)),
+                    ),
+                };
+                let gx = _mm256_mul_ps(gx, mk);
+                let gy = _mm256_mul_ps(gy, mk);
+                let t = _mm256_mul_ps(ld(p0, 1), mk);
+                _mm256_storeu_ps(s.gx.as_mut_ptr().add(o), gx);
+                _mm256_storeu_ps(s.gy.as_mut_ptr().add(o), gy);
+                _mm256_storeu_ps(s.t.as_mut_ptr().add(o), t);
+                acc[0] = _mm256_fmadd_ps(gx, gx, acc[0]);
+                acc[1] = _mm256_fmadd_ps(gx, gy, acc[1]);
+                acc[2] = _mm256_fmadd_ps(gy, gy, acc[2]);
+                acc[3] = _mm256_add_ps(gx, acc[3]);
+                acc[4] = _mm256_add_ps(gy, acc[4]);
+                acc[5] = _mm256_add_ps(t, acc[5]);
+                k += LANES;
+            }
+        }
+        acc.map(|v| {
+            let mut l = [0.0f32; 8];
+            _mm256_storeu_ps(l.as_mut_ptr(), v);
+            l.iter().sum::<f32>()
+        })
+    }
+}
+
 /// Samples the template of image i around (x, y) (padded-level coordinates)
 /// into `s.t`, its Scharr gradients mapped by `A^-T` into `s.gx`, `s.gy`, and
 /// returns their statistics (centred if `bias`).
+///
+/// Two passes so that both vectorise: the element-wise gradient pass (no
+/// loop-carried dependency), then the sums with independent lane
+/// accumulators (a single scalar accumulator would serialise on the adder's
+/// latency, since the compiler may not reorder float additions).
 #[inline(always)]
-fn template(
+fn template<const SIMD: bool>(
     img: &GrayView,
     x: f32,
     y: f32,
@@ -270,46 +548,25 @@ fn template(
     bias: bool,
     s: &mut Scratch,
 ) -> Template {
-    let n = s.n;
-    let m = n + 2;
+    let (n, st) = (s.n, s.stride);
+    let m = st + 2;
     let half = (n / 2) as f32;
-    sample_translated(img, x - half - 1.0, y - half - 1.0, m, &mut s.patch);
-    let (mut sxx, mut sxy, mut syy, mut tsum) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
-    let (mut gsx, mut gsy) = (0.0f32, 0.0f32);
-    for r in 0..n {
-        let pm = &s.patch[r * m..(r + 1) * m];
-        let p0 = &s.patch[(r + 1) * m..(r + 2) * m];
-        let pp = &s.patch[(r + 2) * m..(r + 3) * m];
-        let tr = &mut s.t[r * n..(r + 1) * n];
-        let gxr = &mut s.gx[r * n..(r + 1) * n];
-        let gyr = &mut s.gy[r * n..(r + 1) * n];
-        for c in 0..n {
-            // Scharr: [3 10 3]/32 smoothing times a central difference.
-            let gx = (3.0 * (pm[c + 2] - pm[c])
-                + 10.0 * (p0[c + 2] - p0[c])
-                + 3.0 * (pp[c + 2] - pp[c]))
-                * (1.0 / 32.0);
-            let gy = (3.0 * (pp[c] - pm[c])
-                + 10.0 * (pp[c + 1] - pm[c + 1])
-                + 3.0 * (pp[c + 2] - pm[c + 2]))
-                * (1.0 / 32.0);
-            // Gradient of the warped image j: A^-T grad(I).
-            let (gx, gy) = match ait {
-                None => (gx, gy),
-                Some(a) => (a[0] * gx + a[1] * gy, a[2] * gx + a[3] * gy),
-            };
-            gxr[c] = gx;
-            gyr[c] = gy;
-            let t = p0[c + 1];
-            tr[c] = t;
-            tsum += t;
-            gsx += gx;
-            gsy += gy;
-            sxx += gx * gx;
-            sxy += gx * gy;
-            syy += gy * gy;
-        }
-    }
+    sample_translated(img, x - half - 1.0, y - half - 1.0, n + 2, m, &mut s.patch);
+    #[cfg(target_arch = "x86_64")]
+    let simd_sums = if SIMD {
+        // SAFETY: `SIMD` is only set by `track_all_avx2`, which runs on CPUs
+        // with AVX2 and FMA.
+        Some(unsafe { template_core_avx2(s, ait) })
+    } else {
+        None
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let simd_sums: Option<[f32; 6]> = None;
+    let sums = match simd_sums {
+        Some(v) => v,
+        None => template_core(s, ait),
+    };
+    let [mut sxx, mut sxy, mut syy, gsx, gsy, tsum] = sums;
     let npix = (n * n) as f32;
     if bias {
         // Gauss-Newton for (translation, bias): the bias is eliminated by
@@ -332,7 +589,7 @@ fn template(
 /// (level-0 pixels). `shape` is the local affine map of the prior.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn track_feature(
+fn track_feature<const SIMD: bool>(
     prev: &Pyramid,
     next: &Pyramid,
     levels: usize,
@@ -368,7 +625,7 @@ fn track_feature(
     });
     // Texture test first, on the full-resolution template: an untextured
     // window is rejected before any tracking work.
-    let t0 = template(
+    let t0 = template::<SIMD>(
         &prev.padded_level(0),
         p.x + bo,
         p.y + bo,
@@ -378,6 +635,10 @@ fn track_feature(
     );
     if t0.min_eigen(npix) < params.min_eigen {
         return (guess, TrackStatus::Untextured);
+    }
+    if levels > 1 {
+        // Keep the level-0 template for the last level.
+        s.swap_level0();
     }
     let top = levels - 1;
     let sc = 1.0 / (1u32 << top) as f32;
@@ -392,7 +653,7 @@ fn track_feature(
         let t = if level == 0 {
             t0
         } else {
-            template(
+            template::<SIMD>(
                 &prev.padded_level(level),
                 p.x * sc + bo,
                 p.y * sc + bo,
@@ -402,15 +663,8 @@ fn track_feature(
             )
         };
         if level == 0 && levels > 1 {
-            // The scratch buffers hold a coarser template: refill level 0.
-            template(
-                &prev.padded_level(0),
-                p.x + bo,
-                p.y + bo,
-                ait.as_ref(),
-                params.bias_compensation,
-                s,
-            );
+            // The scratch buffers hold a coarser template: restore level 0.
+            s.swap_level0();
         }
         let det = t.sxx * t.syy - t.sxy * t.sxy;
         if det.abs() < 1e-6 * (t.sxx + t.syy) * (t.sxx + t.syy) + f32::MIN_POSITIVE {
@@ -430,12 +684,39 @@ fn track_feature(
                 return (Point2::new(d.0 / sc, d.1 / sc), TrackStatus::OutOfBounds);
             }
             // Reuse the apron buffer for the current patch of image j.
-            let jp = &mut s.patch[..n * n];
-            match &af {
-                None => sample_translated(&img_j, d.0 - half + bo, d.1 - half + bo, n, jp),
-                Some(a) => sample_affine(&img_j, (d.0 + bo, d.1 + bo), a, n, jp),
-            }
-            let (mut bx, mut by, jsum) = residual_sums(jp, &s.t, &s.gx, &s.gy);
+            let st = s.stride;
+            let fused = match &af {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `SIMD` is only set by `track_all_avx2`, which runs
+                // on CPUs with AVX2 and FMA.
+                None if SIMD => unsafe {
+                    sample_residual_avx2(
+                        &img_j,
+                        d.0 - half + bo,
+                        d.1 - half + bo,
+                        n,
+                        st,
+                        &s.t,
+                        &s.gx,
+                        &s.gy,
+                        &s.mask,
+                    )
+                },
+                _ => None,
+            };
+            let (mut bx, mut by, jsum) = match fused {
+                Some(r) => r,
+                None => {
+                    let jp = &mut s.patch[..n * st];
+                    match &af {
+                        None => {
+                            sample_translated(&img_j, d.0 - half + bo, d.1 - half + bo, n, st, jp)
+                        }
+                        Some(a) => sample_affine(&img_j, (d.0 + bo, d.1 + bo), a, n, st, jp),
+                    }
+                    residual_sums(jp, &s.t, &s.gx, &s.gy, &s.mask)
+                }
+            };
             if params.bias_compensation {
                 // Residual with both patch means removed: sum (e - mean e) g.
                 let off = jsum / npix - t.tmean;
@@ -482,12 +763,14 @@ pub fn track_one_way(
         // SAFETY: the CPU has the features `track_all_avx2` is compiled for.
         return unsafe { track_all_avx2(prev, next, pts, guesses, prior, params) };
     }
-    track_all(prev, next, pts, guesses, prior, params)
+    track_all::<false>(prev, next, pts, guesses, prior, params)
 }
 
-/// [`track_all`] compiled for AVX2 + FMA: the window loops (bilinear
-/// sampling, residual sums, template gradients) are inlined into it and
-/// vectorised 8 floats wide instead of SSE2's 4.
+/// [`track_all`] compiled for AVX2 + FMA, with `SIMD` set: the iteration's
+/// sampling and residual sums run fused in [`sample_residual_avx2`], the
+/// template in [`template_core_avx2`] (explicit intrinsics: the
+/// auto-vectorised lane-array loops spilled to the stack), and the remaining
+/// window loops are inlined here and vectorised 8 floats wide.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn track_all_avx2(
@@ -498,11 +781,11 @@ fn track_all_avx2(
     prior: Option<&Matrix3<f64>>,
     params: &KltParams,
 ) -> Vec<(Point2<f32>, TrackStatus)> {
-    track_all(prev, next, pts, guesses, prior, params)
+    track_all::<true>(prev, next, pts, guesses, prior, params)
 }
 
 #[inline(always)]
-fn track_all(
+fn track_all<const SIMD: bool>(
     prev: &Pyramid,
     next: &Pyramid,
     pts: &[Point2<f32>],
@@ -515,20 +798,31 @@ fn track_all(
         .levels
         .clamp(1, prev.num_levels().min(next.num_levels()));
     let mut s = Scratch::new(n);
-    pts.iter()
-        .enumerate()
-        .map(|(i, &p)| {
-            let shape = prior.and_then(|h| homography_jacobian(h, p));
-            let guess = match guesses.and_then(|g| g.get(i)) {
-                Some(&g) => g,
-                None => prior.and_then(|h| apply_h(h, p)).unwrap_or(p),
-            };
-            if !guess.x.is_finite() || !guess.y.is_finite() {
-                return (guess, TrackStatus::OutOfBounds);
-            }
-            track_feature(prev, next, levels, p, guess, shape, params, &mut s)
-        })
-        .collect()
+    // A plain loop, not an iterator closure: a closure is a function of its
+    // own that does not inherit `track_all_avx2`'s target features, and the
+    // window loops inlined into it would be compiled for SSE2 only.
+    let mut out = Vec::with_capacity(pts.len());
+    for (i, &p) in pts.iter().enumerate() {
+        let shape = match prior {
+            Some(h) => homography_jacobian(h, p),
+            None => None,
+        };
+        let guess = match guesses.and_then(|g| g.get(i)) {
+            Some(&g) => g,
+            None => match prior {
+                Some(h) => apply_h(h, p).unwrap_or(p),
+                None => p,
+            },
+        };
+        if !guess.x.is_finite() || !guess.y.is_finite() {
+            out.push((guess, TrackStatus::OutOfBounds));
+            continue;
+        }
+        out.push(track_feature::<SIMD>(
+            prev, next, levels, p, guess, shape, params, &mut s,
+        ));
+    }
+    out
 }
 
 /// Tracks `pts` from `prev` (image i) to `next` (image j), then back, and
@@ -586,14 +880,56 @@ mod tests {
         assert!((j - Matrix2::new(1.1, 0.2, -0.1, 0.9)).norm() < 1e-12);
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_path_matches_portable_path() {
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            println!("skipped: no AVX2/FMA on this CPU");
+            return;
+        }
+        // Smooth random texture, and the same shifted by (3.3, -2.1) px.
+        let tex = |x: f32, y: f32| {
+            128.0
+                + 50.0 * (0.21 * x + 0.05 * y).sin()
+                + 40.0 * (0.17 * y - 0.03 * x).cos()
+                + 20.0 * (0.37 * x * 0.9 + 0.29 * y).sin()
+        };
+        let a = GrayImage::from_fn(240, 180, |x, y| tex(x as f32, y as f32) as u8);
+        let b = GrayImage::from_fn(240, 180, |x, y| tex(x as f32 - 3.3, y as f32 + 2.1) as u8);
+        let (pa, pb) = (Pyramid::build(&a.view(), 3), Pyramid::build(&b.view(), 3));
+        let pts: Vec<Point2<f32>> = (0..60)
+            .map(|i| Point2::new(15.0 + (i % 10) as f32 * 21.0, 12.0 + (i / 10) as f32 * 27.0))
+            .collect();
+        let params = KltParams {
+            levels: 3,
+            bias_compensation: true,
+            ..KltParams::default()
+        };
+        let h = Matrix3::new(1.02, 0.01, 3.0, -0.01, 0.99, -2.0, 0.0, 0.0, 1.0);
+        for prior in [None, Some(&h)] {
+            let portable = track_all::<false>(&pa, &pb, &pts, None, prior, &params);
+            // SAFETY: AVX2 and FMA were detected above.
+            let simd = unsafe { track_all_avx2(&pa, &pb, &pts, None, prior, &params) };
+            let mut tracked = 0;
+            for ((p, sp), (q, sq)) in portable.iter().zip(&simd) {
+                assert_eq!(sp, sq);
+                assert!((p - q).norm() < 1e-2, "{p:?} vs {q:?}");
+                tracked += usize::from(*sp == TrackStatus::Tracked);
+            }
+            assert!(tracked > 40, "tracked {tracked}");
+        }
+    }
+
     #[test]
     fn translated_sampling_matches_clamped_path() {
         let img = GrayImage::from_fn(40, 30, |x, y| ((x * 7 + y * 13) % 251) as u8);
         let v = img.view();
         let mut a = vec![0.0; 25];
         let mut b = vec![0.0; 25];
-        sample_translated(&v, 10.3, 7.6, 5, &mut a);
-        sample_affine(&v, (12.3, 9.6), &[1.0, 0.0, 0.0, 1.0], 5, &mut b);
+        sample_translated(&v, 10.3, 7.6, 5, 5, &mut a);
+        sample_affine(&v, (12.3, 9.6), &[1.0, 0.0, 0.0, 1.0], 5, 5, &mut b);
         for (x, y) in a.iter().zip(&b) {
             assert!((x - y).abs() < 1e-3);
         }

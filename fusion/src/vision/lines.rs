@@ -13,8 +13,6 @@ use nalgebra::{Point2, Vector2, Vector3};
 
 use super::image::GrayView;
 
-const NOTDEF: f32 = -1024.0;
-
 /// Line detector and vertical split settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LineParams {
@@ -159,15 +157,20 @@ struct Rect {
     x2: f64,
     y2: f64,
     width: f64,
-    theta: f64,
     dx: f64,
     dy: f64,
     prec: f64,
     p: f64,
 }
 
+#[inline]
 fn angle_diff(a: f64, b: f64) -> f64 {
-    let mut d = (a - b).abs() % (2.0 * std::f64::consts::PI);
+    // Angles come from atan2 (and a rectangle's theta, within 3pi/2), so the
+    // remainder is rarely needed: skip the slow fmod when it is a no-op.
+    let mut d = (a - b).abs();
+    if d >= 2.0 * std::f64::consts::PI {
+        d %= 2.0 * std::f64::consts::PI;
+    }
     if d > std::f64::consts::PI {
         d = 2.0 * std::f64::consts::PI - d;
     }
@@ -177,21 +180,29 @@ fn angle_diff(a: f64, b: f64) -> f64 {
 struct Field {
     w: usize,
     h: usize,
-    angle: Vec<f32>,
+    /// Whether the level-line angle is defined (gradient above the
+    /// quantisation threshold).
+    defined: Vec<bool>,
+    /// Unit level-line direction (cos, sin of the level-line angle), from
+    /// the gradient without trigonometry: every angle test is a dot product
+    /// against the cosine of the tolerance. Zero where undefined.
+    dir: Vec<[f32; 2]>,
     mag: Vec<f32>,
 }
 
 impl Field {
     fn new(img: &GrayView, threshold: f32) -> (Self, f32) {
         let (w, h) = (img.width(), img.height());
-        let mut angle = vec![NOTDEF; w * h];
+        let mut defined = vec![false; w * h];
         let mut mag = vec![0.0f32; w * h];
+        let mut dir = vec![[0.0f32; 2]; w * h];
         let mut max = 0.0f32;
         for y in 0..h - 1 {
             let r0 = img.row(y);
             let r1 = img.row(y + 1);
-            let am = &mut angle[y * w..(y + 1) * w];
+            let am = &mut defined[y * w..(y + 1) * w];
             let mm = &mut mag[y * w..(y + 1) * w];
+            let dm = &mut dir[y * w..(y + 1) * w];
             for x in 0..w - 1 {
                 let a = r0[x] as f32;
                 let b = r0[x + 1] as f32;
@@ -204,23 +215,41 @@ impl Field {
                 let m = 0.5 * (gx * gx + gy * gy).sqrt();
                 mm[x] = m;
                 if m > threshold {
-                    am[x] = gx.atan2(-gy);
+                    am[x] = true;
+                    // |g| = 2m: the level line (-gy, gx) / |g|.
+                    let inv = 0.5 / m;
+                    dm[x] = [-gy * inv, gx * inv];
                     max = max.max(m);
                 }
             }
         }
-        (Self { w, h, angle, mag }, max)
+        (
+            Self {
+                w,
+                h,
+                defined,
+                dir,
+                mag,
+            },
+            max,
+        )
     }
 }
 
 /// Region pixels and the region's mean level-line angle.
+///
+/// The test "angle within `prec` of the region's mean angle" is done as
+/// `cos(difference) >= cos(prec)` with the pixel's unit direction and the
+/// region's summed direction, which needs a square root per added pixel
+/// instead of an atan2, and no cos/sin per pixel.
 fn grow_region(f: &Field, used: &mut [u8], seed: usize, prec: f64, reg: &mut Vec<usize>) -> f64 {
     reg.clear();
     reg.push(seed);
     used[seed] = 1;
-    let a0 = f.angle[seed] as f64;
-    let (mut sx, mut sy) = (a0.cos(), a0.sin());
-    let mut reg_angle = a0;
+    let [c0, s0] = f.dir[seed];
+    let (mut sx, mut sy) = (c0 as f64, s0 as f64);
+    let mut norm = (sx * sx + sy * sy).sqrt();
+    let cos_prec = prec.min(std::f64::consts::PI).cos();
     let mut i = 0;
     while i < reg.len() {
         let idx = reg[i];
@@ -231,23 +260,28 @@ fn grow_region(f: &Field, used: &mut [u8], seed: usize, prec: f64, reg: &mut Vec
                 if used[j] != 0 {
                     continue;
                 }
-                let a = f.angle[j];
-                if a == NOTDEF {
+                if !f.defined[j] {
                     continue;
                 }
-                let a = a as f64;
-                if angle_diff(a, reg_angle) <= prec {
+                let [c, s] = f.dir[j];
+                let (c, s) = (c as f64, s as f64);
+                if c * sx + s * sy >= cos_prec * norm {
                     used[j] = 1;
                     reg.push(j);
-                    sx += a.cos();
-                    sy += a.sin();
-                    reg_angle = sy.atan2(sx);
+                    sx += c;
+                    sy += s;
+                    norm = (sx * sx + sy * sy).sqrt();
                 }
             }
         }
         i += 1;
     }
-    reg_angle
+    if reg.len() == 1 {
+        // The level-line angle, atan2(gx, -gy).
+        (f.dir[seed][1] as f64).atan2(f.dir[seed][0] as f64)
+    } else {
+        sy.atan2(sx)
+    }
 }
 
 fn region_to_rect(f: &Field, reg: &[usize], reg_angle: f64, prec: f64, p: f64) -> Rect {
@@ -293,7 +327,6 @@ fn region_to_rect(f: &Field, reg: &[usize], reg_angle: f64, prec: f64, p: f64) -
         x2: ccx + l_max * dx,
         y2: ccy + l_max * dy,
         width: (w_max - w_min).max(1.0),
-        theta,
         dx,
         dy,
         prec,
@@ -301,8 +334,11 @@ fn region_to_rect(f: &Field, reg: &[usize], reg_angle: f64, prec: f64, p: f64) -
     }
 }
 
-/// Pixels inside the rectangle and how many are aligned with it.
-fn rect_counts(f: &Field, r: &Rect) -> (usize, usize) {
+/// Pixels inside the rectangle; `dots` receives, for each of them with a
+/// defined angle, the cosine of its angle to the rectangle's direction
+/// (aligned within `prec` means `dot >= cos(prec)`, see [`count_aligned`]).
+fn rect_dots(f: &Field, r: &Rect, dots: &mut Vec<f64>) -> usize {
+    dots.clear();
     let hw = 0.5 * r.width;
     let xs = [
         r.x1 - r.dy * hw,
@@ -321,13 +357,38 @@ fn rect_counts(f: &Field, r: &Rect) -> (usize, usize) {
     let y0 = ys.iter().cloned().fold(f64::MAX, f64::min).floor().max(0.0) as usize;
     let y1 = (ys.iter().cloned().fold(f64::MIN, f64::max).ceil() as isize).min(f.h as isize - 1);
     if x1 < 0 || y1 < 0 {
-        return (0, 0);
+        return 0;
     }
     let half_len = 0.5 * ((r.x2 - r.x1).powi(2) + (r.y2 - r.y1).powi(2)).sqrt();
     let (mx, my) = (0.5 * (r.x1 + r.x2), 0.5 * (r.y1 + r.y2));
-    let (mut n, mut k) = (0usize, 0usize);
+    let mut n = 0usize;
+    // Per row, only the x interval where both rectangle constraints can
+    // hold (one pixel of slack) is scanned: a diagonal rectangle covers a
+    // small part of its bounding box. Every pixel still gets the exact test.
+    let limit = |a: f64, lo: f64, hi: f64, range: &mut (f64, f64)| {
+        if a.abs() > 1e-9 {
+            let (p, q) = (lo / a, hi / a);
+            range.0 = range.0.max(p.min(q));
+            range.1 = range.1.min(p.max(q));
+        }
+    };
     for y in y0..=y1 as usize {
-        for x in x0..=x1 as usize {
+        let py = y as f64 + 0.5 - my;
+        let mut range = (f64::MIN, f64::MAX);
+        let lh = half_len + 0.5;
+        limit(r.dx, -lh - py * r.dy, lh - py * r.dy, &mut range);
+        limit(-r.dy, -hw - py * r.dx, hw - py * r.dx, &mut range);
+        if range.0 > range.1 {
+            continue;
+        }
+        let xa = (range.0 + mx - 0.5).floor() - 1.0;
+        let xb = (range.1 + mx - 0.5).ceil() + 1.0;
+        let xs = (xa.max(x0 as f64)) as usize;
+        let xe = xb.min(x1 as f64);
+        if xe < xs as f64 {
+            continue;
+        }
+        for x in xs..=xe as usize {
             let px = x as f64 + 0.5 - mx;
             let py = y as f64 + 0.5 - my;
             let l = px * r.dx + py * r.dy;
@@ -336,28 +397,40 @@ fn rect_counts(f: &Field, r: &Rect) -> (usize, usize) {
                 continue;
             }
             n += 1;
-            let a = f.angle[y * f.w + x];
-            if a != NOTDEF && angle_diff(a as f64, r.theta) <= r.prec {
-                k += 1;
+            let i = y * f.w + x;
+            if f.defined[i] {
+                let [c, s] = f.dir[i];
+                dots.push(c as f64 * r.dx + s as f64 * r.dy);
             }
         }
     }
-    (n, k)
+    n
 }
 
-fn rect_significance(f: &Field, r: &Rect, log_nt: f64) -> f64 {
-    let (n, k) = rect_counts(f, r);
-    significance(n, k, r.p, log_nt)
+/// How many of `dots` are aligned within `prec`: angle difference <= prec
+/// is cos(difference) >= cos(prec).
+fn count_aligned(dots: &[f64], prec: f64) -> usize {
+    let c = prec.min(std::f64::consts::PI).cos();
+    dots.iter().filter(|&&d| d >= c).count()
+}
+
+fn rect_significance(f: &Field, r: &Rect, log_nt: f64, dots: &mut Vec<f64>) -> f64 {
+    let n = rect_dots(f, r, dots);
+    significance(n, count_aligned(dots, r.prec), r.p, log_nt)
 }
 
 /// LSD's rectangle improvement: finer precision, then thinner rectangles.
+/// The precision steps keep the rectangle, so its pixels are scanned once
+/// for all of them.
 fn improve_rect(f: &Field, r: &mut Rect, log_nt: f64) -> f64 {
-    let mut best = rect_significance(f, r, log_nt);
+    let mut dots = Vec::new();
+    let n = rect_dots(f, r, &mut dots);
+    let mut best = significance(n, count_aligned(&dots, r.prec), r.p, log_nt);
     let mut cand = *r;
     for _ in 0..5 {
         cand.p *= 0.5;
         cand.prec = cand.p * std::f64::consts::PI;
-        let s = rect_significance(f, &cand, log_nt);
+        let s = significance(n, count_aligned(&dots, cand.prec), cand.p, log_nt);
         if s > best {
             best = s;
             *r = cand;
@@ -369,7 +442,7 @@ fn improve_rect(f: &Field, r: &mut Rect, log_nt: f64) -> f64 {
             break;
         }
         cand.width -= 0.5;
-        let s = rect_significance(f, &cand, log_nt);
+        let s = rect_significance(f, &cand, log_nt, &mut dots);
         if s > best {
             best = s;
             *r = cand;
@@ -404,8 +477,8 @@ pub fn detect_segments(img: &GrayView, scale: f32, params: &LineParams) -> Vec<L
     let bins = params.bins.max(2);
     let bin_of = |m: f32| ((m / max_mag * (bins - 1) as f32) as usize).min(bins - 1);
     let mut counts = vec![0usize; bins + 1];
-    for (i, &a) in field.angle.iter().enumerate() {
-        if a != NOTDEF {
+    for (i, &def) in field.defined.iter().enumerate() {
+        if def {
             counts[bins - 1 - bin_of(field.mag[i])] += 1;
         }
     }
@@ -415,8 +488,8 @@ pub fn detect_segments(img: &GrayView, scale: f32, params: &LineParams) -> Vec<L
     }
     let mut order = vec![0usize; start[bins]];
     let mut fill = start.clone();
-    for (i, &a) in field.angle.iter().enumerate() {
-        if a != NOTDEF {
+    for (i, &def) in field.defined.iter().enumerate() {
+        if def {
             let b = bins - 1 - bin_of(field.mag[i]);
             order[fill[b]] = i;
             fill[b] += 1;
@@ -474,12 +547,14 @@ pub fn detect_segments(img: &GrayView, scale: f32, params: &LineParams) -> Vec<L
                 continue;
             }
         }
-        let sig = improve_rect(&field, &mut rect, log_nt);
-        if sig <= params.log_eps {
-            continue;
-        }
+        // The improvement only changes the rectangle's precision and width,
+        // never its endpoints: reject short segments before paying for it.
         let len = ((rect.x2 - rect.x1).powi(2) + (rect.y2 - rect.y1).powi(2)).sqrt();
         if len < min_len {
+            continue;
+        }
+        let sig = improve_rect(&field, &mut rect, log_nt);
+        if sig <= params.log_eps {
             continue;
         }
         out.push(LineSegment {
