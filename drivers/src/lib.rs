@@ -7,6 +7,7 @@
 #![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
 pub mod camera;
+pub mod cli;
 pub mod notify;
 pub mod replay;
 pub mod rplidar;

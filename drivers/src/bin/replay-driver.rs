@@ -58,14 +58,7 @@ struct Args {
 }
 
 fn load(args: &Args) -> anyhow::Result<Config> {
-    let path = args.config.clone().or_else(|| {
-        let p = PathBuf::from(layoutd_config::DEFAULT_CONFIG_PATH);
-        p.exists().then_some(p)
-    });
-    let mut cfg = match &path {
-        Some(p) => layoutd_config::load_file(p).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => Config::default(),
-    };
+    let (mut cfg, path) = layoutd_drivers::cli::load_config(args.config.as_deref())?;
     if let Some(d) = &args.dataset {
         cfg.replay.dataset = Some(d.clone());
     }
@@ -89,24 +82,14 @@ fn load(args: &Args) -> anyhow::Result<Config> {
     if let Some(r) = &args.root {
         cfg.ipc.root = r.clone();
     }
-    let name = path
-        .as_ref()
-        .map_or("command line".to_string(), |p| p.display().to_string());
-    cfg.validate(&name).map_err(|e| anyhow::anyhow!("{e}"))?;
+    layoutd_drivers::cli::validate(&cfg, path.as_deref())?;
     Ok(cfg)
 }
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = load(&args)?;
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(cfg.log.level.as_str())),
-        )
-        .init();
+    layoutd_drivers::cli::init_logging(&cfg);
     let Some(dataset) = cfg.replay.dataset.clone() else {
         anyhow::bail!("no dataset: pass --dataset DIR or set replay.dataset");
     };

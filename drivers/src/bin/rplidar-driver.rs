@@ -19,7 +19,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use layoutd_config::{Config, LidarModel, ScanMode as ConfigScanMode, DEFAULT_CONFIG_PATH};
+use layoutd_config::{Config, LidarModel, ScanMode as ConfigScanMode};
 use layoutd_drivers::rplidar::scan::to_scan_message;
 use layoutd_drivers::rplidar::session::{
     supervise, ModeSelect, ReconnectPolicy, Session, SessionConfig, SupervisorEvent, Timeouts,
@@ -68,16 +68,7 @@ fn main() {
 }
 
 fn load_config(args: &Args) -> Result<Config> {
-    let path = args.config.clone().or_else(|| {
-        std::path::Path::new(DEFAULT_CONFIG_PATH)
-            .exists()
-            .then(|| DEFAULT_CONFIG_PATH.into())
-    });
-    let mut cfg = match &path {
-        Some(p) => layoutd_config::load_file(p)
-            .with_context(|| format!("loading config {}", p.display()))?,
-        None => Config::default(),
-    };
+    let (mut cfg, _path) = layoutd_drivers::cli::load_config(args.config.as_deref())?;
     if let Some(p) = &args.port {
         cfg.rplidar.port = p.clone();
     }
@@ -136,16 +127,6 @@ fn session_config(cfg: &Config, mode_arg: Option<&str>) -> SessionConfig {
     }
 }
 
-fn init_logging(cfg: &Config) {
-    let level = format!("{:?}", cfg.log.level).to_lowercase();
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .try_init();
-}
-
 fn probe(scfg: &SessionConfig) -> Result<()> {
     let mut s = Session::connect(scfg).map_err(anyhow::Error::new)?;
     let report = s.report().cloned().context("no device report")?;
@@ -156,7 +137,7 @@ fn probe(scfg: &SessionConfig) -> Result<()> {
 
 fn run(args: Args) -> Result<()> {
     let cfg = load_config(&args)?;
-    init_logging(&cfg);
+    layoutd_drivers::cli::init_logging(&cfg);
     let scfg = session_config(&cfg, args.mode.as_deref());
     if args.probe {
         return probe(&scfg).map_err(|e| {
