@@ -6,7 +6,7 @@ use layoutd_fusion::align::HandednessMode;
 use layoutd_fusion::align::{AlignmentState as EngineState, AlignmentStatus as EngineStatus};
 use layoutd_fusion::camera::Intrinsics;
 use layoutd_fusion::dataset::Return;
-use layoutd_fusion::engine::{EngineParams, FloorPlan, KeyframeOutput};
+use layoutd_fusion::engine::{EngineParams, FloorPlan, PoseOutput};
 use layoutd_fusion::geometry::Se2;
 use layoutd_ipc::{
     AlignedPose, AlignmentState, AlignmentStatus, Handedness, LabelsHeader, Layout, LidarSample,
@@ -171,7 +171,7 @@ pub fn pose_message(
 }
 
 /// The aligned pose of a processed keyframe.
-pub fn pose_from_output(keyframe_id: u64, out: &KeyframeOutput, epoch_offset: u64) -> AlignedPose {
+pub fn pose_from_output(keyframe_id: u64, out: &PoseOutput, epoch_offset: u64) -> AlignedPose {
     let camera = if out.status.usable {
         out.camera_pose.as_ref()
     } else {

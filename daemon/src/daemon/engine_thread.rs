@@ -18,7 +18,7 @@ use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 use layoutd_config::Config;
 use layoutd_fusion::align::extrinsic::unmirror_se2;
 use layoutd_fusion::align::{AlignmentState as EngineAlignState, Hypothesis};
-use layoutd_fusion::engine::{EngineState, KeyframeData, KeyframeEngine, KeyframeOutput};
+use layoutd_fusion::engine::{EngineState, KeyframeData, KeyframeEngine, LayoutOutput, PoseOutput};
 use layoutd_fusion::vision::GrayView;
 use layoutd_ipc::transport::{
     AlignmentPublisher, ControlServer, Ipc, IpcError, IpcOptions, IpcService, LabelsPublisher,
@@ -378,8 +378,8 @@ impl EngineLoop {
             image,
         };
         let t0 = std::time::Instant::now();
-        let result = self.engine.process(&data);
-        let process_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let result = self.engine.process_pose(&data);
+        let pose_ms = t0.elapsed().as_secs_f64() * 1e3;
         let output = match result {
             Ok(o) => o,
             Err(e) => {
@@ -393,13 +393,25 @@ impl EngineLoop {
             }
         };
         self.processed += 1;
+        // The pose first: the map, the floor plan and the labels take longer
+        // and nothing that follows the robot should wait for them.
+        let changed = self.follow_alignment(&output);
+        if let Err(e) = out
+            .pose
+            .publish(&pose_from_output(id, &output, self.epoch_offset))
+        {
+            tracing::warn!("cannot publish the pose: {e}");
+        }
+        let layout = self.engine.update_layout(&data);
+        let total_ms = t0.elapsed().as_secs_f64() * 1e3;
         tracing::debug!(
             keyframe = id,
             tracks = output.tracks,
             state = ?output.status.state,
             hypotheses = output.status.hypotheses,
-            walls = output.plan.walls.len(),
-            process_ms,
+            walls = layout.plan.walls.len(),
+            pose_ms,
+            total_ms,
             "keyframe"
         );
         if self.processed.is_multiple_of(100) {
@@ -407,18 +419,22 @@ impl EngineLoop {
                 keyframes = self.processed,
                 state = ?output.status.state,
                 epoch = output.status.epoch + self.epoch_offset,
-                walls = output.plan.walls.len(),
+                walls = layout.plan.walls.len(),
                 dropped = self.shared.dropped_keyframes.load(Ordering::Relaxed),
                 unpaired = self.shared.unpaired_keyframes.load(Ordering::Relaxed),
                 "progress"
             );
         }
-        self.follow_alignment(&output);
-        self.publish_keyframe(id, &output, out);
+        self.publish_layout(id, &output, &layout, out);
+        if changed {
+            // After the layout: the state holds the map too.
+            let _ = self.save("alignment changed");
+        }
     }
 
-    /// Logs state changes, recognises a confirmed prior, persists new alignments.
-    fn follow_alignment(&mut self, o: &KeyframeOutput) {
+    /// Logs state changes and recognises a confirmed prior; true when the
+    /// alignment changed and must be persisted.
+    fn follow_alignment(&mut self, o: &PoseOutput) -> bool {
         let s = &o.status;
         if s.state != self.last_state {
             match s.state {
@@ -460,21 +476,23 @@ impl EngineLoop {
                 );
             }
             self.prior = None;
-            let _ = self.save("alignment changed");
+            return true;
         }
+        false
     }
 
-    fn publish_keyframe(&mut self, id: u64, o: &KeyframeOutput, out: &mut Outputs) {
+    /// Publishes what follows the pose: the layout, the status and the labels.
+    fn publish_layout(
+        &mut self,
+        id: u64,
+        o: &PoseOutput,
+        layout: &LayoutOutput,
+        out: &mut Outputs,
+    ) {
         let epoch = o.status.epoch + self.epoch_offset;
-        if let Err(e) = out
-            .pose
-            .publish(&pose_from_output(id, o, self.epoch_offset))
-        {
-            tracing::warn!("cannot publish the pose: {e}");
-        }
         match out.layout.loan_default() {
             Ok(mut sample) => {
-                if fill_layout(sample.payload_mut(), &o.plan, id, o.stamp_ns, epoch) {
+                if fill_layout(sample.payload_mut(), &layout.plan, id, o.stamp_ns, epoch) {
                     tracing::debug!(
                         keyframe = id,
                         "floor plan larger than a Layout message: cut"
@@ -489,7 +507,7 @@ impl EngineLoop {
         self.publish_status(out);
         if self.config.daemon.publish.segmentation && o.status.usable {
             if let (Some(t), Some((w, h))) = (&o.camera_pose, self.frame_size) {
-                if let Some(labels) = self.engine.render_labels(&o.plan, t, w, h) {
+                if let Some(labels) = self.engine.render_labels(&layout.plan, t, w, h) {
                     publish_labels(out, id, o.stamp_ns, epoch, w, h, &labels);
                 }
             }

@@ -17,7 +17,7 @@
 //! (y flipped for a mirrored LiDAR), z up, floor at z = 0. Until a hypothesis
 //! exists the outputs are in the LiDAR map frame as measured.
 
-mod layout;
+pub mod layout;
 mod state;
 
 pub use layout::{FloorPlan, PlanWall};
@@ -162,6 +162,35 @@ pub struct KeyframeData<'a> {
     pub image: GrayView<'a>,
 }
 
+/// The pose half of a keyframe's outputs ([`KeyframeEngine::process_pose`]).
+#[derive(Debug, Clone)]
+pub struct PoseOutput {
+    /// Keyframe id.
+    pub id: u64,
+    /// Stamp of the keyframe.
+    pub stamp_ns: u64,
+    /// LiDAR pose in the world (see the module doc).
+    pub lidar_pose: Se2,
+    /// Covariance of `lidar_pose` (inverse information, regularised).
+    pub lidar_covariance: Matrix3<f64>,
+    /// Camera pose in the world (`T_world_cam`, OpenCV camera axes), when aligned.
+    pub camera_pose: Option<Isometry3<f64>>,
+    /// The alignment status after this keyframe.
+    pub status: AlignmentStatus,
+    /// Tracks that passed the forward-backward check against the previous keyframe.
+    pub tracks: usize,
+}
+
+/// The layout half of a keyframe's outputs ([`KeyframeEngine::update_layout`]).
+#[derive(Debug, Clone)]
+pub struct LayoutOutput {
+    /// The floor plan in the world frame.
+    pub plan: FloorPlan,
+    /// Segmentation labels (0 floor, wall id, 255 unknown) at
+    /// `segmentation_size`, when enabled and aligned.
+    pub labels: Option<Vec<u8>>,
+}
+
 /// What stage 2 produced for a keyframe.
 #[derive(Debug, Clone)]
 pub struct KeyframeOutput {
@@ -200,6 +229,11 @@ pub struct KeyframeEngine {
     plan_builder: layout::PlanBuilder,
     prev: Option<PrevKeyframe>,
     keyframes: u64,
+    /// The LiDAR-map pose of the keyframe being processed, set by
+    /// `process_pose` and used by `update_layout`.
+    map_pose: Se2,
+    /// The camera pose of the keyframe being processed, when aligned.
+    camera_pose: Option<Isometry3<f64>>,
 }
 
 impl KeyframeEngine {
@@ -217,6 +251,8 @@ impl KeyframeEngine {
             plan_builder,
             prev: None,
             keyframes: 0,
+            map_pose: Se2::identity(),
+            camera_pose: None,
         }
     }
 
@@ -272,8 +308,28 @@ impl KeyframeEngine {
         }
     }
 
-    /// Processes one keyframe.
+    /// Processes one keyframe: [`Self::process_pose`] then [`Self::update_layout`].
     pub fn process(&mut self, kf: &KeyframeData) -> Result<KeyframeOutput, EngineError> {
+        let pose = self.process_pose(kf)?;
+        let layout = self.update_layout(kf);
+        Ok(KeyframeOutput {
+            id: pose.id,
+            stamp_ns: pose.stamp_ns,
+            lidar_pose: pose.lidar_pose,
+            lidar_covariance: pose.lidar_covariance,
+            camera_pose: pose.camera_pose,
+            status: pose.status,
+            plan: layout.plan,
+            labels: layout.labels,
+            tracks: pose.tracks,
+        })
+    }
+
+    /// The part of a keyframe its published pose needs (DESIGN.md steps 2-5):
+    /// the vision front end, the KLT tracks against the previous keyframe and
+    /// the recursive-RANSAC alignment. The map and the layout wait for
+    /// [`Self::update_layout`], so a daemon can publish the pose first.
+    pub fn process_pose(&mut self, kf: &KeyframeData) -> Result<PoseOutput, EngineError> {
         let frame = self
             .front_end
             .process(&kf.image)
@@ -281,11 +337,6 @@ impl KeyframeEngine {
                 keyframe: kf.id,
                 message: e.to_string(),
             })?;
-
-        // Map: wall lines of this scan, merged in the LiDAR map frame.
-        let lines = extract_lines(kf.points, &self.params.lidar_lines);
-        self.walls.insert(&kf.pose, &lines, kf.id as usize);
-        self.plan_builder.add_scan(&kf.pose, kf.points);
 
         // Alignment over the pair (previous keyframe, this one).
         let mut tracks = 0;
@@ -311,6 +362,7 @@ impl KeyframeEngine {
             frame,
         });
         self.keyframes += 1;
+        self.map_pose = kf.pose;
 
         let status = self.aligner.status().clone();
         let best = if status.usable {
@@ -319,24 +371,35 @@ impl KeyframeEngine {
             None
         };
         let mirrored = best.as_ref().is_some_and(|h| h.mirrored);
-        let lidar_pose = align::extrinsic::unmirror_se2(&kf.pose, mirrored);
-        let camera_pose = best.as_ref().map(|h| h.camera_pose_in_map(&kf.pose));
-        let plan = self.plan_builder.plan(&self.walls, mirrored);
-        let labels = match (&camera_pose, self.params.segmentation_size) {
-            (Some(t_world_cam), Some((w, h))) => self.render_labels(&plan, t_world_cam, w, h),
-            _ => None,
-        };
-        Ok(KeyframeOutput {
+        let lidar_pose = align::extrinsic::unmirror_se2(&self.map_pose, mirrored);
+        let camera_pose = best.as_ref().map(|h| h.camera_pose_in_map(&self.map_pose));
+        self.camera_pose = camera_pose;
+        Ok(PoseOutput {
             id: kf.id,
             stamp_ns: kf.stamp_ns,
             lidar_pose,
             lidar_covariance: covariance(&kf.pose_information, mirrored),
             camera_pose,
             status,
-            plan,
-            labels,
             tracks,
         })
+    }
+
+    /// The rest of a keyframe after [`Self::process_pose`] (DESIGN.md steps
+    /// 6-7): wall lines of the scan into the map at the keyframe's pose, the
+    /// floor plan, and the segmentation when enabled and aligned.
+    pub fn update_layout(&mut self, kf: &KeyframeData) -> LayoutOutput {
+        let lines = extract_lines(kf.points, &self.params.lidar_lines);
+        self.walls.insert(&self.map_pose, &lines, kf.id as usize);
+        self.plan_builder.add_scan(&self.map_pose, kf.points);
+        let mirrored =
+            self.aligner.status().usable && self.aligner.best().is_some_and(|h| h.mirrored);
+        let plan = self.plan_builder.plan(&self.walls, mirrored);
+        let labels = match (&self.camera_pose, self.params.segmentation_size) {
+            (Some(t_world_cam), Some((w, h))) => self.render_labels(&plan, t_world_cam, w, h),
+            _ => None,
+        };
+        LayoutOutput { plan, labels }
     }
 
     /// Renders the floor plan as seen by a camera at `t_world_cam` into a

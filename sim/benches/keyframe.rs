@@ -1,0 +1,175 @@
+//! What one keyframe costs in the engine, stage by stage, at 1920x1080 on
+//! the simulator's `room` (issue 7: steps 3-7 after the front end in at most
+//! 20 ms; issue 8: the pose's share of the end-to-end latency).
+//!
+//! - `front_end`: pyramid, corners, lines, vanishing point of the new frame
+//!   and the KLT against the previous keyframe (DESIGN.md steps 1-2, vision).
+//! - `pose`: [`KeyframeEngine::process_pose`], i.e. the front end plus the
+//!   recursive-RANSAC alignment and its refinement (steps 3-6).
+//! - `layout`: [`KeyframeEngine::update_layout`] with the segmentation
+//!   enabled: wall lines into the map, the floor plan, the labels (step 7).
+//!
+//! Steps 3-7 are `pose - front_end + layout`; the bench prints that sum.
+//! Each iteration processes the next keyframe of the run (the engine is
+//! stateful); a fresh engine starts over when the keyframes run out, and only
+//! the timed call is measured.
+//!
+//! `cargo bench -p layoutd-sim --bench keyframe`
+
+use std::time::{Duration, Instant};
+
+use criterion::Criterion;
+use layoutd_fusion::dataset::parse_scan;
+use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
+use layoutd_fusion::geometry::Se2;
+use layoutd_fusion::vision::frontend::FrontEnd;
+use layoutd_fusion::vision::GrayView;
+use layoutd_sim::scenario::Scenario;
+use layoutd_sim::simulator::Simulator;
+use nalgebra::{Matrix3, Point2};
+
+/// Keyframes rendered once; the engine cycles over them.
+const KEYFRAMES: usize = 24;
+
+struct Prepared {
+    id: u64,
+    stamp_ns: u64,
+    pose: Se2,
+    info: Matrix3<f64>,
+    points: Vec<Point2<f64>>,
+    pixels: Vec<u8>,
+    width: usize,
+    height: usize,
+}
+
+impl Prepared {
+    fn data(&self) -> KeyframeData<'_> {
+        KeyframeData {
+            id: self.id,
+            stamp_ns: self.stamp_ns,
+            pose: self.pose,
+            pose_information: self.info,
+            points: &self.points,
+            image: GrayView::new(&self.pixels, self.width, self.height, self.width)
+                .expect("rendered frame has its size"),
+        }
+    }
+}
+
+fn prepare() -> (EngineParams, Vec<Prepared>) {
+    let mut scenario = Scenario::builtin("room").expect("built-in scenario");
+    scenario.spec.trajectory.max_keyframes = Some(KEYFRAMES);
+    let sim = Simulator::new(scenario).expect("simulator");
+    let params = EngineParams::new(sim.intrinsics());
+    let mut tracker = ScanTracker::new(&params);
+    let mut out = Vec::new();
+    for (id, kf) in sim.keyframes().iter().enumerate() {
+        let text = sim.scan_at(kf.scan_start_ns).to_dataset_text();
+        let returns = parse_scan("room", &text).expect("simulated scan parses");
+        let tracked = tracker.track(&returns).expect("scan registers");
+        let frame = sim.frame_at(kf.frame_ns);
+        out.push(Prepared {
+            id: id as u64,
+            stamp_ns: kf.frame_ns,
+            pose: tracked.update.pose,
+            info: tracked.update.pose_information,
+            points: tracked.points,
+            width: frame.width as usize,
+            height: frame.height as usize,
+            pixels: frame.pixels,
+        });
+    }
+    (params, out)
+}
+
+/// Runs the keyframes in order through a fresh engine as often as needed,
+/// timing only `measure`'s call for each.
+fn cycle(
+    params: &EngineParams,
+    kfs: &[Prepared],
+    iters: u64,
+    mut measure: impl FnMut(&mut KeyframeEngine, &Prepared) -> Duration,
+) -> Duration {
+    let mut total = Duration::ZERO;
+    let mut engine = KeyframeEngine::new(params.clone());
+    let mut k = 0;
+    for _ in 0..iters {
+        if k == kfs.len() {
+            engine = KeyframeEngine::new(params.clone());
+            k = 0;
+        }
+        total += measure(&mut engine, &kfs[k]);
+        k += 1;
+    }
+    total
+}
+
+fn main() {
+    eprintln!("rendering {KEYFRAMES} keyframes of `room` at 1920x1080 ...");
+    let (params, kfs) = prepare();
+    let mut c = Criterion::default()
+        .configure_from_args()
+        .sample_size(20)
+        .warm_up_time(Duration::from_secs(2))
+        .measurement_time(Duration::from_secs(8));
+
+    let mut means = [0.0f64; 3];
+    c.bench_function("keyframe/front_end", |b| {
+        b.iter_custom(|iters| {
+            let mut fe = FrontEnd::new(params.intrinsics, params.vision.clone());
+            let mut prev = None;
+            let mut total = Duration::ZERO;
+            for i in 0..iters as usize {
+                let kf = &kfs[i % kfs.len()];
+                let t = Instant::now();
+                let frame = fe.process(&kf.data().image).expect("calibrated size");
+                if let Some(p) = &prev {
+                    std::hint::black_box(fe.track(p, &frame, None));
+                }
+                total += t.elapsed();
+                prev = Some(frame);
+            }
+            means[0] = total.as_secs_f64() / iters as f64;
+            total
+        })
+    });
+    c.bench_function("keyframe/pose", |b| {
+        b.iter_custom(|iters| {
+            let total = cycle(&params, &kfs, iters, |e, kf| {
+                let data = kf.data();
+                let t = Instant::now();
+                let r = e.process_pose(&data);
+                let dt = t.elapsed();
+                std::hint::black_box(r.expect("keyframe"));
+                // Keep the engine's map in step, untimed.
+                std::hint::black_box(e.update_layout(&data));
+                dt
+            });
+            means[1] = total.as_secs_f64() / iters as f64;
+            total
+        })
+    });
+    c.bench_function("keyframe/layout", |b| {
+        b.iter_custom(|iters| {
+            let total = cycle(&params, &kfs, iters, |e, kf| {
+                let data = kf.data();
+                std::hint::black_box(e.process_pose(&data).expect("keyframe"));
+                let t = Instant::now();
+                let l = e.update_layout(&data);
+                let dt = t.elapsed();
+                std::hint::black_box(l);
+                dt
+            });
+            means[2] = total.as_secs_f64() / iters as f64;
+            total
+        })
+    });
+    c.final_summary();
+    eprintln!(
+        "per keyframe (mean of the last sample set): front end {:.1} ms, pose {:.1} ms, layout {:.1} ms; steps 3-7 = pose - front end + layout = {:.1} ms",
+        means[0] * 1e3,
+        means[1] * 1e3,
+        means[2] * 1e3,
+        (means[1] - means[0] + means[2]) * 1e3
+    );
+}
