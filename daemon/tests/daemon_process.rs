@@ -534,7 +534,7 @@ fn corrupt_state_and_reload() {
     fs::write(
         env.config_path(),
         format!(
-            "[ipc]\nroot = \"{}\"\n[daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = 0.7\n[daemon.queues]\nkeyframes = 9\n",
+            "[ipc]\nroot = \"{}\"\n[daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = 0.7\n[daemon.queues]\nkeyframes = 9\n[daemon.alignment]\nransac_iterations = 40\n",
             env.root
         ),
     )
@@ -547,6 +547,9 @@ fn corrupt_state_and_reload() {
             && log.contains("not applied until layoutd restarts"),
         "{log}"
     );
+    // The alignment's tuning reaches the running engine.
+    env.wait_log(1, "alignment tuning reloaded", Duration::from_secs(5));
+    assert!(env.log(1).contains("ransac_iterations=40"), "{}", env.log(1));
     daemon.signal(libc::SIGINT);
     let (status, _) = daemon.wait_exit(Duration::from_secs(2));
     assert!(status.success());

@@ -167,12 +167,23 @@ impl EngineLoop {
             self.shared.engine_beat();
             while let Ok(c) = reloads.try_recv() {
                 let (old, new) = (&self.config.daemon, &c.daemon);
-                // daemon.keyframe applies live (the ingest thread's odometry);
-                // the alignment's tuning has no live setter in the engine yet.
+                // daemon.keyframe applies live in the ingest thread's
+                // odometry; the alignment's tuning applies here, except the
+                // handedness, which needs a new search (a restart).
                 if old.alignment != new.alignment {
-                    tracing::warn!(
-                        "daemon.alignment changes are accepted but reach the alignment only at the next restart"
+                    if old.alignment.handedness != new.alignment.handedness {
+                        tracing::warn!(
+                            "daemon.alignment.handedness changes apply at the next restart"
+                        );
+                    }
+                    let tuning = engine_params(&c, self.frame_size).align;
+                    tracing::info!(
+                        ransac_iterations = tuning.ransac_iterations,
+                        max_hypotheses = tuning.max_hypotheses,
+                        min_pair_rotation = tuning.min_pair_rotation,
+                        "alignment tuning reloaded"
                     );
+                    self.engine.set_align_tuning(tuning);
                 }
                 self.config = c;
             }

@@ -176,6 +176,15 @@ impl Aligner {
         }
     }
 
+    /// Changes the tuning while running (a config reload): the RANSAC
+    /// budget, the thresholds, the hypothesis bound. The handedness mode is
+    /// kept, since changing it invalidates every hypothesis (a restart); an
+    /// over-full hypothesis set shrinks at the next keyframe.
+    pub fn set_tuning(&mut self, p: AlignParams) {
+        let handedness = self.params.handedness;
+        self.params = AlignParams { handedness, ..p };
+    }
+
     /// Sets the refinement parameters used when keyframes carry boundaries.
     pub fn set_refine_params(&mut self, p: RefineParams) {
         self.refine_params = p;

@@ -272,6 +272,15 @@ impl KeyframeEngine {
         &self.params
     }
 
+    /// Changes the alignment's tuning live (see [`Aligner::set_tuning`]).
+    pub fn set_align_tuning(&mut self, p: AlignParams) {
+        self.aligner.set_tuning(p.clone());
+        self.params.align = AlignParams {
+            handedness: self.params.align.handedness,
+            ..p
+        };
+    }
+
     /// Drops the current alignment and searches anew (hot re-alignment on request).
     pub fn force_realign(&mut self) {
         self.aligner.force_realign();
