@@ -82,26 +82,43 @@ fn prepare() -> (EngineParams, Vec<Prepared>) {
     (params, out)
 }
 
-/// Runs the keyframes in order through a fresh engine as often as needed,
-/// timing only `measure`'s call for each.
-fn cycle(
-    params: &EngineParams,
-    kfs: &[Prepared],
-    iters: u64,
-    mut measure: impl FnMut(&mut KeyframeEngine, &Prepared) -> Duration,
-) -> Duration {
-    let mut total = Duration::ZERO;
-    let mut engine = KeyframeEngine::new(params.clone());
-    let mut k = 0;
-    for _ in 0..iters {
-        if k == kfs.len() {
-            engine = KeyframeEngine::new(params.clone());
-            k = 0;
+/// Runs the keyframes in order through one engine, across criterion's
+/// calls (so the measured keyframes are a steady mix of the whole run, with
+/// the alignment found), starting over with a fresh engine when the
+/// keyframes run out; only `measure`'s part of each keyframe is timed.
+struct Runner<'a> {
+    params: &'a EngineParams,
+    kfs: &'a [Prepared],
+    engine: KeyframeEngine,
+    next: usize,
+}
+
+impl<'a> Runner<'a> {
+    fn new(params: &'a EngineParams, kfs: &'a [Prepared]) -> Self {
+        Self {
+            params,
+            kfs,
+            engine: KeyframeEngine::new(params.clone()),
+            next: 0,
         }
-        total += measure(&mut engine, &kfs[k]);
-        k += 1;
     }
-    total
+
+    fn run(
+        &mut self,
+        iters: u64,
+        mut measure: impl FnMut(&mut KeyframeEngine, &Prepared) -> Duration,
+    ) -> Duration {
+        let mut total = Duration::ZERO;
+        for _ in 0..iters {
+            if self.next == self.kfs.len() {
+                self.engine = KeyframeEngine::new(self.params.clone());
+                self.next = 0;
+            }
+            total += measure(&mut self.engine, &self.kfs[self.next]);
+            self.next += 1;
+        }
+        total
+    }
 }
 
 fn main() {
@@ -113,14 +130,17 @@ fn main() {
         .warm_up_time(Duration::from_secs(2))
         .measurement_time(Duration::from_secs(8));
 
-    let mut means = [0.0f64; 3];
+    // Total time and keyframes of each bench over all its samples (warm-up included).
+    let mut sums = [(0.0f64, 0u64); 3];
+    let mut fe = FrontEnd::new(params.intrinsics, params.vision.clone());
+    let mut prev = None;
+    let mut k = 0;
     c.bench_function("keyframe/front_end", |b| {
         b.iter_custom(|iters| {
-            let mut fe = FrontEnd::new(params.intrinsics, params.vision.clone());
-            let mut prev = None;
             let mut total = Duration::ZERO;
-            for i in 0..iters as usize {
-                let kf = &kfs[i % kfs.len()];
+            for _ in 0..iters {
+                let kf = &kfs[k % kfs.len()];
+                k += 1;
                 let t = Instant::now();
                 let frame = fe.process(&kf.data().image).expect("calibrated size");
                 if let Some(p) = &prev {
@@ -129,13 +149,15 @@ fn main() {
                 total += t.elapsed();
                 prev = Some(frame);
             }
-            means[0] = total.as_secs_f64() / iters as f64;
+            sums[0].0 += total.as_secs_f64();
+            sums[0].1 += iters;
             total
         })
     });
+    let mut runner = Runner::new(&params, &kfs);
     c.bench_function("keyframe/pose", |b| {
         b.iter_custom(|iters| {
-            let total = cycle(&params, &kfs, iters, |e, kf| {
+            let total = runner.run(iters, |e, kf| {
                 let data = kf.data();
                 let t = Instant::now();
                 let r = e.process_pose(&data);
@@ -145,13 +167,15 @@ fn main() {
                 std::hint::black_box(e.update_layout(&data));
                 dt
             });
-            means[1] = total.as_secs_f64() / iters as f64;
+            sums[1].0 += total.as_secs_f64();
+            sums[1].1 += iters;
             total
         })
     });
+    let mut runner = Runner::new(&params, &kfs);
     c.bench_function("keyframe/layout", |b| {
         b.iter_custom(|iters| {
-            let total = cycle(&params, &kfs, iters, |e, kf| {
+            let total = runner.run(iters, |e, kf| {
                 let data = kf.data();
                 std::hint::black_box(e.process_pose(&data).expect("keyframe"));
                 let t = Instant::now();
@@ -160,13 +184,15 @@ fn main() {
                 std::hint::black_box(l);
                 dt
             });
-            means[2] = total.as_secs_f64() / iters as f64;
+            sums[2].0 += total.as_secs_f64();
+            sums[2].1 += iters;
             total
         })
     });
     c.final_summary();
+    let means = sums.map(|(t, n)| t / n.max(1) as f64);
     eprintln!(
-        "per keyframe (mean of the last sample set): front end {:.1} ms, pose {:.1} ms, layout {:.1} ms; steps 3-7 = pose - front end + layout = {:.1} ms",
+        "per keyframe (mean over all samples): front end {:.1} ms, pose {:.1} ms, layout {:.1} ms; steps 3-7 = pose - front end + layout = {:.1} ms",
         means[0] * 1e3,
         means[1] * 1e3,
         means[2] * 1e3,
