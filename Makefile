@@ -6,7 +6,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DATA ?= ../shared/data/lidar-camera-dataset
 OUT ?= out
 
-.PHONY: all deps build test fmt-check clippy unit bench eval demo install clean
+.PHONY: all deps build test fmt-check clippy unit bench eval demo soak install clean
 
 all: build
 
@@ -50,6 +50,12 @@ eval: deps
 # outputs and the errors against the truth. DATA=dir plays a dataset instead.
 demo: deps
 	scripts/demo.sh
+
+# Simulated driving on a closed loop through layoutd at 5 keyframes/s, faster
+# than real time: RSS and dropped keyframes (SOAK_SECONDS of simulated
+# driving, default 3600; SOAK_RATE, SOAK_WARMUP_S, OUT; see scripts/soak.sh).
+soak: deps
+	scripts/soak.sh
 
 # Installs binaries, units, config and snippets on a robot (as root).
 PREFIX ?= /usr

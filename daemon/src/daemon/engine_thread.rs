@@ -36,6 +36,7 @@ use super::convert::{
     StatusExtras,
 };
 use super::ingest::Candidate;
+use super::lockstep::LockstepAcks;
 use super::shared::Shared;
 use super::DaemonError;
 use crate::state::save_atomic;
@@ -69,6 +70,8 @@ struct Outputs {
     layout: LayoutPublisher,
     alignment: AlignmentPublisher,
     labels: Option<(u32, u32, LabelsPublisher)>,
+    /// Lockstep replay: acks of processed keyframes.
+    acks: LockstepAcks,
 }
 
 struct EngineLoop {
@@ -84,6 +87,8 @@ struct EngineLoop {
     /// replaced by a new alignment, not dropped by a realign request).
     prior: Option<EngineState>,
     epoch_offset: u64,
+    /// The restored alignment is the best again but not yet tracked.
+    restored_pending: bool,
     next_keyframe_id: u64,
     last_stamp_ns: u64,
     last_state: EngineAlignState,
@@ -112,6 +117,7 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), String>>) -> Result<(), 
                 layout,
                 alignment,
                 labels: None,
+                acks: LockstepAcks::new(setup.config.replay.lockstep),
             },
             control,
         ))
@@ -138,6 +144,7 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), String>>) -> Result<(), 
         processed: 0,
         prior: setup.prior,
         epoch_offset,
+        restored_pending: false,
         next_keyframe_id: 0,
         last_stamp_ns: 0,
         last_state: EngineAlignState::Searching,
@@ -190,7 +197,12 @@ impl EngineLoop {
             control.serve_pending(|req| self.handle_control(req, out))?;
             self.check_stale(out);
             match candidates.recv_timeout(TICK) {
-                Ok(c) => self.keyframe(c, out),
+                Ok(c) => {
+                    let sequence = c.sequence;
+                    self.keyframe(c, out);
+                    // Published: a lockstep replay may send the next scan.
+                    out.acks.ack(&out.ipc, sequence);
+                }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
@@ -460,6 +472,14 @@ impl EngineLoop {
             }
             self.last_state = s.state;
         }
+        if self.restored_pending && s.state == EngineAlignState::Tracking && s.usable {
+            self.restored_pending = false;
+            tracing::info!(
+                epoch = s.epoch + self.epoch_offset,
+                keyframe = s.keyframe,
+                "restored alignment confirmed by new keyframes"
+            );
+        }
         if s.epoch != self.last_epoch {
             self.last_epoch = s.epoch;
             if let (Some(p), Some(best)) = (&self.prior, &s.best) {
@@ -467,13 +487,17 @@ impl EngineLoop {
                     .as_ref()
                     .is_some_and(|a| same_alignment(a, best))
                 {
-                    // The restored alignment won again: keep its epoch.
+                    // The restored alignment is the best again: keep its
+                    // epoch; it is confirmed once new keyframes track it.
                     self.epoch_offset = p.epoch.saturating_sub(s.epoch);
+                    self.restored_pending = true;
                     tracing::info!(
                         epoch = p.epoch,
-                        "restored alignment confirmed by new keyframes"
+                        "restored alignment selected; waiting for new keyframes to confirm it"
                     );
                 }
+            } else {
+                self.restored_pending = false;
             }
             if let Some(h) = &s.best {
                 tracing::info!(

@@ -31,6 +31,7 @@ use layoutd_ipc::{FrameHeader, FOURCC_GREY, FOURCC_YUYV};
 use nalgebra::{Matrix3, Point2};
 
 use super::convert::{engine_params, returns_from_samples};
+use super::lockstep::LockstepAcks;
 use super::shared::Shared;
 use super::DaemonError;
 use crate::keyframe::FramePairer;
@@ -54,6 +55,8 @@ pub struct OwnedFrame {
 /// A keyframe candidate for the engine thread.
 #[derive(Debug, Clone)]
 pub struct Candidate {
+    /// The scan's header `sequence` (acknowledged in lockstep once processed).
+    pub sequence: u64,
     /// Stamp of the scan (middle of the revolution), ns.
     pub stamp_ns: u64,
     /// LiDAR pose in the map from the odometry.
@@ -104,6 +107,8 @@ struct Ingest {
     returns: Vec<Return>,
     odometry_failures: u64,
     warned_format: bool,
+    /// Lockstep replay: acks of the scans that are not keyframes.
+    acks: LockstepAcks,
 }
 
 /// Runs the ingest thread until a stop is requested. `ready` gets `Ok` once
@@ -119,16 +124,23 @@ pub fn run(setup: IngestSetup, ready: Sender<Result<(), String>>) -> Result<(), 
         let waitset = ipc.waitset()?;
         Ok::<_, layoutd_ipc::transport::IpcError>((ipc, scans, frames, waitset))
     })();
-    let (_ipc, scans, frames, waitset) = match opened {
-        Ok(o) => {
-            let _ = ready.send(Ok(()));
-            o
-        }
+    let (ipc, scans, frames, waitset) = match opened {
+        Ok(o) => o,
         Err(e) => {
             let _ = ready.send(Err(e.to_string()));
             return Err(e.into());
         }
     };
+    // After the subscribers: a lockstep replay starts once this exists.
+    let mut acks = LockstepAcks::new(setup.config.replay.lockstep);
+    if let Err(reason) = acks.open(&ipc) {
+        let _ = ready.send(Err(reason.clone()));
+        return Err(DaemonError::Setup {
+            name: "ingest",
+            reason,
+        });
+    }
+    let _ = ready.send(Ok(()));
     let wait_err =
         |e: String| DaemonError::Ipc(layoutd_ipc::transport::IpcError::Wait { reason: e });
     let scan_guard = waitset
@@ -154,6 +166,7 @@ pub fn run(setup: IngestSetup, ready: Sender<Result<(), String>>) -> Result<(), 
         returns: Vec::with_capacity(2048),
         odometry_failures: 0,
         warned_format: false,
+        acks,
     };
 
     while !ing.shared.stopping() {
@@ -186,7 +199,10 @@ pub fn run(setup: IngestSetup, ready: Sender<Result<(), String>>) -> Result<(), 
             returns_from_samples(&sample.payload()[..n], &mut ing.returns);
             drop(sample);
             let stamp = h.stamp_start_ns / 2 + h.stamp_end_ns / 2;
-            ing.on_scan(stamp);
+            if !ing.on_scan(stamp, h.sequence) {
+                // Not a keyframe: done with it (a keyframe is acked by the engine).
+                ing.acks.ack(&ipc, h.sequence);
+            }
         }
         ing.expire_pending();
     }
@@ -228,22 +244,24 @@ impl Ingest {
         }
     }
 
-    fn on_scan(&mut self, stamp_ns: u64) {
+    /// Runs the odometry on a scan; true when it became a keyframe candidate.
+    fn on_scan(&mut self, stamp_ns: u64, sequence: u64) -> bool {
         let tracked = match self.tracker.track(&self.returns) {
             Ok(t) => t,
             Err(e) => {
                 self.odometry_failures += 1;
                 log_odometry_failure(&e, self.odometry_failures);
-                return;
+                return false;
             }
         };
         if !tracked.is_keyframe() {
-            return;
+            return false;
         }
         if let Some(p) = self.pending.take() {
             self.resolve(p.candidate);
         }
         let candidate = Candidate {
+            sequence,
             stamp_ns,
             pose: tracked.update.pose,
             pose_information: tracked.update.pose_information,
@@ -251,7 +269,9 @@ impl Ingest {
             frame: None,
         };
         let newest_after = self.pairer.newest_stamp().is_some_and(|s| s >= stamp_ns);
-        let camera_alive = self.shared.frame_age() < self.stale_timeout;
+        // A lockstep replay publishes each scan's frame right after it, the
+        // first one included: always wait for it (at most the tolerance).
+        let camera_alive = self.acks.enabled() || self.shared.frame_age() < self.stale_timeout;
         if newest_after || !camera_alive {
             self.resolve(candidate);
         } else {
@@ -260,6 +280,7 @@ impl Ingest {
                 deadline: Instant::now() + self.tolerance,
             });
         }
+        true
     }
 
     fn expire_pending(&mut self) {

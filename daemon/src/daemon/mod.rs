@@ -21,6 +21,7 @@
 pub mod convert;
 pub mod engine_thread;
 pub mod ingest;
+pub mod lockstep;
 pub mod logging;
 pub mod shared;
 

@@ -1,0 +1,750 @@
+//! End to end across processes, on the simulator's room with a known
+//! extrinsic: a replay process (the `replay-driver` code,
+//! `layoutd_drivers::replay::Replayer`, in lockstep) -> layoutd (its own
+//! process) -> this test as the subscriber.
+//!
+//! - `converges_across_processes`: a pose, a layout and a status arrive for
+//!   every replayed keyframe, and the published alignment ends within the
+//!   alignment issue's tolerances of the simulator's truth (rotation 0.3 deg,
+//!   camera position 2 cm, height 1 cm).
+//! - `sigkill_then_restore`: layoutd is SIGKILLed mid-run (no shutdown save);
+//!   the restarted daemon restores state.json as a prior and publishes it as
+//!   confirmed (Tracking) after a few keyframes of the rest of the path, with
+//!   the same epoch and the same hypothesis: no new alignment won.
+//!
+//! This binary has its own `main` (`harness = false`) so that it can also be
+//! the replay process: `e2e_convergence --replay ROOT DATASET` (SIGKILLable,
+//! like the real driver). The datasets are the room's first keyframes, written
+//! here from `layoutd_sim::Simulator` in the paper's layout (the scans and
+//! images `layoutctl sim` writes for the same keyframes). The replay is in
+//! lockstep (layoutd acks each scan once consumed, `replay.lockstep = true`),
+//! so nothing is dropped however loaded the machine is. Unique service roots
+//! and state directories; nothing synchronises by sleeping: the test waits
+//! for messages, log lines and process exits, each with a deadline.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::Read;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use layoutd::daemon::convert::engine_params;
+use layoutd::offline::{run_dataset, RunOptions};
+use layoutd_drivers::replay::{Pacing, ReplaySettings, Replayer};
+use layoutd_fusion::align::Hypothesis;
+use layoutd_ipc::transport::{Ipc, IpcOptions};
+use layoutd_ipc::{AlignmentState, AlignmentStatus, Handedness, SCHEMA_VERSION};
+use layoutd_sim::{Scenario, Simulator};
+use nalgebra::{Isometry3, Matrix3, Vector2};
+
+/// The alignment issue's tolerances: rotation (deg), camera position (m), height (m).
+const TOLERANCE: [f64; 3] = [0.3, 0.02, 0.01];
+/// Keyframes of the convergence run (the room's first straight leg: the
+/// offline run of the whole room is within tolerance from keyframe 3 to
+/// about 14, then the lateral offset drifts on the long straight run).
+const CONVERGE_KEYFRAMES: usize = 15;
+/// The restore test: killed after this many keyframes...
+const KILL_AFTER: usize = 8;
+/// ...and restarted on the path's next keyframes up to this one.
+const RESTORE_UNTIL: usize = 16;
+/// "A few keyframes": the restored alignment must be confirmed within these.
+const CONFIRM_WITHIN: usize = 5;
+
+// ------------------------------------------------------------------ replay child
+
+fn replay_child(args: &[String]) -> ExitCode {
+    let (Some(root), Some(dataset)) = (args.first(), args.get(1)) else {
+        eprintln!("usage: --replay ROOT DATASET");
+        return ExitCode::from(2);
+    };
+    let ipc = match Ipc::open_with(root, &IpcOptions::new("e2e-replay")) {
+        Ok(i) => i,
+        Err(e) => {
+            eprintln!("replay: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let settings = ReplaySettings {
+        dataset: PathBuf::from(dataset),
+        pacing: Pacing::Lockstep {
+            timeout: Duration::from_secs(60),
+        },
+        interval: Duration::from_millis(500),
+        on_malformed: layoutd_config::OnMalformed::Stop,
+        looping: false,
+        device_id: 0,
+    };
+    match Replayer::new(&ipc, settings, Arc::new(AtomicBool::new(false))).run() {
+        Ok(s) => {
+            eprintln!("replay: {} keyframes published", s.published);
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("replay: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+// ------------------------------------------------------------------ data
+
+/// The room's keyframes `range` (1-based numbers) written in the paper's
+/// layout (`lidar/N.txt`, `images/undistN.png`); returns the true extrinsic
+/// (constant: the room has no bump).
+fn write_room(sim: &Simulator, dir: &Path, range: std::ops::RangeInclusive<usize>) {
+    fs::create_dir_all(dir.join("lidar")).expect("lidar dir");
+    fs::create_dir_all(dir.join("images")).expect("images dir");
+    for kf in sim.keyframes().iter().filter(|k| range.contains(&k.number)) {
+        let n = kf.number;
+        let scan = sim.scan_at(kf.scan_start_ns);
+        fs::write(dir.join(format!("lidar/{n}.txt")), scan.to_dataset_text()).expect("scan");
+        let frame = sim.frame_at(kf.frame_ns);
+        image::save_buffer(
+            dir.join(format!("images/undist{n}.png")),
+            &frame.pixels,
+            frame.width,
+            frame.height,
+            image::ExtendedColorType::L8,
+        )
+        .expect("image");
+    }
+}
+
+fn room() -> Simulator {
+    Simulator::new(Scenario::builtin("room").expect("builtin room")).expect("simulator")
+}
+
+/// The hypothesis a status carries.
+fn hypothesis(s: &AlignmentStatus) -> Option<Hypothesis> {
+    (s.has_hypothesis == 1).then(|| Hypothesis {
+        d: s.d,
+        phi: s.phi,
+        o: Vector2::new(s.o[0], s.o[1]),
+        mirrored: s.handedness == Handedness::Mirrored as u32,
+        r_g: Matrix3::from_row_slice(&s.r_g),
+    })
+}
+
+/// Rotation (deg), horizontal camera position (m) and height (m) errors of a
+/// hypothesis against the truth, as `layoutctl eval` scores them: the
+/// hypothesis' camera pose in the un-mirrored LiDAR frame (floor at z = 0)
+/// against `t_lidar_cam` (LiDAR centre at z = 0) and the true camera height.
+fn errors(h: &Hypothesis, t_lidar_cam: &Isometry3<f64>, height: f64) -> [f64; 3] {
+    let ours = h.camera_pose_in_lidar();
+    let rot = (t_lidar_cam.rotation.inverse() * ours.rotation)
+        .angle()
+        .to_degrees();
+    let pos = (t_lidar_cam.translation.vector.xy() - ours.translation.vector.xy()).norm();
+    [rot, pos, (h.d - height).abs()]
+}
+
+/// Two hypotheses describe the same mounting (the daemon's test for a
+/// restored prior winning again: d within 5 %, phi within 2 deg, o within 5 cm).
+fn same_mounting(a: &Hypothesis, b: &Hypothesis) -> bool {
+    a.mirrored == b.mirrored
+        && (a.d - b.d).abs() <= 0.05 * a.d.abs().max(0.1)
+        && layoutd_fusion::geometry::wrap_angle(a.phi - b.phi).abs() <= 2f64.to_radians()
+        && (a.o - b.o).norm() <= 0.05
+}
+
+fn within(e: &[f64; 3]) -> bool {
+    e.iter().zip(TOLERANCE).all(|(v, t)| *v <= t)
+}
+
+// ------------------------------------------------------------------ processes
+
+/// A child process killed when the test ends, however it ends.
+struct Proc {
+    child: Child,
+    name: &'static str,
+}
+
+impl Proc {
+    fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        let r = unsafe { libc::kill(self.child.id() as i32, sig) };
+        assert_eq!(r, 0, "kill {} {sig}", self.name);
+    }
+
+    fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.try_wait().expect("try_wait")
+    }
+
+    fn wait_exit(&mut self, limit: Duration) -> std::process::ExitStatus {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.exited() {
+                return s;
+            }
+            assert!(
+                t0.elapsed() < limit,
+                "{} did not exit within {limit:?}",
+                self.name
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Env {
+    root: String,
+    dir: PathBuf,
+}
+
+impl Env {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("layoutd-e2e-{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(dir.join("state")).expect("tmp dir");
+        let env = Self {
+            root: format!("layoutd-e2e/{name}-{}", std::process::id()),
+            dir,
+        };
+        // Every replayed scan is a keyframe (the room's are 10-20 cm apart),
+        // as in the offline runner; lockstep so none is dropped; no stale
+        // sensor while the test reads the last messages.
+        let text = format!(
+            "[ipc]\nroot = \"{}\"\n\n[log]\nlevel = \"info\"\n\n[replay]\nlockstep = true\n\n\
+             [daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = 60.0\n\n\
+             [daemon.keyframe]\ndistance_m = 0.05\n",
+            env.root
+        );
+        fs::write(env.config_path(), text).expect("config");
+        env
+    }
+
+    fn config_path(&self) -> PathBuf {
+        self.dir.join("layoutd.toml")
+    }
+
+    fn state_path(&self) -> PathBuf {
+        self.dir.join("state").join("state.json")
+    }
+
+    fn log_path(&self, n: u32) -> PathBuf {
+        self.dir.join(format!("layoutd-{n}.log"))
+    }
+
+    fn layoutd(&self, n: u32) -> Proc {
+        let log = fs::File::create(self.log_path(n)).expect("log file");
+        let child = Command::new(env!("CARGO_BIN_EXE_layoutd"))
+            .arg("--config")
+            .arg(self.config_path())
+            .env_remove("RUST_LOG")
+            .env_remove("NOTIFY_SOCKET")
+            .env_remove("WATCHDOG_USEC")
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .expect("spawn layoutd");
+        Proc {
+            child,
+            name: "layoutd",
+        }
+    }
+
+    fn replay(&self, dataset: &Path) -> Proc {
+        let child = Command::new(std::env::current_exe().expect("test exe"))
+            .arg("--replay")
+            .arg(&self.root)
+            .arg(dataset)
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("spawn replay");
+        Proc {
+            child,
+            name: "replay",
+        }
+    }
+
+    fn ipc(&self) -> Ipc {
+        Ipc::open_with(&self.root, &IpcOptions::new("e2e-test")).expect("ipc")
+    }
+
+    fn log(&self, n: u32) -> String {
+        let mut s = String::new();
+        if let Ok(mut f) = fs::File::open(self.log_path(n)) {
+            let _ = f.read_to_string(&mut s);
+        }
+        s
+    }
+
+    fn wait_log(&self, n: u32, needle: &str, limit: Duration) {
+        let t0 = Instant::now();
+        while !self.log(n).contains(needle) {
+            assert!(
+                t0.elapsed() < limit,
+                "no {needle:?} in the log within {limit:?}:\n{}",
+                self.log(n)
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+impl Drop for Env {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// What the subscriber saw of one replay.
+#[derive(Default)]
+struct Seen {
+    poses: Vec<u64>,
+    layouts: Vec<u64>,
+    /// The last status of each keyframe id, in order.
+    statuses: BTreeMap<u64, AlignmentStatus>,
+}
+
+/// Subscribes to pose, layout and alignment, then reads them until `count`
+/// keyframes have all three (the status is published after the pose and the
+/// layout of its keyframe) or the deadline passes.
+fn collect(
+    env: &Env,
+    subs: &Subs,
+    count: usize,
+    replay: &mut Proc,
+    n: u32,
+    limit: Duration,
+) -> Seen {
+    let mut seen = Seen::default();
+    let t0 = Instant::now();
+    loop {
+        let s = subs
+            .statuses
+            .receive_timeout(Duration::from_millis(200))
+            .expect("receive status");
+        while let Some(p) = subs.poses.receive().expect("receive pose") {
+            let p = *p.payload();
+            assert_eq!(p.schema_version, SCHEMA_VERSION);
+            seen.poses.push(p.keyframe_id);
+        }
+        while let Some(l) = subs.layouts.receive().expect("receive layout") {
+            seen.layouts.push(l.payload().keyframe_id);
+        }
+        if let Some(s) = s {
+            let s = *s.payload();
+            // The pose precedes the keyframe's status; the status at start-up
+            // and stale-bit changes come without one.
+            if seen.poses.contains(&s.keyframe_id) {
+                seen.statuses.insert(s.keyframe_id, s);
+            }
+        }
+        let complete = seen.poses.len() >= count
+            && seen.statuses.len() >= count
+            && seen.layouts.len() >= count;
+        if complete {
+            return seen;
+        }
+        if let Some(status) = replay.exited() {
+            assert!(
+                status.success(),
+                "replay failed: {status:?}\n{}",
+                env.log(n)
+            );
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "within {limit:?}: poses {:?}, layouts {:?}, statuses {:?}\n{}",
+            seen.poses,
+            seen.layouts,
+            seen.statuses.keys().collect::<Vec<_>>(),
+            env.log(n)
+        );
+    }
+}
+
+struct Subs {
+    poses: layoutd_ipc::transport::PoseSubscriber,
+    layouts: layoutd_ipc::transport::LayoutSubscriber,
+    statuses: layoutd_ipc::transport::AlignmentSubscriber,
+}
+
+impl Subs {
+    fn new(ipc: &Ipc) -> Self {
+        Self {
+            poses: ipc.pose_subscriber().expect("pose sub"),
+            layouts: ipc.layout_subscriber().expect("layout sub"),
+            statuses: ipc.alignment_subscriber().expect("status sub"),
+        }
+    }
+}
+
+/// Every keyframe 0..count has exactly one pose, a layout and a status.
+fn assert_every_keyframe(seen: &Seen, count: usize) {
+    let ids: Vec<u64> = (0..count as u64).collect();
+    assert_eq!(seen.poses, ids, "one pose per keyframe, in order");
+    assert_eq!(seen.layouts, ids, "one layout per keyframe, in order");
+    assert_eq!(
+        seen.statuses.keys().copied().collect::<Vec<_>>(),
+        ids,
+        "one status per keyframe"
+    );
+    for s in seen.statuses.values() {
+        assert_eq!(s.dropped_keyframes, 0, "lockstep drops nothing");
+    }
+}
+
+fn state_name(code: u32) -> &'static str {
+    match AlignmentState::from_code(code) {
+        Some(AlignmentState::Searching) => "searching",
+        Some(AlignmentState::Tracking) => "tracking",
+        Some(AlignmentState::Realigning) => "realigning",
+        Some(AlignmentState::Lost) => "lost",
+        None => "?",
+    }
+}
+
+/// Prints the per-keyframe alignment against the truth; returns the errors.
+fn report(
+    title: &str,
+    seen: &Seen,
+    t_lidar_cam: &Isometry3<f64>,
+    height: f64,
+) -> Vec<Option<[f64; 3]>> {
+    println!(
+        "{title}: keyframe, state, epoch, live hypotheses, rotation deg / position cm / height mm"
+    );
+    seen.statuses
+        .values()
+        .map(|s| {
+            let e = hypothesis(s).map(|h| errors(&h, t_lidar_cam, height));
+            match e {
+                Some(e) => println!(
+                    "  {:3} {:10} {} {} {:.3} / {:.1} / {:.1}{}",
+                    s.keyframe_id,
+                    state_name(s.state),
+                    s.epoch,
+                    s.live_hypotheses,
+                    e[0],
+                    e[1] * 100.0,
+                    e[2] * 1000.0,
+                    if within(&e) { "" } else { "  (outside)" }
+                ),
+                None => println!(
+                    "  {:3} {:10} {} {} -",
+                    s.keyframe_id,
+                    state_name(s.state),
+                    s.epoch,
+                    s.live_hypotheses
+                ),
+            }
+            e
+        })
+        .collect()
+}
+
+// ------------------------------------------------------------------ tests
+
+/// Replay -> layoutd -> subscriber: every keyframe's outputs arrive, and
+/// the published extrinsic converges to the truth within the tolerances.
+fn converges_across_processes() {
+    let env = Env::new("converge");
+    let sim = room();
+    let truth = sim.extrinsic_at(0);
+    let data = env.dir.join("room");
+    write_room(&sim, &data, 1..=CONVERGE_KEYFRAMES);
+
+    let ipc = env.ipc();
+    let subs = Subs::new(&ipc);
+    let mut daemon = env.layoutd(1);
+    env.wait_log(1, "layoutd ready", Duration::from_secs(20));
+    let mut replay = env.replay(&data);
+    let seen = collect(
+        &env,
+        &subs,
+        CONVERGE_KEYFRAMES,
+        &mut replay,
+        1,
+        Duration::from_secs(90),
+    );
+    assert!(
+        replay.wait_exit(Duration::from_secs(10)).success(),
+        "replay finished"
+    );
+    assert_every_keyframe(&seen, CONVERGE_KEYFRAMES);
+    let errs = report(
+        "convergence",
+        &seen,
+        &truth.t_lidar_cam,
+        truth.camera_height,
+    );
+
+    let last = seen.statuses.values().last().expect("statuses");
+    assert_eq!(
+        last.state,
+        AlignmentState::Tracking as u32,
+        "tracking at the end"
+    );
+    assert_eq!(
+        last.handedness,
+        Handedness::Upright as u32,
+        "the room's LiDAR is upright"
+    );
+    let first = errs
+        .iter()
+        .position(|e| e.is_some_and(|e| within(&e)))
+        .expect("some keyframe within the tolerances");
+    let end = errs.last().copied().flatten().expect("aligned at the end");
+    println!(
+        "first within tolerance at keyframe {first}; at the end {:.3} deg / {:.1} cm / {:.1} mm",
+        end[0],
+        end[1] * 100.0,
+        end[2] * 1000.0
+    );
+    assert!(
+        within(&end),
+        "the final alignment is outside {TOLERANCE:?}: {end:?}"
+    );
+    // Converged, not passing through: within the tolerances on each of the
+    // last three keyframes.
+    for e in errs.iter().rev().take(3) {
+        let e = e.expect("aligned");
+        assert!(within(&e), "{e:?}");
+    }
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit(Duration::from_secs(2)).success());
+
+    // Nothing was lost or reordered between the processes: the offline
+    // runner (the same engine, reading the files directly) publishes the
+    // same alignment at every keyframe. The scans cross shared memory as f32,
+    // hence a tolerance rather than equality.
+    let offline = env.dir.join("offline");
+    let opts = RunOptions {
+        params: engine_params(&layoutd_config::Config::default(), None),
+        segmentation: false,
+        overlays: false,
+        progress: false,
+    };
+    run_dataset(&data, &offline, &opts).expect("offline run");
+    let a: serde_json::Value =
+        serde_json::from_slice(&fs::read(offline.join("alignment.json")).expect("alignment.json"))
+            .expect("json");
+    let history = a["history"].as_array().expect("history");
+    assert_eq!(history.len(), CONVERGE_KEYFRAMES);
+    for (h, s) in history.iter().zip(seen.statuses.values()) {
+        assert_eq!(
+            h["state"].as_str().map(str::to_lowercase).as_deref(),
+            Some(state_name(s.state)),
+            "keyframe {}",
+            s.keyframe_id
+        );
+        match (h["best"].as_array(), hypothesis(s)) {
+            (None, None) => {}
+            (Some(b), Some(live)) => {
+                let d = b[0].as_f64().expect("d");
+                let phi = b[1].as_f64().expect("phi");
+                let o = Vector2::new(
+                    b[2][0].as_f64().expect("o.x"),
+                    b[2][1].as_f64().expect("o.y"),
+                );
+                assert!(
+                    (live.d - d).abs() < 1e-3
+                        && (live.phi - phi).abs() < 2e-4
+                        && (live.o - o).norm() < 1e-3,
+                    "keyframe {}: live {live:?}, offline {b:?}",
+                    s.keyframe_id
+                );
+            }
+            (b, live) => panic!("keyframe {}: offline {b:?}, live {live:?}", s.keyframe_id),
+        }
+    }
+}
+
+/// SIGKILL mid-run, restart: the saved alignment is restored as a prior and
+/// published as confirmed after a few keyframes, same epoch, no new search winning.
+fn sigkill_then_restore() {
+    let env = Env::new("restore");
+    let sim = room();
+    let truth = sim.extrinsic_at(0);
+    let first_leg = env.dir.join("leg1");
+    let second_leg = env.dir.join("leg2");
+    write_room(&sim, &first_leg, 1..=KILL_AFTER);
+    write_room(&sim, &second_leg, KILL_AFTER + 1..=RESTORE_UNTIL);
+
+    let ipc = env.ipc();
+    let subs = Subs::new(&ipc);
+    let mut daemon = env.layoutd(1);
+    env.wait_log(1, "layoutd ready", Duration::from_secs(20));
+    let mut replay = env.replay(&first_leg);
+    let seen = collect(
+        &env,
+        &subs,
+        KILL_AFTER,
+        &mut replay,
+        1,
+        Duration::from_secs(90),
+    );
+    assert_every_keyframe(&seen, KILL_AFTER);
+    report(
+        "before the kill",
+        &seen,
+        &truth.t_lidar_cam,
+        truth.camera_height,
+    );
+    let before = *seen.statuses.values().last().expect("statuses");
+    assert_eq!(
+        before.state,
+        AlignmentState::Tracking as u32,
+        "aligned before the kill"
+    );
+
+    // SIGKILL: no shutdown save; what survives is the save at the epoch change.
+    daemon.signal(libc::SIGKILL);
+    let status = daemon.wait_exit(Duration::from_secs(5));
+    assert!(!status.success(), "killed: {status:?}");
+    assert!(!env.log(1).contains("state saved (shutdown)"));
+    let saved: serde_json::Value =
+        serde_json::from_slice(&fs::read(env.state_path()).expect("state.json survives"))
+            .expect("state.json is JSON");
+    let saved_epoch = saved["state"]["epoch"].as_u64().expect("saved epoch");
+    let saved_h: Hypothesis =
+        serde_json::from_value(saved["state"]["alignment"].clone()).expect("saved alignment");
+    assert_eq!(saved_epoch, before.epoch, "the live epoch was saved");
+    let saved_err = errors(&saved_h, &truth.t_lidar_cam, truth.camera_height);
+    println!(
+        "saved alignment: epoch {saved_epoch}, {:.3} deg / {:.1} cm / {:.1} mm",
+        saved_err[0],
+        saved_err[1] * 100.0,
+        saved_err[2] * 1000.0
+    );
+    drop(replay);
+
+    // Restart on the rest of the path.
+    let mut daemon = env.layoutd(2);
+    env.wait_log(
+        2,
+        "restored saved state as a prior",
+        Duration::from_secs(20),
+    );
+    env.wait_log(2, "layoutd ready", Duration::from_secs(20));
+    let count = RESTORE_UNTIL - KILL_AFTER;
+    let mut replay = env.replay(&second_leg);
+    let seen = collect(&env, &subs, count, &mut replay, 2, Duration::from_secs(90));
+    assert!(replay.wait_exit(Duration::from_secs(10)).success());
+    assert_every_keyframe(&seen, count);
+    let errs = report(
+        "after the restart",
+        &seen,
+        &truth.t_lidar_cam,
+        truth.camera_height,
+    );
+
+    // The saved epoch on every status: no other hypothesis won (a new best
+    // bumps the epoch), and no search added rivals: from keyframe 1 (the
+    // first pair) the restored hypothesis is the only one.
+    for s in seen.statuses.values() {
+        assert_eq!(
+            s.epoch, saved_epoch,
+            "epoch kept at keyframe {}",
+            s.keyframe_id
+        );
+        if s.keyframe_id >= 1 {
+            assert!(
+                hypothesis(s).is_some(),
+                "the restored hypothesis is published"
+            );
+            assert_eq!(
+                s.live_hypotheses, 1,
+                "keyframe {}: only the restored hypothesis",
+                s.keyframe_id
+            );
+        }
+    }
+    let confirmed = seen
+        .statuses
+        .values()
+        .position(|s| s.state == AlignmentState::Tracking as u32)
+        .expect("the restored alignment is confirmed");
+    println!("restored alignment confirmed at keyframe {confirmed} after the restart");
+    // Up to its confirmation it is the saved mounting (afterwards the
+    // tracker refines it like any other).
+    for s in seen.statuses.values().take(confirmed + 1).skip(1) {
+        let h = hypothesis(s).expect("published");
+        assert!(
+            same_mounting(&h, &saved_h),
+            "keyframe {}: {h:?} is not the restored {saved_h:?}",
+            s.keyframe_id
+        );
+    }
+    assert!(
+        confirmed < CONFIRM_WITHIN,
+        "confirmed only at keyframe {confirmed}"
+    );
+    assert!(
+        seen.statuses
+            .values()
+            .skip(confirmed)
+            .all(|s| s.state == AlignmentState::Tracking as u32),
+        "stays confirmed"
+    );
+    let at = errs[confirmed].expect("aligned when confirmed");
+    println!(
+        "at the confirmation: {:.3} deg / {:.1} cm / {:.1} mm; at the end: {}",
+        at[0],
+        at[1] * 100.0,
+        at[2] * 1000.0,
+        errs.last()
+            .copied()
+            .flatten()
+            .map(|e| format!(
+                "{:.3} deg / {:.1} cm / {:.1} mm",
+                e[0],
+                e[1] * 100.0,
+                e[2] * 1000.0
+            ))
+            .unwrap_or_default()
+    );
+    env.wait_log(2, "restored alignment confirmed", Duration::from_secs(2));
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit(Duration::from_secs(2)).success());
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("--replay") {
+        return replay_child(&args[2..]);
+    }
+    let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
+    let tests: [(&str, fn()); 2] = [
+        ("converges_across_processes", converges_across_processes),
+        ("sigkill_then_restore", sigkill_then_restore),
+    ];
+    let mut failed = 0;
+    let mut ran = 0;
+    for (name, f) in tests {
+        if filter.as_deref().is_some_and(|flt| !name.contains(flt)) {
+            continue;
+        }
+        ran += 1;
+        let t0 = Instant::now();
+        let ok = catch_unwind(AssertUnwindSafe(f)).is_ok();
+        println!(
+            "test {name} ... {} ({:.1} s)",
+            if ok { "ok" } else { "FAILED" },
+            t0.elapsed().as_secs_f64()
+        );
+        failed += usize::from(!ok);
+    }
+    println!("test result: {} passed; {failed} failed", ran - failed);
+    if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
