@@ -60,17 +60,71 @@ pub fn write_floorplan(out: &Path, plan: &FloorPlan) -> Result<()> {
     )
 }
 
-/// `trajectory.csv`: `scan,x,y,theta` per scan.
-pub fn write_trajectory(out: &Path, poses: &[(u64, Se2)]) -> Result<()> {
-    let mut s = String::from("scan,x,y,theta\n");
+/// `trajectory.csv`: `scan,x,y,theta,state,epoch` per scan: the pose, then
+/// the online alignment state and epoch after that keyframe (from
+/// `history`; empty when the scan has no entry), so a re-alignment shows per
+/// keyframe. The first four columns are the design's contract.
+pub fn write_trajectory(out: &Path, poses: &[(u64, Se2)], history: &[HistoryEntry]) -> Result<()> {
+    let mut s = String::from("scan,x,y,theta,state,epoch\n");
     for (n, p) in poses {
-        let _ = writeln!(s, "{n},{:.6},{:.6},{:.6}", p.x, p.y, p.theta);
+        let _ = write!(s, "{n},{:.6},{:.6},{:.6},", p.x, p.y, p.theta);
+        match history.iter().find(|h| h.scan == *n) {
+            Some(h) => {
+                let _ = writeln!(s, "{},{}", h.state, h.epoch);
+            }
+            None => s.push_str(",\n"),
+        }
     }
     write(&out.join("trajectory.csv"), s.as_bytes())
 }
 
+/// One re-alignment in the history: a new epoch won.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Realignment {
+    /// The epoch that won.
+    pub epoch: u64,
+    /// The epoch it replaced (0: none had been established).
+    pub previous_epoch: u64,
+    /// Scan of the first keyframe after the previous epoch's last Tracking
+    /// keyframe (its support had gone); `None` for the first alignment.
+    pub support_lost_at_scan: Option<u64>,
+    /// Scan of the keyframe at which the new epoch was first Tracking.
+    pub won_at_scan: u64,
+    /// Keyframes from the loss of support to the win, both counted (1: the
+    /// new epoch won at the keyframe the old one failed).
+    pub latency_keyframes: Option<usize>,
+}
+
+/// The epoch changes of a history: for each epoch, where it was first
+/// Tracking and where the alignment before it had stopped being Tracking.
+pub fn realignments(history: &[HistoryEntry]) -> Vec<Realignment> {
+    let tracking = |h: &HistoryEntry| h.state == "Tracking";
+    let mut out: Vec<Realignment> = Vec::new();
+    let mut current = 0;
+    // Index of the last keyframe Tracking with the current epoch.
+    let mut last_tracking: Option<usize> = None;
+    for (i, h) in history.iter().enumerate() {
+        if tracking(h) && h.epoch != current {
+            let lost = last_tracking.map(|j| j + 1).filter(|&j| j <= i);
+            out.push(Realignment {
+                epoch: h.epoch,
+                previous_epoch: current,
+                support_lost_at_scan: lost.map(|j| history[j].scan),
+                won_at_scan: h.scan,
+                latency_keyframes: lost.map(|j| i - j + 1),
+            });
+            current = h.epoch;
+        }
+        if tracking(h) && h.epoch == current {
+            last_tracking = Some(i);
+        }
+    }
+    out
+}
+
 /// `alignment.json`: d, phi, o, R_g, the camera pose in the LiDAR frame,
-/// hypotheses, iterations, inlier ratio and the per-keyframe history.
+/// hypotheses, iterations, inlier ratio, the epoch changes
+/// ([`realignments`]) and the per-keyframe history.
 pub fn write_alignment(
     out: &Path,
     best: Option<&Hypothesis>,
@@ -106,6 +160,7 @@ pub fn write_alignment(
         "support": status.support,
         "inlier_ratio": status.inlier_ratio,
         "iterations": total_iterations,
+        "realignments": realignments(history),
         "history": history,
     });
     write(
@@ -271,4 +326,80 @@ pub fn write_floorplan_svg(out: &Path, plan: &FloorPlan, poses: &[(u64, Se2)]) -
     }
     s.push_str("</svg>\n");
     write(&out.join("floorplan.svg"), s.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(scan: u64, state: &str, epoch: u64) -> HistoryEntry {
+        HistoryEntry {
+            scan,
+            keyframe: scan - 1,
+            state: state.into(),
+            epoch,
+            hypotheses: 1,
+            iterations: 0,
+            inlier_ratio: 1.0,
+            support: 2.0,
+            confidence: 0.5,
+            best: None,
+            tracks: 500,
+        }
+    }
+
+    /// The shape of the `bump` run: aligned at scan 4, a flicker before the
+    /// bump (same epoch: not a re-alignment), support lost at scan 50, the
+    /// new epoch Tracking at scan 53.
+    #[test]
+    fn realignments_give_the_latency_of_each_epoch_change() {
+        let mut h = vec![
+            entry(1, "Searching", 0),
+            entry(2, "Searching", 0),
+            entry(3, "Searching", 0),
+        ];
+        h.extend((4..=46).map(|n| entry(n, "Tracking", 1)));
+        h.push(entry(47, "Realigning", 1));
+        h.extend((48..=49).map(|n| entry(n, "Tracking", 1)));
+        h.extend((50..=52).map(|n| entry(n, "Realigning", 1)));
+        h.extend((53..=62).map(|n| entry(n, "Tracking", 2)));
+        let r = realignments(&h);
+        assert_eq!(
+            r,
+            vec![
+                Realignment {
+                    epoch: 1,
+                    previous_epoch: 0,
+                    support_lost_at_scan: None,
+                    won_at_scan: 4,
+                    latency_keyframes: None,
+                },
+                Realignment {
+                    epoch: 2,
+                    previous_epoch: 1,
+                    support_lost_at_scan: Some(50),
+                    won_at_scan: 53,
+                    latency_keyframes: Some(4),
+                },
+            ]
+        );
+    }
+
+    #[test]
+    fn trajectory_has_state_and_epoch_per_scan() {
+        let dir = std::env::temp_dir().join(format!("layoutd-traj-{}", std::process::id()));
+        let poses = vec![(1, Se2::new(0.0, 0.0, 0.0)), (2, Se2::new(0.1, 0.0, 0.01))];
+        write_trajectory(
+            &dir,
+            &poses,
+            &[entry(1, "Searching", 0), entry(2, "Tracking", 1)],
+        )
+        .expect("written");
+        let text = std::fs::read_to_string(dir.join("trajectory.csv")).expect("read");
+        let _ = std::fs::remove_dir_all(&dir);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], "scan,x,y,theta,state,epoch");
+        assert_eq!(lines[1], "1,0.000000,0.000000,0.000000,Searching,0");
+        assert_eq!(lines[2], "2,0.100000,0.000000,0.010000,Tracking,1");
+    }
 }

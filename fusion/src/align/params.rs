@@ -101,6 +101,11 @@ pub struct AlignParams {
     pub switch_margin: f64,
     /// Minimum support (decayed sum of inlier ratios) to report `Tracking`.
     pub min_tracking_support: f64,
+    /// Pairs that must support a hypothesis before it is reported `Tracking`:
+    /// the two it was generated from and at least one more, so that a
+    /// hypothesis fitted across a bump (its two pairs from either side, when
+    /// no established alignment marked the break) is not used unconfirmed.
+    pub min_supported_pairs: u64,
     /// Standard deviation of the LiDAR translation per pair (m), for weighting.
     pub lidar_translation_sigma: f64,
     /// Plausible camera heights (m): solutions outside are rejected.
@@ -145,6 +150,7 @@ impl Default for AlignParams {
             lost_after: 8,
             switch_margin: 1.2,
             min_tracking_support: 1.0,
+            min_supported_pairs: 3,
             lidar_translation_sigma: 0.005,
             min_height: 0.05,
             max_height: 5.0,

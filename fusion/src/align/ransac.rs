@@ -341,6 +341,16 @@ pub fn generate<R: Rng>(
 /// Local optimisation of a minimal-sample hypothesis: gate the floor tracks
 /// of each pair around its prediction (loose to tight), fit the floor motion,
 /// and solve the motion-cue equations of all pairs.
+///
+/// The first schedule runs one gate per round (loose, then tight), each
+/// round predicting from the last solution; it uses the most floor tracks
+/// early and is the more accurate. When its solution leaves one of the pairs
+/// unsupported ([`assess`]), a second schedule is tried that fits every
+/// pair's floor motion through all the gates in every round, keeping tracks
+/// off the floor (walls close to the camera in a turn) out of the first
+/// solve: with the first alone, a few such tracks can bias a good minimal
+/// sample enough that the later rounds lose the floor tracks (seen after
+/// the simulator's bump). The one explaining more pairs wins.
 pub fn local_refit(
     h0: &Hypothesis,
     pairs: &[&PairObs],
@@ -348,15 +358,50 @@ pub fn local_refit(
     params: &AlignParams,
 ) -> Option<(Hypothesis, MotionCueNormal)> {
     let g = params.floor_gate_px;
+    let gates = [(8.0 * g).max(25.0), 3.0 * g, g];
+    let per_round: Vec<&[f64]> = gates.iter().map(std::slice::from_ref).collect();
+    let nested: Vec<&[f64]> = vec![&gates[..]; gates.len()];
+    let supported = |h: &Hypothesis| {
+        pairs
+            .iter()
+            .filter(|p| assess(h, p, k, params).supported)
+            .count()
+    };
+    let a = refit_schedule(h0, pairs, k, params, &per_round);
+    if let Some(a) = &a {
+        if supported(&a.0) == pairs.len() {
+            return Some(a.clone());
+        }
+    }
+    let b = refit_schedule(h0, pairs, k, params, &nested);
+    match (a, b) {
+        (Some(a), Some(b)) => Some(if supported(&b.0) > supported(&a.0) {
+            b
+        } else {
+            a
+        }),
+        (a, b) => a.or(b),
+    }
+}
+
+/// One schedule of [`local_refit`]: round `r` fits each pair's floor motion
+/// through `rounds[r]`'s gates around the current prediction, then solves.
+fn refit_schedule(
+    h0: &Hypothesis,
+    pairs: &[&PairObs],
+    k: &Intrinsics,
+    params: &AlignParams,
+    rounds: &[&[f64]],
+) -> Option<(Hypothesis, MotionCueNormal)> {
     let mut h = h0.clone();
     let mut out = None;
-    for gate in [(8.0 * g).max(25.0), 3.0 * g, g] {
+    for gates in rounds {
         let td = h.topdown(k);
         let mut normal = MotionCueNormal::default();
         for p in pairs {
             let m_w = h.motion_to_world(&p.motion);
             let w0 = h.predicted_w(&m_w);
-            let f = fit_floor_motion(&td, &p.tracks, m_w.theta, w0, &[gate])?;
+            let f = fit_floor_motion(&td, &p.tracks, m_w.theta, w0, gates)?;
             if f.inliers < params.min_floor_inliers.min(8) {
                 return None;
             }

@@ -147,6 +147,9 @@ pub struct Aligner {
     break_index: u64,
     was_established: bool,
     unsupported_run: usize,
+    /// The vision's `R_g` of the previous keyframe (a jump of its vertical
+    /// means the camera moved on the robot).
+    prev_r_g: Option<Matrix3<f64>>,
     status: AlignmentStatus,
     /// Recent keyframes' boundary evidence (keyframe index, data).
     boundaries: VecDeque<(u64, BoundaryInput)>,
@@ -171,6 +174,7 @@ impl Aligner {
             break_index: 0,
             was_established: false,
             unsupported_run: 0,
+            prev_r_g: None,
             status: AlignmentStatus::default(),
             boundaries: VecDeque::new(),
         }
@@ -320,10 +324,34 @@ impl Aligner {
         }
 
         // A best that stops explaining the data marks a break: older pairs
-        // are not mixed with newer ones when generating.
+        // are not mixed with newer ones when generating. The failing pair
+        // itself is left out too: after a bump it is the one whose two images
+        // straddle the knock, which no rigid mount explains.
         if let Some(best) = self.best_tracked() {
             if best.failures == 1 && has_data {
-                self.break_index = self.break_index.max(pair.index - 1);
+                self.break_index = self.break_index.max(pair.index);
+            }
+        }
+
+        // The vision's vertical jumped (its accumulator declared a change of
+        // the mount): the camera moved on the robot. Unless a loss of support
+        // already marked that break (the vision needs a few frames to declare
+        // a change), pairs before the jump are not mixed with later ones:
+        // without an established alignment nothing else would separate them.
+        let r_g_jump = self.prev_r_g.is_some_and(|prev| {
+            let (a, b) = (prev.row(2), input.r_g.row(2));
+            let c = (a.dot(&b) / (a.norm() * b.norm()).max(1e-12)).clamp(-1.0, 1.0);
+            c.acos() > self.params.r_g_adopt_angle
+        });
+        self.prev_r_g = Some(input.r_g);
+        if r_g_jump {
+            let recent = self.params.generation_lookback.max(1) as u64;
+            if self.break_index + recent < pair.index {
+                tracing::info!(
+                    keyframe = self.keyframe,
+                    "alignment: the camera's vertical changed; older pairs set aside"
+                );
+                self.break_index = pair.index - 1;
             }
         }
 
@@ -336,6 +364,8 @@ impl Aligner {
                 Ok(Some((t, its))) => {
                     iterations = its;
                     self.hyps.push(t);
+                    // A hypothesis generated here explains this pair.
+                    any_supported = true;
                 }
                 Ok(None) => {}
                 Err((e, its)) => {
@@ -400,98 +430,110 @@ impl Aligner {
         self.status.clone()
     }
 
+    /// Generates a hypothesis from two pairs after the break: the later pair
+    /// `b` is this keyframe's, or, when it turns too little for the motion
+    /// cue (eq. 3-6 need `R != I`), the latest window pair that turns enough,
+    /// so a keyframe without rotation still spends its RANSAC budget on the
+    /// freshest usable pairs while an alignment is sought (after a bump every
+    /// keyframe counts). `R_g` is always this keyframe's: the vision's latest
+    /// estimate of the vertical.
     fn try_generate(
         &mut self,
         pair: &PairObs,
     ) -> Result<Option<(TrackedHypothesis, usize)>, (GenerateError, usize)> {
-        if pair.rotation() < self.params.min_pair_rotation {
-            return Err((
+        let min_rot = self.params.min_pair_rotation;
+        let brk = self.break_index;
+        let mut pool: Vec<&PairObs> = self.window.iter().filter(|p| p.index > brk).collect();
+        pool.push(pair);
+        let turning = |p: &&PairObs| p.rotation() >= min_rot;
+        let degenerate = || {
+            (
                 GenerateError::Degenerate(super::motion_cue::MotionCueError::Degenerate {
                     rotation: pair.rotation(),
-                    min: self.params.min_pair_rotation,
+                    min: min_rot,
                 }),
                 0,
-            ));
+            )
+        };
+        let Some(b_at) = pool.iter().rposition(turning) else {
+            return Err(degenerate());
+        };
+        if b_at + 1 != pool.len() && !pool[..b_at].iter().any(turning) {
+            return Err(degenerate());
         }
-        let mut last_err = None;
-        let mut candidates: Vec<usize> = (0..self.window.len())
+        let b = pool[b_at];
+        let mut candidates: Vec<usize> = (0..b_at)
             .rev()
-            .filter(|&i| {
-                let p = &self.window[i];
-                p.index > self.break_index && p.rotation() >= self.params.min_pair_rotation
-            })
+            .filter(|&i| turning(&pool[i]))
             .take(self.params.generation_lookback.max(1))
             .collect();
         // Best-conditioned partner first (centres of rotation far apart).
         let snr: Vec<f64> = candidates
             .iter()
-            .map(|&i| super::ransac::cue_snr(&self.window[i], pair, &self.params))
+            .map(|&i| super::ransac::cue_snr(pool[i], b, &self.params))
             .collect();
         let mut order: Vec<usize> = (0..candidates.len()).collect();
-        order.sort_by(|&a, &b| {
-            snr[b]
-                .partial_cmp(&snr[a])
+        order.sort_by(|&x, &y| {
+            snr[y]
+                .partial_cmp(&snr[x])
                 .unwrap_or(std::cmp::Ordering::Equal)
         });
         candidates = order.into_iter().map(|o| candidates[o]).collect();
+        let decay = self.params.support_decay;
+        let age = |p: &PairObs| (pair.index - p.index) as i32;
+        let mut last_err = None;
         for i in candidates {
-            let partner = &self.window[i];
-            match generate(
-                partner,
-                pair,
-                &pair.r_g,
-                &self.k,
-                &self.params,
-                &mut self.rng,
-            ) {
-                Ok(g) => {
-                    let its = g.iterations;
-                    if !(g.assess_a.supported && g.assess_b.supported) {
-                        last_err = Some((GenerateError::NoHypothesis(its), its));
-                        continue;
-                    }
-                    let mut normal = g.normal;
-                    let mut h = g.hypothesis;
-                    let mut support = g.assess_a.epipolar.ratio() * self.params.support_decay
-                        + g.assess_b.epipolar.ratio();
-                    let mut supported = 2;
-                    // Gather support from the other recent pairs after the break.
-                    for (j, p) in self.window.iter().enumerate() {
-                        if j == i || p.index <= self.break_index {
-                            continue;
-                        }
-                        let a = assess(&h, p, &self.k, &self.params);
-                        if a.supported {
-                            if let Some(f) = &a.floor {
-                                add_to_normal(&mut normal, &h, p, f, &self.params);
-                            }
-                            let age = (pair.index - p.index) as i32;
-                            support += a.epipolar.ratio() * self.params.support_decay.powi(age);
-                            supported += 1;
-                        }
-                    }
-                    if let Some(h2) = solve_normal(&h, &normal, &self.params) {
-                        h = h2;
-                    }
-                    let id = self.next_id;
-                    self.next_id += 1;
-                    return Ok(Some((
-                        TrackedHypothesis {
-                            id,
-                            hypothesis: h,
-                            normal,
-                            support,
-                            last_ratio: g.assess_b.epipolar.ratio(),
-                            failures: 0,
-                            supported_pairs: supported,
-                            born: pair.index,
-                            r_g_count: 1,
-                        },
-                        its,
-                    )));
+            let partner = pool[i];
+            let g = match generate(partner, b, &pair.r_g, &self.k, &self.params, &mut self.rng) {
+                Ok(g) => g,
+                Err(e) => {
+                    last_err = Some((e, self.params.ransac_iterations));
+                    continue;
                 }
-                Err(e) => last_err = Some((e, self.params.ransac_iterations)),
+            };
+            let its = g.iterations;
+            if !(g.assess_a.supported && g.assess_b.supported) {
+                last_err = Some((GenerateError::NoHypothesis(its), its));
+                continue;
             }
+            let mut normal = g.normal;
+            let mut h = g.hypothesis;
+            let mut support = g.assess_a.epipolar.ratio() * decay
+                + g.assess_b.epipolar.ratio() * decay.powi(age(b));
+            let mut supported = 2;
+            // Gather support from the other pairs after the break.
+            for (j, p) in pool.iter().enumerate() {
+                if j == i || j == b_at {
+                    continue;
+                }
+                let a = assess(&h, p, &self.k, &self.params);
+                if a.supported {
+                    if let Some(f) = &a.floor {
+                        add_to_normal(&mut normal, &h, p, f, &self.params);
+                    }
+                    support += a.epipolar.ratio() * decay.powi(age(p));
+                    supported += 1;
+                }
+            }
+            if let Some(h2) = solve_normal(&h, &normal, &self.params) {
+                h = h2;
+            }
+            let id = self.next_id;
+            self.next_id += 1;
+            return Ok(Some((
+                TrackedHypothesis {
+                    id,
+                    hypothesis: h,
+                    normal,
+                    support,
+                    last_ratio: g.assess_b.epipolar.ratio(),
+                    failures: 0,
+                    supported_pairs: supported,
+                    born: pair.index,
+                    r_g_count: 1,
+                },
+                its,
+            )));
         }
         match last_err {
             Some(e) => Err(e),
@@ -624,7 +666,11 @@ impl Aligner {
         let best = self.best_tracked().cloned();
         let total: f64 = self.hyps.iter().map(|t| t.support).sum();
         let state = match &best {
-            Some(b) if b.failures == 0 && b.support >= p.min_tracking_support => {
+            Some(b)
+                if b.failures == 0
+                    && b.support >= p.min_tracking_support
+                    && b.supported_pairs >= p.min_supported_pairs =>
+            {
                 self.was_established = true;
                 AlignmentState::Tracking
             }
