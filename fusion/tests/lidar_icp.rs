@@ -41,7 +41,7 @@ fn room_trajectory_absolute_error_under_2cm_over_20m() {
         ate * 100.0,
         worst * 100.0,
         worst_theta.to_degrees(),
-        odo.keyframes().len()
+        odo.keyframe_count()
     );
     assert!(ate < 0.02, "ATE {ate} m");
     assert!(worst < 0.04, "max error {worst} m");

@@ -18,6 +18,7 @@ use super::motion_between;
 use super::search::{search, MatchRaster, SearchWindow};
 use crate::geometry::Se2;
 use nalgebra::{Matrix3, Point2, Vector2};
+use std::collections::VecDeque;
 use thiserror::Error;
 
 /// Parameters of [`LidarOdometry`].
@@ -130,7 +131,11 @@ pub struct OdometryUpdate {
 #[derive(Debug)]
 pub struct LidarOdometry {
     params: OdometryParams,
-    keyframes: Vec<Keyframe>,
+    /// The last `local_map_keyframes` keyframes only: a daemon runs for
+    /// hours, and older keyframes are never matched again.
+    keyframes: VecDeque<Keyframe>,
+    /// Keyframes so far (the next keyframe's index).
+    keyframe_count: usize,
     target: Option<IcpTarget>,
     map_points: Vec<Point2<f64>>,
     scans: usize,
@@ -145,7 +150,8 @@ impl LidarOdometry {
     pub fn new(params: OdometryParams) -> Self {
         Self {
             params,
-            keyframes: Vec::new(),
+            keyframes: VecDeque::new(),
+            keyframe_count: 0,
             target: None,
             map_points: Vec::new(),
             scans: 0,
@@ -159,9 +165,14 @@ impl LidarOdometry {
         &self.params
     }
 
-    /// All keyframes so far.
-    pub fn keyframes(&self) -> &[Keyframe] {
-        &self.keyframes
+    /// Keyframes so far.
+    pub fn keyframe_count(&self) -> usize {
+        self.keyframe_count
+    }
+
+    /// The keyframes the local map is built from (the most recent ones).
+    pub fn recent_keyframes(&self) -> impl Iterator<Item = &Keyframe> {
+        self.keyframes.iter()
     }
 
     /// The merged local map (map frame) scans are matched against.
@@ -172,15 +183,6 @@ impl LidarOdometry {
     /// Pose of the last registered scan.
     pub fn pose(&self) -> Se2 {
         self.last_pose
-    }
-
-    /// All keyframe points in the map frame (for the layout stage: floor
-    /// region, occupancy), using the keyframes' current poses.
-    pub fn map_cloud(&self) -> Vec<Point2<f64>> {
-        self.keyframes
-            .iter()
-            .flat_map(|k| k.points.iter().map(move |p| k.pose.apply(*p)))
-            .collect()
     }
 
     /// Changes the keyframe thresholds (a live config reload); the next scan
@@ -201,7 +203,7 @@ impl LidarOdometry {
         prior: Option<Se2>,
     ) -> Result<OdometryUpdate, OdometryError> {
         let scan = self.scans;
-        let Some(last_kf) = self.keyframes.last() else {
+        let Some(last_kf) = self.keyframes.back() else {
             return self.start(scan, points);
         };
         let kf_pose = last_kf.pose;
@@ -347,18 +349,19 @@ impl LidarOdometry {
     }
 
     fn add_keyframe(&mut self, scan: usize, pose: Se2, points: &[Point2<f64>]) -> usize {
-        let index = self.keyframes.len();
-        self.keyframes.push(Keyframe {
+        let index = self.keyframe_count;
+        self.keyframe_count += 1;
+        self.keyframes.push_back(Keyframe {
             index,
             scan,
             pose,
             points: points.to_vec(),
         });
-        let from = self
+        while self.keyframes.len() > self.params.local_map_keyframes.max(1) {
+            self.keyframes.pop_front();
+        }
+        let merged: Vec<Point2<f64>> = self
             .keyframes
-            .len()
-            .saturating_sub(self.params.local_map_keyframes.max(1));
-        let merged: Vec<Point2<f64>> = self.keyframes[from..]
             .iter()
             .rev()
             .flat_map(|k| k.points.iter().map(move |p| k.pose.apply(*p)))
