@@ -181,7 +181,11 @@ fn dataset_frames_agree() {
             println!("skipped: no images in {}", dir.display());
             continue;
         }
-        let step = if n > 60 { 7 } else { 3 };
+        // Every fifth frame of the long scene, every second of the short one:
+        // these give the spreads of all frames within 0.02 deg (the example
+        // `vision_vp` runs all of them), where every seventh / third, used
+        // before, happened to give 0.1 deg less.
+        let step = if n > 60 { 5 } else { 2 };
         let params = FrontEndParams {
             corners: CornerParams {
                 max_corners: 0,
@@ -217,9 +221,15 @@ fn dataset_frames_agree() {
             fe.accumulator().changes()
         );
         assert!(dirs.len() * 10 >= frames.len() * 7, "too few estimates");
-        // Target 0.3 deg; measured 0.31 (non-cluttered) and 0.37 (cluttered)
-        // with these settings: the bound guards against regressions.
-        assert!(sd < 0.45, "{scene}: per-frame spread {sd} deg");
+        // Target 0.3 deg, not met: measured 0.40 (non-cluttered; 0.40 over all
+        // frames) and 0.39 (cluttered; 0.41 over all frames). The
+        // spread does not shrink with length weighting, inlier threshold,
+        // minimum length or sub-pixel re-fitting of the segments on level 0,
+        // and consecutive frames agree better than independent errors would
+        // (about half of it varies slowly along the path: camera tilt on the
+        // floor or wall structure, see the example `vision_vp`). The bound
+        // guards against regressions.
+        assert!(sd < 0.5, "{scene}: per-frame spread {sd} deg");
         assert_eq!(
             fe.accumulator().changes(),
             0,

@@ -363,6 +363,10 @@ pub fn align_to(
     let mut gate = params.max_correspondence_distance.max(final_gate);
     let mut pose = *initial;
     let mut corrs: Vec<Corr> = Vec::with_capacity(source.len());
+    // Correspondences in use: `corrs[..kept]` (the trimmed ones follow).
+    let mut kept = 0;
+    // Whether `corrs` is a full-resolution association with the final gate.
+    let mut associated_full = false;
     let mut iteration = 0;
     // Iterations spent in the final stage; past `FREEZE_AFTER` the pairs are
     // frozen so that nearest-neighbour switching (a target point flipping
@@ -396,7 +400,7 @@ pub fn align_to(
         }
         stage_iterations += 1;
         if final_stage && final_iterations > FREEZE_AFTER {
-            relinearise(source, target, &pose, &mut corrs);
+            relinearise(source, target, &pose, &mut corrs[..kept]);
         } else {
             // Coarse stages only need the gist of the scan: a strided subset.
             let stride = if final_stage { 1 } else { coarse_stride };
@@ -408,9 +412,10 @@ pub fn align_to(
                     iteration,
                 });
             }
-            trim(&mut corrs, params.trim_fraction, min_corr);
+            kept = trim(&mut corrs, params.trim_fraction, min_corr);
+            associated_full = final_stage;
         }
-        let sys = accumulate(&corrs, &params.kernel);
+        let sys = accumulate(&corrs[..kept], &params.kernel);
         let prior =
             degenerate_direction(&sys.h, sys.weight_sum, params.degeneracy_ratio).map(|d| {
                 let offset = d.x * (pose.x - initial.x) + d.y * (pose.y - initial.y);
@@ -427,10 +432,19 @@ pub fn align_to(
         };
         if dt < params.translation_tolerance * factor && dr < params.rotation_tolerance * factor {
             if final_stage {
-                return evaluate(
-                    source, target, &pose, final_gate, params, iteration, &mut corrs,
-                )
-                .ok_or(IcpError::TooFewCorrespondences {
+                // The pairs of the last association (all of them, trimmed or
+                // not) at the converged pose, which moved by less than the
+                // tolerances since: re-pairing would cost a nearest-neighbour
+                // search per point for the same pairs.
+                let result = if associated_full {
+                    relinearise(source, target, &pose, &mut corrs);
+                    statistics(source, &pose, params, iteration, &mut corrs)
+                } else {
+                    evaluate(
+                        source, target, &pose, final_gate, params, iteration, &mut corrs,
+                    )
+                };
+                return result.ok_or(IcpError::TooFewCorrespondences {
                     found: corrs.len(),
                     required: min_corr,
                     iteration,
@@ -530,16 +544,17 @@ fn accumulate(corrs: &[Corr], kernel: &RobustKernel) -> System {
     }
 }
 
-/// Keeps the `fraction` of correspondences with the smallest |residual|.
-fn trim(corrs: &mut Vec<Corr>, fraction: f64, min_keep: usize) {
+/// Moves the `fraction` of correspondences with the smallest |residual| to
+/// the front and returns their number (the others stay behind them).
+fn trim(corrs: &mut [Corr], fraction: f64, min_keep: usize) -> usize {
     if fraction >= 1.0 || corrs.len() <= min_keep {
-        return;
+        return corrs.len();
     }
     let keep = ((corrs.len() as f64 * fraction).ceil() as usize).clamp(min_keep, corrs.len());
     if keep < corrs.len() {
         corrs.select_nth_unstable_by(keep, |a, b| a.r.abs().total_cmp(&b.r.abs()));
-        corrs.truncate(keep);
     }
+    keep
 }
 
 /// Gauss-Newton step `-H^-1 g`. Along a degenerate translation direction `d`
@@ -572,11 +587,23 @@ fn evaluate(
     corrs: &mut Vec<Corr>,
 ) -> Option<IcpResult> {
     associate(source, target, pose, gate, 1, corrs);
+    statistics(source, pose, params, iterations, corrs)
+}
+
+/// Trims `corrs` and computes the result's statistics from them.
+fn statistics(
+    source: &[Point2<f64>],
+    pose: &Se2,
+    params: &IcpParams,
+    iterations: usize,
+    corrs: &mut [Corr],
+) -> Option<IcpResult> {
     let min_corr = params.min_correspondences.max(3);
     if corrs.len() < min_corr {
         return None;
     }
-    trim(corrs, params.trim_fraction, min_corr);
+    let kept = trim(corrs, params.trim_fraction, min_corr);
+    let corrs = &corrs[..kept];
     let sys = accumulate(corrs, &params.kernel);
     let n = corrs.len() as f64;
     let rmse = (corrs.iter().map(|c| c.r * c.r).sum::<f64>() / n).sqrt();

@@ -6,7 +6,8 @@
 
 use nalgebra::Point2;
 
-use super::pyramid::{sobel, Pyramid};
+use super::image::GrayView;
+use super::pyramid::Pyramid;
 
 /// Corner detector settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,48 +49,119 @@ impl Default for CornerParams {
     }
 }
 
-/// Box sum of radius `r` along x then y of a w x h f32 image, in place
-/// (the window is cut at the image border).
-///
-/// Both passes add whole shifted rows, tap by tap in window order, so the
-/// inner loops are element-wise and vectorise; the sums are the same as
-/// adding each window left to right.
-fn box_filter(data: &mut [f32], w: usize, h: usize, r: usize, tmp: &mut Vec<f32>) {
-    tmp.clear();
-    tmp.resize(w.max(h), 0.0);
-    for y in 0..h {
-        let row = &mut data[y * w..(y + 1) * w];
-        tmp[..w].copy_from_slice(row);
-        if w > 2 * r {
-            // Interior: x - r >= 0 and x + r < w.
-            let n = w - 2 * r;
-            let o = &mut row[r..r + n];
-            o.copy_from_slice(&tmp[..n]);
-            for k in 1..=2 * r {
-                for (o, &v) in o.iter_mut().zip(&tmp[k..k + n]) {
-                    *o += v;
-                }
+/// Sobel gradients (3x3, unnormalised: 8x the slope) of row `y`, rows and
+/// columns replicated at the border, as [`super::pyramid::sobel`] computes them.
+#[inline(always)]
+fn sobel_row(img: &GrayView, y: usize, gx: &mut [f32], gy: &mut [f32]) {
+    let (w, h) = (img.width(), img.height());
+    let rm = img.row(y.saturating_sub(1));
+    let r0 = img.row(y);
+    let rp = img.row((y + 1).min(h - 1));
+    let n = w - 2;
+    // Shifted equal-length slices: element-wise, vectorisable.
+    let (m0, m2) = (&rm[..n], &rm[2..]);
+    let (c0, c2) = (&r0[..n], &r0[2..]);
+    let (p0, p1, p2) = (&rp[..n], &rp[1..n + 1], &rp[2..]);
+    let m1 = &rm[1..n + 1];
+    let (ox, oy) = (&mut gx[1..n + 1], &mut gy[1..n + 1]);
+    for x in 0..n {
+        let a = |v: u8| v as i16;
+        let sx = (a(m2[x]) - a(m0[x])) + 2 * (a(c2[x]) - a(c0[x])) + (a(p2[x]) - a(p0[x]));
+        let sy = (a(p0[x]) - a(m0[x])) + 2 * (a(p1[x]) - a(m1[x])) + (a(p2[x]) - a(m2[x]));
+        ox[x] = sx as f32;
+        oy[x] = sy as f32;
+    }
+    gx[0] = gx[1];
+    gy[0] = gy[1];
+    gx[w - 1] = gx[w - 2];
+    gy[w - 1] = gy[w - 2];
+}
+
+/// Box sum of radius `r` along a row (the window is cut at the ends): taps
+/// added in window order, whole shifted rows at a time, so that the loops
+/// are element-wise and vectorise.
+#[inline(always)]
+fn box_row(src: &[f32], r: usize, out: &mut [f32]) {
+    let w = src.len();
+    if w > 2 * r {
+        // Interior: x - r >= 0 and x + r < w.
+        let n = w - 2 * r;
+        let o = &mut out[r..r + n];
+        o.copy_from_slice(&src[..n]);
+        for k in 1..=2 * r {
+            for (o, &v) in o.iter_mut().zip(&src[k..k + n]) {
+                *o += v;
             }
         }
-        for x in (0..r.min(w)).chain(w.saturating_sub(r).max(r.min(w))..w) {
-            let lo = x.saturating_sub(r);
-            let hi = (x + r).min(w - 1);
-            row[x] = tmp[lo..=hi].iter().sum();
-        }
     }
-    let mut out = vec![0.0f32; w * h];
+    for x in (0..r.min(w)).chain(w.saturating_sub(r).max(r.min(w))..w) {
+        let lo = x.saturating_sub(r);
+        let hi = (x + r).min(w - 1);
+        out[x] = src[lo..=hi].iter().sum();
+    }
+}
+
+/// Shi-Tomasi response, streamed row by row: Sobel gradients, their
+/// products (the structure tensor's entries), box sums over the block and
+/// the smaller eigenvalue, with only `2 r + 1` rows of box-summed products
+/// kept (no full-image intermediate planes).
+#[inline(always)]
+fn response_rows(img: &GrayView, r: usize, resp: &mut [f32]) {
+    let (w, h) = (img.width(), img.height());
+    let nring = 2 * r + 1;
+    // Sobel is 8x the slope; scale products to intensity^2/px^2.
+    let s = 1.0 / 64.0;
+    let mut gx = vec![0.0f32; w];
+    let mut gy = vec![0.0f32; w];
+    let mut prod = vec![0.0f32; 3 * w];
+    // Box-summed rows of the products a = gx^2, b = gx gy, c = gy^2; row k in
+    // slot k % nring.
+    let mut ring = vec![0.0f32; 3 * nring * w];
+    let mut acc = vec![0.0f32; 3 * w];
+    let mut next = 0;
     for y in 0..h {
+        let need = (y + r).min(h - 1);
+        while next <= need {
+            sobel_row(img, next, &mut gx, &mut gy);
+            let (pa, rest) = prod.split_at_mut(w);
+            let (pb, pc) = rest.split_at_mut(w);
+            for x in 0..w {
+                let (u, v) = (gx[x], gy[x]);
+                pa[x] = u * u * s;
+                pb[x] = u * v * s;
+                pc[x] = v * v * s;
+            }
+            let slot = &mut ring[3 * w * (next % nring)..3 * w * (next % nring + 1)];
+            for q in 0..3 {
+                box_row(&prod[q * w..(q + 1) * w], r, &mut slot[q * w..(q + 1) * w]);
+            }
+            next += 1;
+        }
         let lo = y.saturating_sub(r);
-        let hi = (y + r).min(h - 1);
-        let acc = &mut out[y * w..(y + 1) * w];
-        acc.copy_from_slice(&data[lo * w..(lo + 1) * w]);
-        for yy in lo + 1..=hi {
-            for (a, v) in acc.iter_mut().zip(&data[yy * w..(yy + 1) * w]) {
-                *a += *v;
+        let first = lo % nring;
+        acc.copy_from_slice(&ring[3 * w * first..3 * w * (first + 1)]);
+        for k in lo + 1..=need {
+            let sl = &ring[3 * w * (k % nring)..3 * w * (k % nring + 1)];
+            for (a, &v) in acc.iter_mut().zip(sl) {
+                *a += v;
             }
         }
+        let (a, rest) = acc.split_at(w);
+        let (b, c) = rest.split_at(w);
+        let out = &mut resp[y * w..(y + 1) * w];
+        for x in 0..w {
+            let (a, b, c) = (a[x], b[x], c[x]);
+            let m = 0.5 * (a + c);
+            let d = (0.25 * (a - c) * (a - c) + b * b).sqrt();
+            out[x] = m - d;
+        }
     }
-    data.copy_from_slice(&out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn response_rows_avx2(img: &GrayView, r: usize, resp: &mut [f32]) {
+    response_rows(img, r, resp);
 }
 
 /// Minimum-eigenvalue (Shi-Tomasi) response of a pyramid level, w x h.
@@ -100,30 +172,17 @@ pub fn min_eigen_response(
 ) -> (Vec<f32>, usize, usize) {
     let img = pyr.level(level.min(pyr.num_levels() - 1));
     let (w, h) = (img.width(), img.height());
-    let (gx, gy) = sobel(&img);
-    // Sobel is 8x the slope; scale products to intensity^2/px^2.
-    let s = 1.0 / 64.0;
-    let mut a: Vec<f32> = gx.iter().map(|&v| (v as f32) * (v as f32) * s).collect();
-    let mut b: Vec<f32> = gx
-        .iter()
-        .zip(&gy)
-        .map(|(&u, &v)| (u as f32) * (v as f32) * s)
-        .collect();
-    let mut c: Vec<f32> = gy.iter().map(|&v| (v as f32) * (v as f32) * s).collect();
-    let mut tmp = Vec::new();
-    box_filter(&mut a, w, h, block_radius, &mut tmp);
-    box_filter(&mut b, w, h, block_radius, &mut tmp);
-    box_filter(&mut c, w, h, block_radius, &mut tmp);
-    let resp = a
-        .iter()
-        .zip(&b)
-        .zip(&c)
-        .map(|((&a, &b), &c)| {
-            let m = 0.5 * (a + c);
-            let d = (0.25 * (a - c) * (a - c) + b * b).sqrt();
-            m - d
-        })
-        .collect();
+    let mut resp = vec![0.0f32; w * h];
+    if w < 3 || h < 3 {
+        return (resp, w, h);
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has the features the function is compiled for.
+        unsafe { response_rows_avx2(&img, block_radius, &mut resp) };
+        return (resp, w, h);
+    }
+    response_rows(&img, block_radius, &mut resp);
     (resp, w, h)
 }
 
@@ -273,6 +332,41 @@ mod tests {
             let ey = (p.y + 0.5) / 16.0;
             assert!((ex - ex.round()).abs() * 16.0 <= 1.0, "{p:?}");
             assert!((ey - ey.round()).abs() * 16.0 <= 1.0, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn streamed_response_matches_the_direct_computation() {
+        let mut s = 3u32;
+        let img = GrayImage::from_fn(45, 23, |_, _| {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            (s >> 24) as u8
+        });
+        let pyr = Pyramid::build(&img.view(), 1);
+        let (gx, gy) = crate::vision::pyramid::sobel(&img.view());
+        let (w, h) = (45usize, 23usize);
+        for r in [1usize, 2] {
+            let (resp, rw, rh) = min_eigen_response(&pyr, 0, r);
+            assert_eq!((rw, rh), (w, h));
+            for y in 0..h {
+                for x in 0..w {
+                    let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
+                    for yy in y.saturating_sub(r)..=(y + r).min(h - 1) {
+                        for xx in x.saturating_sub(r)..=(x + r).min(w - 1) {
+                            let (u, v) = (gx[yy * w + xx] as f32, gy[yy * w + xx] as f32);
+                            a += u * u / 64.0;
+                            b += u * v / 64.0;
+                            c += v * v / 64.0;
+                        }
+                    }
+                    let want = 0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt();
+                    let got = resp[y * w + x];
+                    assert!(
+                        (got - want).abs() <= 1e-3 * (a + c).max(1.0),
+                        "r {r} ({x}, {y}): {got} vs {want}"
+                    );
+                }
+            }
         }
     }
 

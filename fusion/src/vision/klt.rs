@@ -98,6 +98,9 @@ struct Scratch {
     n: usize,
     /// Row stride of the window buffers.
     stride: usize,
+    /// Row stride of the template's apron patch (`stride + 2` columns are
+    /// used), also whole vectors.
+    pstride: usize,
     mask: Vec<f32>,
     patch: Vec<f32>,
     t: Vec<f32>,
@@ -112,14 +115,16 @@ struct Scratch {
 impl Scratch {
     fn new(n: usize) -> Self {
         let stride = n.div_ceil(LANES) * LANES;
+        let pstride = (stride + 2).div_ceil(LANES) * LANES;
         let len = n * stride;
         Self {
             n,
             stride,
+            pstride,
             mask: (0..len)
                 .map(|i| if i % stride < n { 1.0 } else { 0.0 })
                 .collect(),
-            patch: vec![0.0; ((n + 2) * (stride + 2)).max(len)],
+            patch: vec![0.0; ((n + 2) * pstride).max(len)],
             t: vec![0.0; len],
             gx: vec![0.0; len],
             gy: vec![0.0; len],
@@ -141,10 +146,18 @@ impl Scratch {
 /// SIMD width the window buffers are laid out for (AVX2: 8 floats).
 const LANES: usize = 8;
 
-/// Samples a `rows` x `size` patch (row-major, stride `size`) whose top-left
-/// sample is at (x0, y0).
+/// Samples a `rows` x `size` patch (row-major, rows `ostride` apart) whose
+/// top-left sample is at (x0, y0).
 #[inline(always)]
-fn sample_translated(img: &GrayView, x0: f32, y0: f32, rows: usize, size: usize, out: &mut [f32]) {
+fn sample_translated(
+    img: &GrayView,
+    x0: f32,
+    y0: f32,
+    rows: usize,
+    size: usize,
+    ostride: usize,
+    out: &mut [f32],
+) {
     let fx = x0.floor();
     let fy = y0.floor();
     let (ax, ay) = (x0 - fx, y0 - fy);
@@ -159,7 +172,7 @@ fn sample_translated(img: &GrayView, x0: f32, y0: f32, rows: usize, size: usize,
         for r in 0..rows {
             let r0 = &img.row(iy + r)[ix..ix + size + 1];
             let r1 = &img.row(iy + r + 1)[ix..ix + size + 1];
-            let o = &mut out[r * size..(r + 1) * size];
+            let o = &mut out[r * ostride..r * ostride + size];
             // Four shifted slices of equal length: bounds-check free, vectorisable.
             let (a, b) = (&r0[..size], &r0[1..]);
             let (c, d) = (&r1[..size], &r1[1..]);
@@ -177,7 +190,7 @@ fn sample_translated(img: &GrayView, x0: f32, y0: f32, rows: usize, size: usize,
             for c in 0..size {
                 let x = ix + c as isize;
                 let (xa, xb) = (cx(x), cx(x + 1));
-                out[r * size + c] = w00 * r0[xa] as f32
+                out[r * ostride + c] = w00 * r0[xa] as f32
                     + w10 * r0[xb] as f32
                     + w01 * r1[xa] as f32
                     + w11 * r1[xb] as f32;
@@ -223,10 +236,23 @@ fn residual_sums(j: &[f32], t: &[f32], gx: &[f32], gy: &[f32], mask: &[f32]) -> 
     (bx, by, sj)
 }
 
+/// Most vectors per window row the AVX2 kernels keep in registers (window
+/// rows up to 64 pixels); wider windows take the portable path.
+#[cfg(target_arch = "x86_64")]
+const MAX_CHUNKS: usize = 8;
+
 /// Bilinear sampling of the `n` x `stride` patch of `img` whose top-left
 /// sample is at (x0, y0), fused with [`residual_sums`]: one pass, 8 pixels a
 /// step, no patch buffer. `None` when the patch is not entirely inside `img`
-/// (the caller then takes the clamped path).
+/// (the caller then takes the clamped path) or rows are wider than
+/// [`MAX_CHUNKS`] vectors.
+///
+/// Bilinear interpolation is done as a horizontal lerp per source row and a
+/// vertical lerp between consecutive rows; each source row's horizontal
+/// lerp serves two window rows, so it is converted and interpolated once.
+/// `sum (j - t) g` is computed as `sum j g - sum t g` with the template's
+/// part `tg` precomputed, which saves reading the template per iteration.
+/// The patch sum (for bias compensation) is only accumulated when `bias`.
 ///
 /// # Safety
 /// The CPU must support AVX2 and FMA.
@@ -239,10 +265,11 @@ unsafe fn sample_residual_avx2(
     y0: f32,
     n: usize,
     stride: usize,
-    t: &[f32],
+    tg: (f32, f32),
     gx: &[f32],
     gy: &[f32],
     mask: &[f32],
+    bias: bool,
 ) -> Option<(f32, f32, f32)> {
     use std::arch::x86_64::*;
     let fx = x0.floor();
@@ -250,51 +277,56 @@ unsafe fn sample_residual_avx2(
     let (ax, ay) = (x0 - fx, y0 - fy);
     let (ix, iy) = (fx as isize, fy as isize);
     let (w, h) = (img.width() as isize, img.height() as isize);
-    if !(ix >= 0 && iy >= 0 && ix + stride as isize + 1 < w && iy + n as isize + 1 < h) {
+    let chunks = stride / LANES;
+    if !(ix >= 0 && iy >= 0 && ix + stride as isize + 1 < w && iy + n as isize + 1 < h)
+        || chunks > MAX_CHUNKS
+    {
         return None;
     }
     debug_assert!(stride.is_multiple_of(LANES));
     let len = n * stride;
-    assert!(t.len() >= len && gx.len() >= len && gy.len() >= len && mask.len() >= len);
+    assert!(gx.len() >= len && gy.len() >= len && mask.len() >= len);
     let (ix, iy) = (ix as usize, iy as usize);
-    let w00 = _mm256_set1_ps((1.0 - ax) * (1.0 - ay));
-    let w10 = _mm256_set1_ps(ax * (1.0 - ay));
-    let w01 = _mm256_set1_ps((1.0 - ax) * ay);
-    let w11 = _mm256_set1_ps(ax * ay);
+    let axv = _mm256_set1_ps(ax);
+    let ayv = _mm256_set1_ps(ay);
     let (mut sx, mut sy, mut sj) = (
         _mm256_setzero_ps(),
         _mm256_setzero_ps(),
         _mm256_setzero_ps(),
     );
-    // SAFETY (all unaligned loads below): row `iy + r` and `iy + r + 1`
-    // exist (r < n, iy + n + 1 < h) and hold at least `ix + stride + 1`
-    // bytes (checked above), so each 8-byte load at `ix + k` and
-    // `ix + k + 1` with k + 8 <= stride is in bounds; the float loads read
-    // `r * stride + k .. + 8 <= len`, asserted above.
+    // SAFETY (all unaligned loads below): rows `iy ..= iy + n` exist
+    // (iy + n + 1 < h) and hold at least `ix + stride + 1` bytes (checked
+    // above), so each 8-byte load at `ix + k` and `ix + k + 1` with
+    // k + 8 <= stride is in bounds; the float loads read
+    // `r * stride + k .. + 8 <= len`, asserted above; `hp` has
+    // `chunks <= MAX_CHUNKS` entries in use.
     unsafe {
         let ld = |p: *const u8| {
             _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(p as *const __m128i)))
         };
+        // Horizontal lerp of 8 pixels of a source row.
+        let hl = |p: *const u8| {
+            let a = ld(p);
+            _mm256_fmadd_ps(axv, _mm256_sub_ps(ld(p.add(1)), a), a)
+        };
+        let mut hp = [_mm256_setzero_ps(); MAX_CHUNKS];
+        let r0 = img.row(iy)[ix..].as_ptr();
+        for (c, v) in hp.iter_mut().enumerate().take(chunks) {
+            *v = hl(r0.add(c * LANES));
+        }
         for r in 0..n {
-            let r0 = img.row(iy + r)[ix..].as_ptr();
             let r1 = img.row(iy + r + 1)[ix..].as_ptr();
-            let mut k = 0;
-            while k < stride {
-                let a = ld(r0.add(k));
-                let b = ld(r0.add(k + 1));
-                let c = ld(r1.add(k));
-                let d = ld(r1.add(k + 1));
-                let j = _mm256_fmadd_ps(
-                    w11,
-                    d,
-                    _mm256_fmadd_ps(w01, c, _mm256_fmadd_ps(w10, b, _mm256_mul_ps(w00, a))),
-                );
+            for (c, v) in hp.iter_mut().enumerate().take(chunks) {
+                let k = c * LANES;
+                let hn = hl(r1.add(k));
+                let j = _mm256_fmadd_ps(ayv, _mm256_sub_ps(hn, *v), *v);
+                *v = hn;
                 let o = r * stride + k;
-                let e = _mm256_sub_ps(j, _mm256_loadu_ps(t.as_ptr().add(o)));
-                sx = _mm256_fmadd_ps(e, _mm256_loadu_ps(gx.as_ptr().add(o)), sx);
-                sy = _mm256_fmadd_ps(e, _mm256_loadu_ps(gy.as_ptr().add(o)), sy);
-                sj = _mm256_fmadd_ps(j, _mm256_loadu_ps(mask.as_ptr().add(o)), sj);
-                k += LANES;
+                sx = _mm256_fmadd_ps(j, _mm256_loadu_ps(gx.as_ptr().add(o)), sx);
+                sy = _mm256_fmadd_ps(j, _mm256_loadu_ps(gy.as_ptr().add(o)), sy);
+                if bias {
+                    sj = _mm256_fmadd_ps(j, _mm256_loadu_ps(mask.as_ptr().add(o)), sj);
+                }
             }
         }
         let hsum = |v: __m256| {
@@ -302,8 +334,74 @@ unsafe fn sample_residual_avx2(
             _mm256_storeu_ps(a.as_mut_ptr(), v);
             a.iter().sum::<f32>()
         };
-        Some((hsum(sx), hsum(sy), hsum(sj)))
+        Some((hsum(sx) - tg.0, hsum(sy) - tg.1, hsum(sj)))
     }
+}
+
+/// Bilinear sampling of a `rows` x `cols` patch of `img` (top-left sample at
+/// (x0, y0)) into `out`, rows `cols` apart, with the row reuse of
+/// [`sample_residual_avx2`]. `false` (nothing written) when the patch is not
+/// entirely inside `img`, `cols` is not whole vectors or is wider than
+/// [`MAX_CHUNKS`] vectors.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn sample_patch_avx2(
+    img: &GrayView,
+    x0: f32,
+    y0: f32,
+    rows: usize,
+    cols: usize,
+    out: &mut [f32],
+) -> bool {
+    use std::arch::x86_64::*;
+    let fx = x0.floor();
+    let fy = y0.floor();
+    let (ax, ay) = (x0 - fx, y0 - fy);
+    let (ix, iy) = (fx as isize, fy as isize);
+    let (w, h) = (img.width() as isize, img.height() as isize);
+    let chunks = cols / LANES;
+    let inside = ix >= 0 && iy >= 0 && ix + cols as isize + 1 < w && iy + rows as isize + 1 < h;
+    if !inside || !cols.is_multiple_of(LANES) || chunks > MAX_CHUNKS {
+        return false;
+    }
+    assert!(out.len() >= rows * cols);
+    let (ix, iy) = (ix as usize, iy as usize);
+    let axv = _mm256_set1_ps(ax);
+    let ayv = _mm256_set1_ps(ay);
+    // SAFETY: as in `sample_residual_avx2`: rows `iy ..= iy + rows` hold
+    // `ix + cols + 1` bytes (checked above), the stores end at
+    // `rows * cols <= out.len()` (asserted).
+    unsafe {
+        let ld = |p: *const u8| {
+            _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(p as *const __m128i)))
+        };
+        let hl = |p: *const u8| {
+            let a = ld(p);
+            _mm256_fmadd_ps(axv, _mm256_sub_ps(ld(p.add(1)), a), a)
+        };
+        let mut hp = [_mm256_setzero_ps(); MAX_CHUNKS];
+        let r0 = img.row(iy)[ix..].as_ptr();
+        for (c, v) in hp.iter_mut().enumerate().take(chunks) {
+            *v = hl(r0.add(c * LANES));
+        }
+        let o = out.as_mut_ptr();
+        for r in 0..rows {
+            let r1 = img.row(iy + r + 1)[ix..].as_ptr();
+            for (c, v) in hp.iter_mut().enumerate().take(chunks) {
+                let k = c * LANES;
+                let hn = hl(r1.add(k));
+                _mm256_storeu_ps(
+                    o.add(r * cols + k),
+                    _mm256_fmadd_ps(ayv, _mm256_sub_ps(hn, *v), *v),
+                );
+                *v = hn;
+            }
+        }
+    }
+    true
 }
 
 /// Samples a `size` x `size` patch at `center + A (c - half, r - half)`
@@ -374,6 +472,10 @@ struct Template {
     gsx: f32,
     gsy: f32,
     tmean: f32,
+    /// `sum t gx` and `sum t gy`: the template's part of the residual
+    /// sums, constant while iterating.
+    tgx: f32,
+    tgy: f32,
 }
 
 impl Template {
@@ -387,9 +489,9 @@ impl Template {
 /// Template gradients and sums from the sampled apron patch in `s.patch`
 /// (portable path): see [`template`].
 #[inline(always)]
-fn template_core(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 6] {
+fn template_core(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 8] {
     let (n, st) = (s.n, s.stride);
-    let m = st + 2;
+    let m = s.pstride;
     let nn = n * st;
     for r in 0..n {
         let pm = &s.patch[r * m..(r + 1) * m];
@@ -425,7 +527,7 @@ fn template_core(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 6] {
     }
     const L: usize = 8;
     let mm = nn / L * L;
-    let mut acc = [[0.0f32; L]; 6];
+    let mut acc = [[0.0f32; L]; 8];
     for ((tc, xc), yc) in s.t[..mm]
         .chunks_exact(L)
         .zip(s.gx[..mm].chunks_exact(L))
@@ -439,6 +541,8 @@ fn template_core(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 6] {
             acc[3][l] += gx;
             acc[4][l] += gy;
             acc[5][l] += tc[l];
+            acc[6][l] += tc[l] * gx;
+            acc[7][l] += tc[l] * gy;
         }
     }
     let mut sums = acc.map(|a| a.iter().sum::<f32>());
@@ -450,6 +554,8 @@ fn template_core(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 6] {
         sums[3] += gx;
         sums[4] += gy;
         sums[5] += s.t[k];
+        sums[6] += s.t[k] * gx;
+        sums[7] += s.t[k] * gy;
     }
     sums
 }
@@ -461,14 +567,14 @@ fn template_core(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 6] {
 /// The CPU must support AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn template_core_avx2(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 6] {
+unsafe fn template_core_avx2(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 8] {
     use std::arch::x86_64::*;
     let (n, st) = (s.n, s.stride);
-    let m = st + 2;
-    assert!(s.patch.len() >= (n + 2) * m && s.t.len() >= n * st);
+    let m = s.pstride;
+    assert!(m >= st + 2 && s.patch.len() >= (n + 2) * m && s.t.len() >= n * st);
     assert!(s.gx.len() >= n * st && s.gy.len() >= n * st && s.mask.len() >= n * st);
     debug_assert!(st.is_multiple_of(LANES));
-    let mut acc = [_mm256_setzero_ps(); 6];
+    let mut acc = [_mm256_setzero_ps(); 8];
     // SAFETY: for r < n and k + 8 <= st, the patch reads at rows r..r+2,
     // columns k..k+10 are below (n + 2) * m (m = st + 2), and the window
     // buffers' offsets r * st + k + 8 <= n * st, all asserted above.
@@ -520,6 +626,8 @@ unsafe fn template_core_avx2(s: &mut Scratch, ait: Option<&[f32; 4]>) -> [f32; 6
                 acc[3] = _mm256_add_ps(gx, acc[3]);
                 acc[4] = _mm256_add_ps(gy, acc[4]);
                 acc[5] = _mm256_add_ps(t, acc[5]);
+                acc[6] = _mm256_fmadd_ps(t, gx, acc[6]);
+                acc[7] = _mm256_fmadd_ps(t, gy, acc[7]);
                 k += LANES;
             }
         }
@@ -549,9 +657,18 @@ fn template<const SIMD: bool>(
     s: &mut Scratch,
 ) -> Template {
     let (n, st) = (s.n, s.stride);
-    let m = st + 2;
+    let m = s.pstride;
     let half = (n / 2) as f32;
-    sample_translated(img, x - half - 1.0, y - half - 1.0, n + 2, m, &mut s.patch);
+    let (x0, y0) = (x - half - 1.0, y - half - 1.0);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `SIMD` is only set by `track_all_avx2`, which runs on CPUs
+    // with AVX2 and FMA.
+    let sampled = SIMD && unsafe { sample_patch_avx2(img, x0, y0, n + 2, m, &mut s.patch) };
+    #[cfg(not(target_arch = "x86_64"))]
+    let sampled = false;
+    if !sampled {
+        sample_translated(img, x0, y0, n + 2, st + 2, m, &mut s.patch);
+    }
     #[cfg(target_arch = "x86_64")]
     let simd_sums = if SIMD {
         // SAFETY: `SIMD` is only set by `track_all_avx2`, which runs on CPUs
@@ -561,12 +678,12 @@ fn template<const SIMD: bool>(
         None
     };
     #[cfg(not(target_arch = "x86_64"))]
-    let simd_sums: Option<[f32; 6]> = None;
+    let simd_sums: Option<[f32; 8]> = None;
     let sums = match simd_sums {
         Some(v) => v,
         None => template_core(s, ait),
     };
-    let [mut sxx, mut sxy, mut syy, gsx, gsy, tsum] = sums;
+    let [mut sxx, mut sxy, mut syy, gsx, gsy, tsum, tgx, tgy] = sums;
     let npix = (n * n) as f32;
     if bias {
         // Gauss-Newton for (translation, bias): the bias is eliminated by
@@ -582,6 +699,8 @@ fn template<const SIMD: bool>(
         gsx,
         gsy,
         tmean: tsum / npix,
+        tgx,
+        tgy,
     }
 }
 
@@ -696,10 +815,11 @@ fn track_feature<const SIMD: bool>(
                         d.1 - half + bo,
                         n,
                         st,
-                        &s.t,
+                        (t.tgx, t.tgy),
                         &s.gx,
                         &s.gy,
                         &s.mask,
+                        params.bias_compensation,
                     )
                 },
                 _ => None,
@@ -709,9 +829,15 @@ fn track_feature<const SIMD: bool>(
                 None => {
                     let jp = &mut s.patch[..n * st];
                     match &af {
-                        None => {
-                            sample_translated(&img_j, d.0 - half + bo, d.1 - half + bo, n, st, jp)
-                        }
+                        None => sample_translated(
+                            &img_j,
+                            d.0 - half + bo,
+                            d.1 - half + bo,
+                            n,
+                            st,
+                            st,
+                            jp,
+                        ),
                         Some(a) => sample_affine(&img_j, (d.0 + bo, d.1 + bo), a, n, st, jp),
                     }
                     residual_sums(jp, &s.t, &s.gx, &s.gy, &s.mask)
@@ -928,7 +1054,7 @@ mod tests {
         let v = img.view();
         let mut a = vec![0.0; 25];
         let mut b = vec![0.0; 25];
-        sample_translated(&v, 10.3, 7.6, 5, 5, &mut a);
+        sample_translated(&v, 10.3, 7.6, 5, 5, 5, &mut a);
         sample_affine(&v, (12.3, 9.6), &[1.0, 0.0, 0.0, 1.0], 5, 5, &mut b);
         for (x, y) in a.iter().zip(&b) {
             assert!((x - y).abs() < 1e-3);

@@ -177,63 +177,145 @@ fn angle_diff(a: f64, b: f64) -> f64 {
     d
 }
 
+/// The level-line field, stored with a one-pixel frame around the image so
+/// that region growing visits the eight neighbours of any pixel without
+/// bounds checks: image pixel (x, y) is at index `(y + 1) * stride + x + 1`.
 struct Field {
     w: usize,
     h: usize,
-    /// Whether the level-line angle is defined (gradient above the
-    /// quantisation threshold).
-    defined: Vec<bool>,
+    /// Row stride of the framed arrays, `w + 2`.
+    stride: usize,
     /// Unit level-line direction (cos, sin of the level-line angle), from
     /// the gradient without trigonometry: every angle test is a dot product
-    /// against the cosine of the tolerance. Zero where undefined.
+    /// against the cosine of the tolerance. Zero where the angle is
+    /// undefined (gradient at or below the quantisation threshold) and on
+    /// the frame.
     dir: Vec<[f32; 2]>,
     mag: Vec<f32>,
+    /// Region-growing state: 0 = free, 1 = taken (by a region, or from the
+    /// start: undefined pixels and the frame).
+    used: Vec<u8>,
+    /// Largest gradient magnitude.
+    max: f32,
+}
+
+/// One image row of the field: the 2x2 gradient of rows `r0`, `r1` (LSD's),
+/// its magnitude, unit level-line direction and initial region state, and
+/// the row's largest squared gradient. Branch-free, so that it vectorises.
+///
+/// The gradient components are integers; the squared norm is kept as one so
+/// that its maximum is an integer reduction (which vectorises, a float max
+/// does not) and `m > threshold` is `|g|^2 > (2 threshold)^2`.
+#[inline(always)]
+fn field_row(
+    r0: &[u8],
+    r1: &[u8],
+    thr2: i32,
+    mag: &mut [f32],
+    dir: &mut [[f32; 2]],
+    used: &mut [u8],
+) -> i32 {
+    let n = mag.len();
+    let (a, b) = (&r0[..n], &r0[1..n + 1]);
+    let (c, d) = (&r1[..n], &r1[1..n + 1]);
+    let mut max = 0i32;
+    for x in 0..n {
+        let com1 = d[x] as i32 - a[x] as i32;
+        let com2 = b[x] as i32 - c[x] as i32;
+        let gx = com1 + com2;
+        let gy = com1 - com2;
+        let g2 = gx * gx + gy * gy;
+        let def = g2 > thr2;
+        let g = (g2 as f32).sqrt();
+        mag[x] = 0.5 * g;
+        // |g| = 2m: the level line (-gy, gx) / |g|.
+        let inv = if def { 1.0 / g } else { 0.0 };
+        dir[x] = [-(gy as f32) * inv, gx as f32 * inv];
+        used[x] = u8::from(!def);
+        max = max.max(g2);
+    }
+    max
+}
+
+/// [`field_row`] over all rows, compiled for AVX2 (8 pixels a step).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn field_rows_avx2(img: &GrayView, thr2: i32, f: &mut Field) -> i32 {
+    field_rows(img, thr2, f)
+}
+
+#[inline(always)]
+fn field_rows(img: &GrayView, thr2: i32, f: &mut Field) -> i32 {
+    let (w, h, st) = (f.w, f.h, f.stride);
+    let mut max = 0i32;
+    // A plain loop (no closure), so that `field_rows_avx2`'s target features
+    // apply to the inlined row kernel.
+    for y in 0..h - 1 {
+        let o = (y + 1) * st + 1;
+        max = max.max(field_row(
+            img.row(y),
+            img.row(y + 1),
+            thr2,
+            &mut f.mag[o..o + w - 1],
+            &mut f.dir[o..o + w - 1],
+            &mut f.used[o..o + w - 1],
+        ));
+    }
+    max
 }
 
 impl Field {
-    fn new(img: &GrayView, threshold: f32) -> (Self, f32) {
+    fn new(img: &GrayView, threshold: f32) -> Self {
         let (w, h) = (img.width(), img.height());
-        let mut defined = vec![false; w * h];
-        let mut mag = vec![0.0f32; w * h];
-        let mut dir = vec![[0.0f32; 2]; w * h];
-        let mut max = 0.0f32;
-        for y in 0..h - 1 {
-            let r0 = img.row(y);
-            let r1 = img.row(y + 1);
-            let am = &mut defined[y * w..(y + 1) * w];
-            let mm = &mut mag[y * w..(y + 1) * w];
-            let dm = &mut dir[y * w..(y + 1) * w];
-            for x in 0..w - 1 {
-                let a = r0[x] as f32;
-                let b = r0[x + 1] as f32;
-                let c = r1[x] as f32;
-                let d = r1[x + 1] as f32;
-                let com1 = d - a;
-                let com2 = b - c;
-                let gx = com1 + com2;
-                let gy = com1 - com2;
-                let m = 0.5 * (gx * gx + gy * gy).sqrt();
-                mm[x] = m;
-                if m > threshold {
-                    am[x] = true;
-                    // |g| = 2m: the level line (-gy, gx) / |g|.
-                    let inv = 0.5 / m;
-                    dm[x] = [-gy * inv, gx * inv];
-                    max = max.max(m);
-                }
-            }
-        }
-        (
-            Self {
-                w,
-                h,
-                defined,
-                dir,
-                mag,
-            },
-            max,
-        )
+        let stride = w + 2;
+        let len = stride * (h + 2);
+        let mut f = Self {
+            w,
+            h,
+            stride,
+            dir: vec![[0.0f32; 2]; len],
+            mag: vec![0.0f32; len],
+            // The frame, the last row and the last column (no 2x2 gradient)
+            // stay taken.
+            used: vec![1u8; len],
+            max: 0.0,
+        };
+        let t2 = 2.0 * threshold as f64;
+        // Largest integer |g|^2 with 0.5 |g| <= threshold.
+        let thr2 = (t2 * t2).floor().min(i32::MAX as f64) as i32;
+        #[cfg(target_arch = "x86_64")]
+        let max2 = if std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features the function is compiled for.
+            unsafe { field_rows_avx2(img, thr2, &mut f) }
+        } else {
+            field_rows(img, thr2, &mut f)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let max2 = field_rows(img, thr2, &mut f);
+        f.max = if max2 > thr2 {
+            0.5 * (max2 as f32).sqrt()
+        } else {
+            0.0
+        };
+        f
     }
+
+    /// Framed index of image pixel (x, y).
+    #[inline]
+    fn index(&self, x: usize, y: usize) -> usize {
+        (y + 1) * self.stride + x + 1
+    }
+}
+
+/// A region pixel: framed index and image coordinates (no divisions to get
+/// them back).
+#[derive(Debug, Clone, Copy)]
+struct RegPx {
+    i: u32,
+    x: u16,
+    y: u16,
 }
 
 /// Region pixels and the region's mean level-line angle.
@@ -241,63 +323,74 @@ impl Field {
 /// The test "angle within `prec` of the region's mean angle" is done as
 /// `cos(difference) >= cos(prec)` with the pixel's unit direction and the
 /// region's summed direction, which needs a square root per added pixel
-/// instead of an atan2, and no cos/sin per pixel.
-fn grow_region(f: &Field, used: &mut [u8], seed: usize, prec: f64, reg: &mut Vec<usize>) -> f64 {
+/// instead of an atan2, and no cos/sin per pixel. Neighbours are visited in
+/// raster order, as LSD does.
+fn grow_region(f: &Field, used: &mut [u8], seed: RegPx, prec: f64, reg: &mut Vec<RegPx>) -> f64 {
     reg.clear();
     reg.push(seed);
-    used[seed] = 1;
-    let [c0, s0] = f.dir[seed];
+    used[seed.i as usize] = 1;
+    let [c0, s0] = f.dir[seed.i as usize];
     let (mut sx, mut sy) = (c0 as f64, s0 as f64);
     let mut norm = (sx * sx + sy * sy).sqrt();
     let cos_prec = prec.min(std::f64::consts::PI).cos();
-    let mut i = 0;
-    while i < reg.len() {
-        let idx = reg[i];
-        let (x, y) = ((idx % f.w) as isize, (idx / f.w) as isize);
-        for yy in (y - 1).max(0)..=(y + 1).min(f.h as isize - 1) {
-            for xx in (x - 1).max(0)..=(x + 1).min(f.w as isize - 1) {
-                let j = yy as usize * f.w + xx as usize;
-                if used[j] != 0 {
-                    continue;
-                }
-                if !f.defined[j] {
-                    continue;
-                }
-                let [c, s] = f.dir[j];
-                let (c, s) = (c as f64, s as f64);
-                if c * sx + s * sy >= cos_prec * norm {
-                    used[j] = 1;
-                    reg.push(j);
-                    sx += c;
-                    sy += s;
-                    norm = (sx * sx + sy * sy).sqrt();
-                }
+    let st = f.stride as isize;
+    let nb: [(isize, i32, i32); 8] = [
+        (-st - 1, -1, -1),
+        (-st, 0, -1),
+        (-st + 1, 1, -1),
+        (-1, -1, 0),
+        (1, 1, 0),
+        (st - 1, -1, 1),
+        (st, 0, 1),
+        (st + 1, 1, 1),
+    ];
+    let mut k = 0;
+    while k < reg.len() {
+        let px = reg[k];
+        for &(off, dx, dy) in &nb {
+            // The frame is taken, so every neighbour index is in bounds.
+            let j = (px.i as isize + off) as usize;
+            if used[j] != 0 {
+                continue;
+            }
+            let [c, s] = f.dir[j];
+            let (c, s) = (c as f64, s as f64);
+            if c * sx + s * sy >= cos_prec * norm {
+                used[j] = 1;
+                reg.push(RegPx {
+                    i: j as u32,
+                    x: (px.x as i32 + dx) as u16,
+                    y: (px.y as i32 + dy) as u16,
+                });
+                sx += c;
+                sy += s;
+                norm = (sx * sx + sy * sy).sqrt();
             }
         }
-        i += 1;
+        k += 1;
     }
     if reg.len() == 1 {
         // The level-line angle, atan2(gx, -gy).
-        (f.dir[seed][1] as f64).atan2(f.dir[seed][0] as f64)
+        (s0 as f64).atan2(c0 as f64)
     } else {
         sy.atan2(sx)
     }
 }
 
-fn region_to_rect(f: &Field, reg: &[usize], reg_angle: f64, prec: f64, p: f64) -> Rect {
+fn region_to_rect(f: &Field, reg: &[RegPx], reg_angle: f64, prec: f64, p: f64) -> Rect {
     let (mut sw, mut sx, mut sy) = (0.0f64, 0.0f64, 0.0f64);
-    for &i in reg {
-        let w = f.mag[i] as f64;
+    for px in reg {
+        let w = f.mag[px.i as usize] as f64;
         sw += w;
-        sx += w * ((i % f.w) as f64 + 0.5);
-        sy += w * ((i / f.w) as f64 + 0.5);
+        sx += w * (px.x as f64 + 0.5);
+        sy += w * (px.y as f64 + 0.5);
     }
     let (cx, cy) = (sx / sw, sy / sw);
     let (mut sxx, mut sxy, mut syy) = (0.0f64, 0.0f64, 0.0f64);
-    for &i in reg {
-        let w = f.mag[i] as f64;
-        let dx = (i % f.w) as f64 + 0.5 - cx;
-        let dy = (i / f.w) as f64 + 0.5 - cy;
+    for px in reg {
+        let w = f.mag[px.i as usize] as f64;
+        let dx = px.x as f64 + 0.5 - cx;
+        let dy = px.y as f64 + 0.5 - cy;
         sxx += w * dx * dx;
         sxy += w * dx * dy;
         syy += w * dy * dy;
@@ -308,11 +401,11 @@ fn region_to_rect(f: &Field, reg: &[usize], reg_angle: f64, prec: f64, p: f64) -
     }
     let (dx, dy) = (theta.cos(), theta.sin());
     let (mut l_min, mut l_max, mut w_min, mut w_max) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    for &i in reg {
-        let px = (i % f.w) as f64 + 0.5 - cx;
-        let py = (i / f.w) as f64 + 0.5 - cy;
-        let l = px * dx + py * dy;
-        let w = -px * dy + py * dx;
+    for px in reg {
+        let qx = px.x as f64 + 0.5 - cx;
+        let qy = px.y as f64 + 0.5 - cy;
+        let l = qx * dx + qy * dy;
+        let w = -qx * dy + qy * dx;
         l_min = l_min.min(l);
         l_max = l_max.max(l);
         w_min = w_min.min(w);
@@ -397,9 +490,9 @@ fn rect_dots(f: &Field, r: &Rect, dots: &mut Vec<f64>) -> usize {
                 continue;
             }
             n += 1;
-            let i = y * f.w + x;
-            if f.defined[i] {
-                let [c, s] = f.dir[i];
+            let [c, s] = f.dir[f.index(x, y)];
+            // Undefined pixels have a zero direction.
+            if c != 0.0 || s != 0.0 {
                 dots.push(c as f64 * r.dx + s as f64 * r.dy);
             }
         }
@@ -466,44 +559,55 @@ pub fn detect_segments(img: &GrayView, scale: f32, params: &LineParams) -> Vec<L
     let tau = (params.angle_tolerance_deg as f64).to_radians();
     let p = tau / std::f64::consts::PI;
     let threshold = (params.quant as f64 / tau.sin()) as f32;
-    let (field, max_mag) = Field::new(img, threshold);
+    let field = Field::new(img, threshold);
+    let max_mag = field.max;
     if max_mag <= 0.0 {
         return Vec::new();
     }
     let log_nt = 2.5 * ((w as f64).log10() + (h as f64).log10()) + 11f64.log10();
     let min_reg = (-log_nt / p.log10()).ceil() as usize;
 
-    // Pseudo-ordering: counting sort of the defined pixels by magnitude, strongest first.
-    let bins = params.bins.max(2);
-    let bin_of = |m: f32| ((m / max_mag * (bins - 1) as f32) as usize).min(bins - 1);
-    let mut counts = vec![0usize; bins + 1];
-    for (i, &def) in field.defined.iter().enumerate() {
-        if def {
-            counts[bins - 1 - bin_of(field.mag[i])] += 1;
+    // Pseudo-ordering: counting sort of the defined (initially free) pixels
+    // by magnitude, strongest first; raster order within a bin.
+    let bins = params.bins.clamp(2, u16::MAX as usize);
+    let to_bin = (bins - 1) as f32 / max_mag;
+    let mut bin = vec![u16::MAX; field.mag.len()];
+    let mut counts = vec![0u32; bins + 1];
+    for ((b, &m), &u) in bin.iter_mut().zip(&field.mag).zip(&field.used) {
+        if u == 0 {
+            let k = bins - 1 - ((m * to_bin) as usize).min(bins - 1);
+            *b = k as u16;
+            counts[k] += 1;
         }
     }
-    let mut start = vec![0usize; bins + 1];
-    for b in 0..bins {
-        start[b + 1] = start[b] + counts[b];
+    let mut fill = vec![0u32; bins + 1];
+    for k in 0..bins {
+        fill[k + 1] = fill[k] + counts[k];
     }
-    let mut order = vec![0usize; start[bins]];
-    let mut fill = start.clone();
-    for (i, &def) in field.defined.iter().enumerate() {
-        if def {
-            let b = bins - 1 - bin_of(field.mag[i]);
-            order[fill[b]] = i;
-            fill[b] += 1;
+    let mut order = vec![0u32; fill[bins] as usize];
+    for (i, &b) in bin.iter().enumerate() {
+        if b != u16::MAX {
+            let f = &mut fill[b as usize];
+            order[*f as usize] = i as u32;
+            *f += 1;
         }
     }
+    drop(bin);
 
-    let mut used = vec![0u8; w * h];
+    let mut used = field.used.clone();
     let mut reg = Vec::with_capacity(1024);
     let mut out = Vec::new();
     let min_len = (params.min_length / scale) as f64;
+    let st = field.stride;
     for &seed in &order {
-        if used[seed] != 0 {
+        if used[seed as usize] != 0 {
             continue;
         }
+        let seed = RegPx {
+            i: seed,
+            x: (seed as usize % st - 1) as u16,
+            y: (seed as usize / st - 1) as u16,
+        };
         let reg_angle = grow_region(&field, &mut used, seed, tau, &mut reg);
         if reg.len() < min_reg {
             continue;
@@ -513,8 +617,8 @@ pub fn detect_segments(img: &GrayView, scale: f32, params: &LineParams) -> Vec<L
         // lines joined) is regrown with a tighter tolerance, then shrunk
         // around its seed until it is dense enough.
         if density(reg.len(), &rect) < params.density as f64 {
-            for &i in &reg {
-                used[i] = 0;
+            for px in &reg {
+                used[px.i as usize] = 0;
             }
             let tau2 = tau * 0.5;
             let ang2 = grow_region(&field, &mut used, seed, tau2, &mut reg);
@@ -522,19 +626,19 @@ pub fn detect_segments(img: &GrayView, scale: f32, params: &LineParams) -> Vec<L
                 continue;
             }
             rect = region_to_rect(&field, &reg, ang2, tau, p);
-            let (sx, sy) = ((seed % w) as f64 + 0.5, (seed / w) as f64 + 0.5);
+            let (sx, sy) = (seed.x as f64 + 0.5, seed.y as f64 + 0.5);
             let mut radius =
                 0.5 * ((rect.x2 - rect.x1).powi(2) + (rect.y2 - rect.y1).powi(2)).sqrt();
             while density(reg.len(), &rect) < params.density as f64 {
                 radius *= 0.75;
                 let r2 = radius * radius;
                 let before = reg.len();
-                reg.retain(|&i| {
-                    let dx = (i % w) as f64 + 0.5 - sx;
-                    let dy = (i / w) as f64 + 0.5 - sy;
+                reg.retain(|px| {
+                    let dx = px.x as f64 + 0.5 - sx;
+                    let dy = px.y as f64 + 0.5 - sy;
                     let keep = dx * dx + dy * dy <= r2;
                     if !keep {
-                        used[i] = 0;
+                        used[px.i as usize] = 0;
                     }
                     keep
                 });

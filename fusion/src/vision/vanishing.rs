@@ -33,6 +33,16 @@ pub struct VpParams {
     pub inlier_deg: f64,
     /// Minimum inlier segments for an estimate.
     pub min_inliers: usize,
+    /// Minimum inlier segments for an estimate without a prior. The search
+    /// then spans `max_tilt_deg` instead of `prior_deg` around an axis,
+    /// about (45/5)^2 = 81 times more directions, so chance consensus among
+    /// non-vertical segments (floor tile joints seen from above) is that
+    /// much likelier and needs more support to be ruled out: on the paper's
+    /// non-cluttered scene, frames where the prior search fails otherwise
+    /// give directions 25-40 degrees off, each backed by 10-12 segments
+    /// (13 already suffices there; 15 leaves a margin while keeping a bump
+    /// detectable in scenes with few vertical edges).
+    pub min_inliers_without_prior: usize,
     /// Least-squares / re-selection rounds after RANSAC.
     pub refine_rounds: usize,
     /// RANSAC seed (deterministic per call).
@@ -61,6 +71,7 @@ impl Default for VpParams {
             iterations: 300,
             inlier_deg: 0.5,
             min_inliers: 10,
+            min_inliers_without_prior: 15,
             refine_rounds: 3,
             seed: 0x5eed_0001,
             max_tilt_deg: 45.0,
@@ -134,7 +145,12 @@ pub fn estimate_vertical_vp(
         None => (Vector3::y(), params.max_tilt_deg.to_radians().cos()),
     };
     let admissible = |v: &Vector3<f64>| v.dot(&axis).abs() >= cos_gate;
-    let needed = params.min_inliers.max(2);
+    let needed = if prior.is_some() {
+        params.min_inliers
+    } else {
+        params.min_inliers.max(params.min_inliers_without_prior)
+    }
+    .max(2);
     if segs.len() < needed {
         return Err(VpError::TooFewSegments {
             found: segs.len(),
