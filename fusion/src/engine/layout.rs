@@ -1,17 +1,39 @@
 //! The floor plan (DESIGN.md step 7): walls with stable ids, corners where
-//! walls meet, and the closed floor region of the explored area.
+//! walls meet, and the closed floor region of the explored area; and the
+//! segmentation rendered from it (the paper projects its floor plan onto the
+//! images, section III).
 //!
 //! The region is the union of what the LiDAR saw: each keyframe's scan, in
 //! angular order around the robot, is a star-shaped polygon of free floor;
-//! they are rasterised into a free-space grid and the outer boundary of the
+//! they are counted into a free-space grid and the outer boundary of the
 //! component holding the first keyframe is traced and simplified. Walls bound
 //! it because the scans end on them.
+//!
+//! Walls are long, straight and at the boundary of the free space. From the
+//! wall map's confirmed walls the plan keeps those that
+//! - are not seen through: clutter stands inside the room and the space
+//!   behind it is seen free from elsewhere (a thin wall's other face, a
+//!   parallel wall facing the other way just behind it, keeps it a wall);
+//! - the robot did not drive through;
+//! - lie on the outer boundary of the free space (islands inside it, the
+//!   faces of furniture and boxes, are not walls of the room).
+//!
+//! Collinear pieces of a wall are joined across gaps nothing was seen
+//! through (the shadow of a pillar).
+//!
+//! Corners are the intersections of walls that meet ([`find_corners`]), the
+//! two ends of a step between parallel walls whose connecting wall the LiDAR
+//! saw too little of to fit ([`find_steps`], kept when the connector lies on
+//! the boundary of the free space), and convex corners at wall ends the free
+//! space wraps around.
 
 use crate::align::extrinsic::unmirror_point;
+use crate::camera::Intrinsics;
 use crate::geometry::{Se2, Segment2};
-use crate::lidar::corners::{find_corners, CornerParams};
-use crate::lidar::wall_map::WallMap;
-use nalgebra::Point2;
+use crate::lidar::corners::{find_corners, find_steps, CornerParams, Step};
+use crate::lidar::wall_map::{Wall, WallMap};
+use crate::render::{render_plan_labels, PixelRays, RenderOptions, FLOOR};
+use nalgebra::{Isometry3, Point2};
 use serde::Serialize;
 
 /// Floor plan extraction parameters.
@@ -34,6 +56,19 @@ pub struct PlanParams {
     /// Openings between wall ends up to this width (m) that the robot did not
     /// pass through close the region (a doorway into a room it only looked into).
     pub max_opening: f64,
+    /// How far behind a wall (m, along its normal, away from the free space
+    /// it was seen from) the space is probed: a wall is at the boundary of
+    /// the free space, clutter stands inside it and is seen around.
+    pub see_through_depth: f64,
+    /// A probe counts as seen through when at least this many scans saw it free.
+    pub see_through_scans: u16,
+    /// Walls seen through over more than this share of their length are
+    /// clutter (furniture, boxes, a moved bin), not walls.
+    pub max_see_through: f64,
+    /// A parallel wall facing the other way within this distance behind a
+    /// wall is its other face (a thin wall between two explored spaces), so
+    /// free space behind it does not make it clutter (m).
+    pub twin_distance: f64,
 }
 
 impl Default for PlanParams {
@@ -53,6 +88,10 @@ impl Default for PlanParams {
             simplify: 0.05,
             max_region_vertices: 1024,
             max_opening: 2.5,
+            see_through_depth: 0.2,
+            see_through_scans: 2,
+            max_see_through: 0.5,
+            twin_distance: 0.35,
         }
     }
 }
@@ -79,7 +118,275 @@ pub struct FloorPlan {
     pub region: Vec<Point2<f64>>,
 }
 
-/// A growable free-space raster.
+/// The segmentation label of what is seen beyond the mapped walls (through
+/// an opening, above the horizon): a wall of no mapped plane. Wall planes
+/// are labelled 1..=253.
+pub const BEYOND_LABEL: u8 = 254;
+
+/// Floor seen farther than this outside the floor region (m) is not floor
+/// the map knows: the view through an opening ends on a wall beyond the map.
+const BEYOND_MARGIN: f64 = 1.0;
+
+/// The floor region as a raster, grown by a margin, for per-pixel tests.
+struct RegionMask {
+    cell: f64,
+    x0: f64,
+    y0: f64,
+    w: usize,
+    h: usize,
+    inside: Vec<bool>,
+}
+
+impl RegionMask {
+    fn new(region: &[Point2<f64>], cell: f64, margin: f64) -> Option<Self> {
+        if region.len() < 3 {
+            return None;
+        }
+        let (mut x0, mut y0, mut x1, mut y1) = (
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for p in region {
+            x0 = x0.min(p.x);
+            y0 = y0.min(p.y);
+            x1 = x1.max(p.x);
+            y1 = y1.max(p.y);
+        }
+        let (x0, y0) = (x0 - margin - cell, y0 - margin - cell);
+        let w = ((x1 + margin + cell - x0) / cell).ceil() as usize + 1;
+        let h = ((y1 + margin + cell - y0) / cell).ceil() as usize + 1;
+        if w.saturating_mul(h) > 50_000_000 {
+            return None;
+        }
+        let mut inside = vec![false; w * h];
+        let n = region.len();
+        let mut xs: Vec<f64> = Vec::new();
+        for cy in 0..h {
+            let y = y0 + (cy as f64 + 0.5) * cell;
+            xs.clear();
+            for i in 0..n {
+                let (a, b) = (region[i], region[(i + 1) % n]);
+                if (a.y > y) != (b.y > y) {
+                    xs.push(a.x + (y - a.y) * (b.x - a.x) / (b.y - a.y));
+                }
+            }
+            xs.sort_by(f64::total_cmp);
+            for pair in xs.chunks_exact(2) {
+                let c0 = ((pair[0] - x0) / cell - 0.5).ceil().max(0.0) as usize;
+                let c1 = ((pair[1] - x0) / cell - 0.5).floor();
+                if c1 < 0.0 {
+                    continue;
+                }
+                for c in c0..=(c1 as usize).min(w - 1) {
+                    inside[cy * w + c] = true;
+                }
+            }
+        }
+        // Grow by the margin (a square structuring element, separable).
+        let k = (margin / cell).ceil() as usize;
+        let grow = |src: &[bool], horizontal: bool| -> Vec<bool> {
+            let mut out = vec![false; w * h];
+            for y in 0..h {
+                for x in 0..w {
+                    if !src[y * w + x] {
+                        continue;
+                    }
+                    if horizontal {
+                        for xx in x.saturating_sub(k)..=(x + k).min(w - 1) {
+                            out[y * w + xx] = true;
+                        }
+                    } else {
+                        for yy in y.saturating_sub(k)..=(y + k).min(h - 1) {
+                            out[yy * w + x] = true;
+                        }
+                    }
+                }
+            }
+            out
+        };
+        let inside = grow(&grow(&inside, true), false);
+        Some(Self {
+            cell,
+            x0,
+            y0,
+            w,
+            h,
+            inside,
+        })
+    }
+
+    fn contains(&self, x: f64, y: f64) -> bool {
+        let cx = ((x - self.x0) / self.cell).floor();
+        let cy = ((y - self.y0) / self.cell).floor();
+        cx >= 0.0
+            && cy >= 0.0
+            && (cx as usize) < self.w
+            && (cy as usize) < self.h
+            && self.inside[cy as usize * self.w + cx as usize]
+    }
+}
+
+/// The segmentation of a floor plan seen by camera `intr` at `t_world_cam`
+/// (DESIGN step 7; the paper projects the floor plan onto the images): row
+/// major `width x height`, 0 floor, 1..=253 the wall plane
+/// ([`FloorPlan::label_walls`]), nearest surface wins (occlusion by the
+/// walls in front). Walls reach the top of the image (the ground truth of
+/// the paper's data labels no ceiling). What is seen beyond the map, above
+/// the horizon through an opening or the floor farther than `BEYOND_MARGIN`
+/// outside the floor region, is [`BEYOND_LABEL`]: a wall the map does not
+/// hold. `None` for a plan without walls.
+pub fn render_plan(
+    plan: &FloorPlan,
+    intr: &Intrinsics,
+    t_world_cam: &Isometry3<f64>,
+) -> Option<Vec<u8>> {
+    let walls = plan.label_walls();
+    if walls.is_empty() {
+        return None;
+    }
+    let opts = RenderOptions {
+        miss_label: BEYOND_LABEL,
+        ..RenderOptions::default()
+    };
+    let mut labels = render_plan_labels(&walls, 0.0, 1.0e3, intr, t_world_cam, &opts).ok()?;
+    if let Some(mask) = RegionMask::new(&plan.region, 0.05, BEYOND_MARGIN) {
+        let rays = PixelRays::new(intr, t_world_cam);
+        let o = rays.origin;
+        let w = intr.width as usize;
+        for (v, row) in labels.chunks_exact_mut(w).enumerate() {
+            let (mut d, step) = rays.row(v as f64);
+            for px in row.iter_mut() {
+                if *px == FLOOR && d.z < 0.0 {
+                    let t = -o.z / d.z;
+                    if !mask.contains(o.x + t * d.x, o.y + t * d.y) {
+                        *px = BEYOND_LABEL;
+                    }
+                }
+                d += step;
+            }
+        }
+    }
+    Some(labels)
+}
+
+/// A wall is on the boundary of the free space where the region's outline
+/// passes within this distance of it (m)...
+const BOUNDARY_REACH: f64 = 0.2;
+/// ... along at least this share of its length ...
+const BOUNDARY_SHARE: f64 = 0.3;
+/// ... or at least this length (m).
+const BOUNDARY_LENGTH: f64 = 1.0;
+
+/// Collinear pieces of a wall at most this far apart (m) are joined across
+/// a gap nothing was seen through.
+const BRIDGE_GAP: f64 = 1.5;
+
+/// A gap between wall ends with a wall behind it closer than this (m) is an
+/// alcove of the room, not an opening to close.
+const MAX_ALCOVE_DEPTH: f64 = 1.5;
+
+/// Walls closer than this in direction (rad) may lie on one plane.
+const PLANE_ANGLE: f64 = 0.087;
+/// Walls on one plane are at most this far apart across (m): a door or a
+/// radiator recessed into a wall is part of the wall's plane.
+const PLANE_OFFSET: f64 = 0.25;
+/// ... and leave at most this gap along the plane between them (m).
+const PLANE_GAP: f64 = 1.2;
+
+impl FloorPlan {
+    /// The walls as the segmentation labels them (`(label, footprint)`, for
+    /// [`crate::render::render_plan_labels`]): walls on one plane (parallel,
+    /// at most `PLANE_OFFSET` apart across, `PLANE_GAP` along) carry the label
+    /// of the oldest of them, the plane's id, so a wall plane with a recess
+    /// is one plane as in the ground truth of the paper's data; the short
+    /// step between two offset pieces of a plane is added with the plane's
+    /// label so no floor shows through between them.
+    pub fn label_walls(&self) -> Vec<(u8, Segment2)> {
+        let n = self.walls.len();
+        let mut parent: Vec<usize> = (0..n).collect();
+        fn root(p: &mut [usize], mut i: usize) -> usize {
+            while p[i] != i {
+                p[i] = p[p[i]];
+                i = p[i];
+            }
+            i
+        }
+        let mut steps: Vec<(usize, Segment2)> = Vec::new();
+        for i in 0..n {
+            for j in i + 1..n {
+                let (a, b) = (&self.walls[i].segment, &self.walls[j].segment);
+                let Some(step) = plane_step(a, b) else {
+                    continue;
+                };
+                let (ri, rj) = (root(&mut parent, i), root(&mut parent, j));
+                parent[ri.max(rj)] = ri.min(rj);
+                if let Some(s) = step {
+                    steps.push((i, s));
+                }
+            }
+        }
+        // The label of a plane: its oldest (smallest) wall id.
+        let mut label = vec![u32::MAX; n];
+        for i in 0..n {
+            let r = root(&mut parent, i);
+            label[r] = label[r].min(self.walls[i].id);
+        }
+        let of =
+            |p: &mut [usize], i: usize| label[root(p, i)].clamp(1, BEYOND_LABEL as u32 - 1) as u8;
+        let mut out: Vec<(u8, Segment2)> = (0..n)
+            .map(|i| (of(&mut parent, i), self.walls[i].segment))
+            .collect();
+        for (i, s) in steps {
+            out.push((of(&mut parent, i), s));
+        }
+        out
+    }
+}
+
+/// Whether two walls lie on one plane (`None` if not); with the step between
+/// them when they are offset across it.
+fn plane_step(a: &Segment2, b: &Segment2) -> Option<Option<Segment2>> {
+    if a.length() < 1e-6 || b.length() < 1e-6 {
+        return None;
+    }
+    let da = a.direction();
+    if da.dot(&b.direction()).abs() < PLANE_ANGLE.cos() {
+        return None;
+    }
+    let normal = nalgebra::Vector2::new(-da.y, da.x);
+    let across = |p: &Point2<f64>| normal.dot(&(p - a.a));
+    let offset = 0.5 * (across(&b.a) + across(&b.b));
+    if offset.abs() > PLANE_OFFSET {
+        return None;
+    }
+    let along = |p: &Point2<f64>| da.dot(&(p - a.a));
+    let (a0, a1) = (0.0, a.length());
+    let (b0, b1) = (along(&b.a).min(along(&b.b)), along(&b.a).max(along(&b.b)));
+    let gap = (b0 - a1).max(a0 - b1);
+    if gap > PLANE_GAP {
+        return None;
+    }
+    if offset.abs() < 0.04 {
+        return Some(None);
+    }
+    // The step joins the facing ends: a's end towards b, b's end towards a.
+    let (b_lo, b_hi) = if along(&b.a) <= along(&b.b) {
+        (b.a, b.b)
+    } else {
+        (b.b, b.a)
+    };
+    let (pa, pb) = if b0 + b1 > a0 + a1 {
+        (a.b, b_lo)
+    } else {
+        (a.a, b_hi)
+    };
+    Some(Some(Segment2::new(pa, pb)))
+}
+
+/// A growable free-space raster: per cell, the number of keyframe scans
+/// that saw it as free floor (saturating).
 #[derive(Debug, Clone)]
 struct FreeGrid {
     cell: f64,
@@ -87,7 +394,7 @@ struct FreeGrid {
     y0: i64,
     w: usize,
     h: usize,
-    data: Vec<u8>,
+    data: Vec<u16>,
 }
 
 impl FreeGrid {
@@ -125,7 +432,7 @@ impl FreeGrid {
         let slack = 64;
         let (nx0, ny0) = (nx0 - slack, ny0 - slack);
         let (nw, nh) = (nw + 2 * slack as usize, nh + 2 * slack as usize);
-        let mut data = vec![0u8; nw * nh];
+        let mut data = vec![0u16; nw * nh];
         for y in 0..self.h {
             let sy = (self.y0 + y as i64 - ny0) as usize;
             let sx = (self.x0 - nx0) as usize;
@@ -146,7 +453,8 @@ impl FreeGrid {
         )
     }
 
-    /// Marks the cells whose centres lie inside `poly` (even-odd rule).
+    /// Counts one more scan for the cells whose centres lie inside `poly`
+    /// (even-odd rule).
     fn fill_polygon(&mut self, poly: &[Point2<f64>]) {
         if poly.len() < 3 {
             return;
@@ -178,7 +486,8 @@ impl FreeGrid {
                 let c0 = ((pair[0] / self.cell) - 0.5).ceil() as i64;
                 let c1 = ((pair[1] / self.cell) - 0.5).floor() as i64;
                 for cx in c0.max(self.x0)..=c1.min(self.x0 + self.w as i64 - 1) {
-                    self.data[row + (cx - self.x0) as usize] = 1;
+                    let c = &mut self.data[row + (cx - self.x0) as usize];
+                    *c = c.saturating_add(1);
                 }
             }
         }
@@ -186,7 +495,8 @@ impl FreeGrid {
 
     fn set(&mut self, x: i64, y: i64) {
         if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
-            self.data[y as usize * self.w + x as usize] = 1;
+            let c = &mut self.data[y as usize * self.w + x as usize];
+            *c = (*c).max(1);
         }
     }
 
@@ -219,7 +529,19 @@ impl FreeGrid {
     fn mark(&mut self, x: i64, y: i64, free: bool) {
         let (gx, gy) = (x - self.x0, y - self.y0);
         if gx >= 0 && gy >= 0 && (gx as usize) < self.w && (gy as usize) < self.h {
-            self.data[gy as usize * self.w + gx as usize] = u8::from(free);
+            let c = &mut self.data[gy as usize * self.w + gx as usize];
+            *c = if free { (*c).max(1) } else { 0 };
+        }
+    }
+
+    /// Scans that saw the cell containing world point `p` as free.
+    fn count_at(&self, p: &Point2<f64>) -> u16 {
+        let (cx, cy) = self.cell_of(p);
+        let (gx, gy) = (cx - self.x0, cy - self.y0);
+        if gx >= 0 && gy >= 0 && (gx as usize) < self.w && (gy as usize) < self.h {
+            self.data[gy as usize * self.w + gx as usize]
+        } else {
+            0
         }
     }
 
@@ -314,14 +636,27 @@ fn segments_cross(a: &Segment2, b: &Segment2) -> bool {
     d1 * d2 < 0.0 && d3 * d4 < 0.0
 }
 
+/// Whether `b` is the other face of the thin wall `a`: parallel, facing the
+/// other way, behind `a` within `max_distance`, overlapping along it.
+fn is_twin(a: &Wall, b: &Wall, max_distance: f64) -> bool {
+    if a.normal.dot(&b.normal) > -15f64.to_radians().cos() {
+        return false;
+    }
+    let mid = Point2::from((b.segment.a.coords + b.segment.b.coords) * 0.5);
+    let behind = a.normal.dot(&mid.coords) - a.offset;
+    if !(0.0..=max_distance).contains(&behind) {
+        return false;
+    }
+    let dir = a.segment.direction();
+    let (a0, a1) = (dir.dot(&a.segment.a.coords), dir.dot(&a.segment.b.coords));
+    let (b0, b1) = (dir.dot(&b.segment.a.coords), dir.dot(&b.segment.b.coords));
+    a0.max(a1).min(b0.max(b1)) - a0.min(a1).max(b0.min(b1)) > 0.0
+}
+
 /// Openings to close: pairs of ends of different walls, nearest first, each
 /// end used once, no wider than `max_width`, that the robot's path does not
 /// cross.
-fn closed_openings(
-    walls: &[&crate::lidar::wall_map::Wall],
-    path: &[Point2<f64>],
-    max_width: f64,
-) -> Vec<Segment2> {
+fn closed_openings(walls: &[Wall], path: &[Point2<f64>], max_width: f64) -> Vec<Segment2> {
     let ends: Vec<(usize, Point2<f64>)> = walls
         .iter()
         .enumerate()
@@ -347,7 +682,24 @@ fn closed_openings(
         let crossed = path
             .windows(2)
             .any(|s| segments_cross(&gap, &Segment2::new(s[0], s[1])));
-        if !crossed {
+        // A wall across the back of the gap, close behind it, makes it an
+        // alcove or a recess of the room, not an opening.
+        let behind = walls[ends[x].0].normal + walls[ends[y].0].normal;
+        let gd = gap.direction();
+        let alcove = behind.norm() > 1e-6
+            && walls.iter().enumerate().any(|(k, w)| {
+                if k == ends[x].0
+                    || k == ends[y].0
+                    || w.segment.direction().dot(&gd).abs() < 15f64.to_radians().cos()
+                {
+                    return false;
+                }
+                let mid = Point2::from((w.segment.a.coords + w.segment.b.coords) * 0.5);
+                let t = gd.dot(&(mid - gap.a));
+                let depth = (mid - gap.a - gd * t).dot(&behind.normalize());
+                t > 0.0 && t < gap.length() && depth > 0.1 && depth < MAX_ALCOVE_DEPTH
+            });
+        if !crossed && !alcove {
             used[x] = true;
             used[y] = true;
             out.push(gap);
@@ -464,15 +816,270 @@ impl PlanBuilder {
         })
     }
 
-    /// The floor plan of a wall map in the world frame.
-    pub fn plan(&self, walls: &WallMap, mirrored: bool) -> FloorPlan {
-        let chosen: Vec<_> = walls
+    /// Per probe along `w` (5 cm apart), whether the space behind it was seen
+    /// free by enough scans.
+    fn see_through(&self, w: &Wall) -> Vec<bool> {
+        let len = w.segment.length();
+        let n = (len / 0.05).ceil().max(1.0) as usize;
+        let d = self.params.see_through_depth;
+        (0..n)
+            .map(|i| {
+                let t = (i as f64 + 0.5) / n as f64;
+                let p = w.segment.a + (w.segment.b - w.segment.a) * t;
+                [d, d + 0.1].iter().any(|k| {
+                    self.grid.count_at(&(p + w.normal * *k)) >= self.params.see_through_scans
+                })
+            })
+            .collect()
+    }
+
+    /// The walls of the plan: confirmed, long enough, not clutter (seen
+    /// through, i.e. with free space on both sides, and no other face behind
+    /// it).
+    fn plan_walls(&self, walls: &WallMap) -> Vec<Wall> {
+        let candidates: Vec<&Wall> = walls
             .confirmed(self.params.min_wall_support)
             .filter(|w| w.segment.length() >= self.params.min_wall_length)
             .collect();
-        let corners = find_corners(chosen.iter().copied(), &self.params.corners)
+        candidates
+            .iter()
+            .filter(|w| {
+                candidates
+                    .iter()
+                    .any(|o| is_twin(w, o, self.params.twin_distance))
+                    || {
+                        let probes = self.see_through(w);
+                        let through = probes.iter().filter(|s| **s).count();
+                        through as f64 <= self.params.max_see_through * probes.len() as f64
+                    }
+            })
+            .map(|w| (*w).clone())
+            .collect()
+    }
+
+    /// Steps between parallel walls whose connector lies on the boundary of
+    /// the free space: seen free on one side only, and not driven through.
+    fn boundary_steps(&self, walls: &[Wall]) -> Vec<Step> {
+        find_steps(walls.iter(), &self.params.corners)
             .into_iter()
-            .map(|c| unmirror_point(c.point, mirrored))
+            .filter(|s| {
+                let c = &s.connector;
+                let len = c.length();
+                if len < 1e-6 {
+                    return false;
+                }
+                let d = (c.b - c.a) / len;
+                let n = nalgebra::Vector2::new(-d.y, d.x);
+                let m = Point2::from((c.a.coords + c.b.coords) * 0.5);
+                let probe =
+                    |k: f64| self.grid.count_at(&(m + n * k)) >= self.params.see_through_scans;
+                let depth = self.params.see_through_depth;
+                probe(depth) != probe(-depth)
+                    && !self
+                        .path
+                        .windows(2)
+                        .any(|p| segments_cross(c, &Segment2::new(p[0], p[1])))
+            })
+            .collect()
+    }
+
+    /// Joins collinear pieces of a wall across gaps the LiDAR saw nothing
+    /// through (the wall behind a pillar or a box, seen from one side only):
+    /// a gap with free space seen behind it is an opening and stays open, as
+    /// does one the robot drove through. The older piece is extended.
+    fn bridge_shadows(&self, walls: &mut [Wall]) {
+        let d = self.params.see_through_depth;
+        let free = |p: Point2<f64>| self.grid.count_at(&p) >= self.params.see_through_scans;
+        for i in 0..walls.len() {
+            for j in 0..walls.len() {
+                if i == j || walls[i].id > walls[j].id {
+                    continue;
+                }
+                let (a, b) = (&walls[i], &walls[j]);
+                if a.normal.dot(&b.normal) < 5f64.to_radians().cos() {
+                    continue;
+                }
+                let n = a.normal;
+                let across = 0.5 * (n.dot(&b.segment.a.coords) + n.dot(&b.segment.b.coords));
+                if (across - a.offset).abs() > 0.05 {
+                    continue;
+                }
+                let dir = a.segment.direction();
+                let span = |w: &Wall| {
+                    let (s, e) = (dir.dot(&w.segment.a.coords), dir.dot(&w.segment.b.coords));
+                    (s.min(e), s.max(e))
+                };
+                let ((a0, a1), (b0, b1)) = (span(a), span(b));
+                let (from, to) = if b0 >= a1 {
+                    (a1, b0)
+                } else if a0 >= b1 {
+                    (b1, a0)
+                } else {
+                    continue;
+                };
+                if to - from > BRIDGE_GAP {
+                    continue;
+                }
+                let at = |t: f64| Point2::from(n * a.offset + dir * t);
+                let gap = Segment2::new(at(from), at(to));
+                let m = Point2::from((gap.a.coords + gap.b.coords) * 0.5);
+                let seen_through = free(m + n * d) || free(m + n * (d + 0.1));
+                let driven = self
+                    .path
+                    .windows(2)
+                    .any(|p| segments_cross(&gap, &Segment2::new(p[0], p[1])));
+                if seen_through || driven {
+                    continue;
+                }
+                let (lo, hi) = (a0.min(b0), a1.max(b1));
+                walls[i] = walls[i].with_extent(Segment2::new(at(lo), at(hi)));
+            }
+        }
+    }
+
+    /// Convex corners at wall ends the boundary turns around: where the free
+    /// space continues beyond a wall's end along its line and wraps behind
+    /// it, while behind the wall just before its end is not free (the wall
+    /// has a body there). The wall the boundary turns onto is not mapped
+    /// (seen only edge-on), but the turn is. A wall end with another wall
+    /// continuing on its line within `max_opening` is a doorway's jamb, not a
+    /// corner; ends near a corner already found are skipped.
+    fn convex_ends(&self, walls: &[Wall], corners: &[Point2<f64>]) -> Vec<Point2<f64>> {
+        let d = self.params.see_through_depth;
+        let free = |p: Point2<f64>| self.grid.count_at(&p) >= self.params.see_through_scans;
+        let mut out: Vec<Point2<f64>> = Vec::new();
+        for w in walls.iter().filter(|w| w.segment.length() >= 0.5) {
+            let u_ab = w.segment.direction();
+            for (e, u) in [(w.segment.a, -u_ab), (w.segment.b, u_ab)] {
+                if corners
+                    .iter()
+                    .chain(out.iter())
+                    .any(|c| (c - e).norm() < 0.3)
+                {
+                    continue;
+                }
+                let n = w.normal;
+                let turns = free(e + u * d)
+                    && free(e + u * d + n * d)
+                    && !free(e - u * d + n * d)
+                    && !free(e - u * d + n * (d + 0.1));
+                if !turns {
+                    continue;
+                }
+                let jamb = walls.iter().any(|o| {
+                    o.id != w.id
+                        && o.normal.dot(&n) > 10f64.to_radians().cos()
+                        && (n.dot(&o.segment.a.coords) - w.offset).abs() < 0.15
+                        && [o.segment.a, o.segment.b].iter().any(|q| {
+                            let t = u.dot(&(q - e));
+                            t > 0.0 && t < self.params.max_opening
+                        })
+                });
+                if !jamb {
+                    out.push(e);
+                }
+            }
+        }
+        out
+    }
+
+    /// The outer boundary (cell centres, unsimplified) of the free space
+    /// connected to the first keyframe, bounded by `walls` (and the openings
+    /// between them closed, with `close_openings`).
+    fn outline(&self, walls: &[Wall], close_openings: bool) -> Option<Vec<Point2<f64>>> {
+        let f = self.first?;
+        let mut grid = self.grid.clone();
+        for w in walls {
+            grid.block_line(&w.segment.a, &w.segment.b);
+        }
+        if close_openings {
+            for g in closed_openings(walls, &self.path, self.params.max_opening) {
+                grid.block_line(&g.a, &g.b);
+            }
+        }
+        // Where the robot drove is free, whatever a (possibly misplaced)
+        // wall says: this also keeps every visited part connected to the start.
+        for w in self.path.windows(2) {
+            grid.line(&w[0], &w[1], true);
+        }
+        let (cx, cy) = grid.cell_of(&f);
+        grid.set(cx - grid.x0, cy - grid.y0);
+        Some(grid.outline((cx - grid.x0, cy - grid.y0)))
+    }
+
+    /// Cells of the free grid within `BOUNDARY_REACH` of an outline point.
+    fn near_outline(&self, outline: &[Point2<f64>]) -> Vec<bool> {
+        let g = &self.grid;
+        let mut near = vec![false; g.w * g.h];
+        let k = (BOUNDARY_REACH / g.cell).ceil() as i64;
+        for p in outline {
+            let (cx, cy) = g.cell_of(p);
+            let (gx, gy) = (cx - g.x0, cy - g.y0);
+            for y in (gy - k).max(0)..=(gy + k).min(g.h as i64 - 1) {
+                for x in (gx - k).max(0)..=(gx + k).min(g.w as i64 - 1) {
+                    near[y as usize * g.w + x as usize] = true;
+                }
+            }
+        }
+        near
+    }
+
+    /// Whether a wall lies on the outer boundary of the free space: at least
+    /// `BOUNDARY_SHARE` of it, or `BOUNDARY_LENGTH` metres, near the outline.
+    fn on_boundary(&self, w: &Wall, near: &[bool]) -> bool {
+        let g = &self.grid;
+        let len = w.segment.length();
+        let n = (len / 0.05).ceil().max(1.0) as usize;
+        let hits = (0..n)
+            .filter(|i| {
+                let t = (*i as f64 + 0.5) / n as f64;
+                let p = w.segment.a + (w.segment.b - w.segment.a) * t;
+                let (cx, cy) = g.cell_of(&p);
+                let (gx, gy) = (cx - g.x0, cy - g.y0);
+                gx >= 0
+                    && gy >= 0
+                    && (gx as usize) < g.w
+                    && (gy as usize) < g.h
+                    && near[gy as usize * g.w + gx as usize]
+            })
+            .count();
+        hits as f64 >= BOUNDARY_SHARE * n as f64 || hits as f64 * len / n as f64 >= BOUNDARY_LENGTH
+    }
+
+    /// The floor plan of a wall map in the world frame.
+    pub fn plan(&self, walls: &WallMap, mirrored: bool) -> FloorPlan {
+        let mut chosen = self.plan_walls(walls);
+        // A wall cannot stand where the robot drove (a bad merge or an
+        // outlier line); it would also occlude everything behind it.
+        chosen.retain(|w| {
+            !self
+                .path
+                .windows(2)
+                .any(|s| segments_cross(&w.segment, &Segment2::new(s[0], s[1])))
+        });
+        // Walls away from the outer boundary of the free space are islands
+        // inside it (the faces of furniture and boxes), not walls of the room.
+        if let Some(outline) = self.outline(&chosen, false) {
+            let near = self.near_outline(&outline);
+            chosen.retain(|w| self.on_boundary(w, &near));
+        }
+        self.bridge_shadows(&mut chosen);
+        let mut corner_points: Vec<Point2<f64>> = find_corners(chosen.iter(), &self.params.corners)
+            .into_iter()
+            .map(|c| c.point)
+            .collect();
+        for step in self.boundary_steps(&chosen) {
+            for p in [step.connector.a, step.connector.b] {
+                if !corner_points.iter().any(|c| (c - p).norm() < 0.1) {
+                    corner_points.push(p);
+                }
+            }
+        }
+        let ends = self.convex_ends(&chosen, &corner_points);
+        corner_points.extend(ends);
+        let corners = corner_points
+            .into_iter()
+            .map(|c| unmirror_point(c, mirrored))
             .collect();
         let plan_walls = chosen
             .iter()
@@ -485,24 +1092,8 @@ impl PlanBuilder {
                 support: w.support,
             })
             .collect();
-        let region = match self.first {
-            Some(f) => {
-                let mut grid = self.grid.clone();
-                for w in &chosen {
-                    grid.block_line(&w.segment.a, &w.segment.b);
-                }
-                for g in closed_openings(&chosen, &self.path, self.params.max_opening) {
-                    grid.block_line(&g.a, &g.b);
-                }
-                // Where the robot drove is free, whatever a (possibly
-                // misplaced) wall says: this also keeps every visited part
-                // connected to the start.
-                for w in self.path.windows(2) {
-                    grid.line(&w[0], &w[1], true);
-                }
-                let (cx, cy) = grid.cell_of(&f);
-                grid.set(cx - grid.x0, cy - grid.y0);
-                let outline = grid.outline((cx - grid.x0, cy - grid.y0));
+        let region = match self.outline(&chosen, true) {
+            Some(outline) => {
                 let mut tol = self.params.simplify;
                 let mut r = simplify_closed(&outline, tol);
                 while r.len() > self.params.max_region_vertices {
@@ -525,6 +1116,34 @@ impl PlanBuilder {
 mod tests {
     use super::*;
     use crate::eval::polygon_area;
+
+    #[test]
+    fn a_recessed_piece_of_a_wall_is_on_its_plane() {
+        let wall = |id, a: (f64, f64), b: (f64, f64)| PlanWall {
+            id,
+            segment: Segment2::new(Point2::new(a.0, a.1), Point2::new(b.0, b.1)),
+            support: 5,
+        };
+        let plan = FloorPlan {
+            walls: vec![
+                // A wall at x = 1 with a piece recessed 0.17 m (a door), and
+                // the wall across the corridor.
+                wall(3, (1.0, 0.0), (1.0, 5.5)),
+                wall(9, (0.83, 5.5), (0.83, 7.4)),
+                wall(4, (3.4, 0.0), (3.4, 7.4)),
+            ],
+            ..FloorPlan::default()
+        };
+        let labels = plan.label_walls();
+        assert_eq!(labels[0].0, 3);
+        assert_eq!(labels[1].0, 3, "the recessed piece takes the plane's id");
+        assert_eq!(labels[2].0, 4);
+        // The step between the two pieces closes the gap with the plane's label.
+        assert_eq!(labels.len(), 4);
+        let (l, step) = labels[3];
+        assert_eq!(l, 3);
+        assert!((step.length() - 0.17).abs() < 1e-9, "{step:?}");
+    }
 
     #[test]
     fn region_of_a_square_room() {

@@ -16,6 +16,16 @@ pub struct CornerParams {
     /// Maximum distance from the intersection to each wall segment (m): how
     /// far a wall may stop short of the corner (occlusion, a dark corner).
     pub max_gap: f64,
+    /// Steps: two parallel walls facing the same way, offset across by
+    /// `min_step..=max_step` (m), whose facing ends lie across from each
+    /// other within `max_step_misalign` (m) along the walls, are joined by a
+    /// wall between them (often too short or too oblique for the LiDAR to
+    /// fit a line to: a notch, a pillar's face), with a corner at each end.
+    pub min_step: f64,
+    /// Largest step across (m).
+    pub max_step: f64,
+    /// Largest distance along the walls between the facing ends (m).
+    pub max_step_misalign: f64,
 }
 
 impl Default for CornerParams {
@@ -23,8 +33,66 @@ impl Default for CornerParams {
         Self {
             min_angle: 30f64.to_radians(),
             max_gap: 0.4,
+            min_step: 0.25,
+            max_step: 1.5,
+            max_step_misalign: 0.3,
         }
     }
+}
+
+/// A step between two parallel walls (see [`CornerParams::min_step`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The wall joining them, from the corner on the first wall to the one on
+    /// the second.
+    pub connector: crate::geometry::Segment2,
+    /// Ids of the two walls, in the order of the connector's ends.
+    pub walls: [u32; 2],
+}
+
+/// Steps between parallel walls facing the same way (see
+/// [`CornerParams::min_step`]); the caller checks that a connector lies on
+/// the boundary of the free space.
+pub fn find_steps<'a>(
+    walls: impl IntoIterator<Item = &'a Wall>,
+    params: &CornerParams,
+) -> Vec<Step> {
+    let walls: Vec<&Wall> = walls.into_iter().collect();
+    let mut out = Vec::new();
+    for (i, a) in walls.iter().enumerate() {
+        for b in walls.iter().skip(i + 1) {
+            if a.normal.dot(&b.normal) < 10f64.to_radians().cos() {
+                continue;
+            }
+            let n = a.normal;
+            let across = 0.5 * (n.dot(&b.segment.a.coords) + n.dot(&b.segment.b.coords)) - a.offset;
+            if across.abs() < params.min_step || across.abs() > params.max_step {
+                continue;
+            }
+            let dir = nalgebra::Vector2::new(-n.y, n.x);
+            let span = |w: &Wall| {
+                let (s, e) = (dir.dot(&w.segment.a.coords), dir.dot(&w.segment.b.coords));
+                (s.min(e), s.max(e))
+            };
+            let ((a0, a1), (b0, b1)) = (span(a), span(b));
+            // Facing ends: a's end towards b and b's end towards a.
+            let (ta, tb) = if b0 + b1 > a0 + a1 {
+                (a1, b0)
+            } else {
+                (a0, b1)
+            };
+            if (ta - tb).abs() > params.max_step_misalign {
+                continue;
+            }
+            let t = 0.5 * (ta + tb);
+            let on = |w: &Wall| Point2::from(w.normal * w.offset + dir * t);
+            out.push(Step {
+                connector: crate::geometry::Segment2::new(on(a), on(b)),
+                walls: [a.id, b.id],
+            });
+        }
+    }
+    out
 }
 
 /// A corner of the floor plan.

@@ -21,9 +21,19 @@ pub struct LineParams {
     pub min_length: f64,
     /// Consecutive points farther apart than
     /// `max(max_gap, gap_beam_factor * range * angle step)` start a new run (m).
+    /// The angle step is the one between the two returns, but at most
+    /// `max_step_factor` times the scan's typical (median) step: missing
+    /// returns must not let sparse points far apart (chair legs, clutter seen
+    /// through gaps) join into a "wall".
     pub max_gap: f64,
     /// Range-proportional part of the gap, in multiples of the arc between beams.
     pub gap_beam_factor: f64,
+    /// Cap of the angle step in the gap test, in multiples of the median step.
+    pub max_step_factor: f64,
+    /// Lines whose points are spaced wider than this on average (m) are
+    /// rejected: a few returns scattered along a long line at a grazing angle
+    /// or far away fix neither its direction nor its extent.
+    pub max_mean_spacing: f64,
     /// Neighbouring pieces closer than this in direction (rad) may merge.
     pub merge_angle: f64,
     /// Lines with a larger RMS residual (m) are rejected (clutter, curved surfaces).
@@ -38,6 +48,8 @@ impl Default for LineParams {
             min_length: 0.3,
             max_gap: 0.2,
             gap_beam_factor: 3.0,
+            max_step_factor: 1.5,
+            max_mean_spacing: 0.25,
             merge_angle: 4f64.to_radians(),
             max_rms: 0.02,
         }
@@ -225,10 +237,15 @@ pub fn extract_lines(points: &[Point2<f64>], params: &LineParams) -> Vec<LineSeg
     }
     pts.sort_by(|a, b| a.0.total_cmp(&b.0));
     let n = pts.len();
+    let mut steps: Vec<f64> = (0..n)
+        .map(|i| (pts[(i + 1) % n].0 - pts[i].0).rem_euclid(std::f64::consts::TAU))
+        .collect();
+    steps.sort_by(f64::total_cmp);
+    let max_step = steps[n / 2].max(1e-6) * params.max_step_factor;
     let is_gap = |i: usize, j: usize| -> bool {
         let (ai, pi) = pts[i];
         let (aj, pj) = pts[j];
-        let da = (aj - ai).rem_euclid(std::f64::consts::TAU);
+        let da = (aj - ai).rem_euclid(std::f64::consts::TAU).min(max_step);
         let r = pi.coords.norm().min(pj.coords.norm());
         (pj - pi).norm() > params.max_gap.max(params.gap_beam_factor * r * da)
     };
@@ -264,7 +281,9 @@ pub fn extract_lines(points: &[Point2<f64>], params: &LineParams) -> Vec<LineSeg
             let project =
                 |p: &Point2<f64>| f.centroid + f.direction * f.direction.dot(&(p - f.centroid));
             let segment = Segment2::new(project(&run[0]), project(&run[run.len() - 1]));
-            if segment.length() < params.min_length {
+            if segment.length() < params.min_length
+                || segment.length() / (run.len() - 1) as f64 > params.max_mean_spacing
+            {
                 continue;
             }
             let mut normal = f.normal;

@@ -36,7 +36,7 @@ impl Default for WallMapParams {
         Self {
             angle_tolerance: 10f64.to_radians(),
             distance_tolerance: 0.08,
-            gap_tolerance: 0.3,
+            gap_tolerance: 0.15,
         }
     }
 }
@@ -111,6 +111,15 @@ impl Wall {
         self.normal = n;
         self.offset = n.dot(&mean);
         self.segment = Segment2::new(Point2::from(mean + dir * lo), Point2::from(mean + dir * hi));
+    }
+
+    /// The same wall with another extent (on or near its line): the floor
+    /// plan trims the parts of a wall that turn out to be seen through.
+    pub fn with_extent(&self, segment: Segment2) -> Wall {
+        Wall {
+            segment,
+            ..self.clone()
+        }
     }
 
     fn as_line(&self) -> LineSegment {

@@ -12,12 +12,19 @@ pub struct RenderOptions {
     /// unknown (255); infinity keeps everything, e.g. floor seen through a
     /// doorway out to the horizon.
     pub max_distance: f64,
+    /// The label of a ray that hits nothing (255, unknown, by default). With
+    /// an infinite `max_distance` only rays above the horizon miss: in a
+    /// floor plan they leave the mapped walls through an opening, and what
+    /// they see is a wall beyond the map, so a floor plan's segmentation can
+    /// label them as such (ground truth of simulated scenes keeps them unknown).
+    pub miss_label: u8,
 }
 
 impl Default for RenderOptions {
     fn default() -> Self {
         Self {
             max_distance: f64::INFINITY,
+            miss_label: UNKNOWN,
         }
     }
 }
@@ -95,7 +102,7 @@ pub fn render_labels_into(
         for px in row.iter_mut() {
             *px = view
                 .cast(d, opts.max_distance)
-                .map_or(UNKNOWN, |hit| hit.label);
+                .map_or(opts.miss_label, |hit| hit.label);
             d += step;
         }
     }
@@ -168,11 +175,22 @@ mod tests {
     fn max_distance_makes_far_floor_unknown() {
         let intr = Intrinsics::paper_dataset().scaled(192, 108);
         let scene = Scene::from_walls(&[], 0.0, 2.5).expect("empty is valid");
-        let opts = RenderOptions { max_distance: 5.0 };
+        let opts = RenderOptions {
+            max_distance: 5.0,
+            ..RenderOptions::default()
+        };
         let labels = render_labels(&scene, &intr, &level_camera(1.0), &opts);
         // Bottom row sees floor about 1.5 m away; just below the horizon is far.
         assert_eq!(labels[107 * 192 + 96], FLOOR);
         let horizon = intr.cy.round() as usize + 2;
         assert_eq!(labels[horizon * 192 + 96], UNKNOWN);
+        // Above the horizon nothing is hit: the miss label.
+        let sky = RenderOptions {
+            miss_label: 77,
+            ..RenderOptions::default()
+        };
+        let labels = render_labels(&scene, &intr, &level_camera(1.0), &sky);
+        assert_eq!(labels[96], 77);
+        assert_eq!(labels[107 * 192 + 96], FLOOR);
     }
 }
