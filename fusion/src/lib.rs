@@ -18,5 +18,6 @@ pub mod engine;
 pub mod eval;
 pub mod geometry;
 pub mod lidar;
+pub mod planar;
 pub mod render;
 pub mod vision;

@@ -6,8 +6,12 @@
 //!   `keyframe_distance` of travel or `keyframe_angle` of turn).
 //! - [`KeyframeEngine`] runs on keyframes only: the vision front end (pyramid,
 //!   corners, KLT against the previous keyframe, lines, vertical vanishing
-//!   point), the recursive-RANSAC alignment, the wall map, the floor plan and
-//!   the segmentation.
+//!   point), the recursive-RANSAC alignment, the fused keyframe poses
+//!   ([`crate::planar`]: the camera's floor motion fused with ICP by
+//!   information over a sliding-window pose graph, DESIGN step 8), the wall
+//!   map, the floor plan and the segmentation. The odometry is not changed:
+//!   the engine keeps a correction of its poses, and every output (poses,
+//!   map, plan, labels) uses the fused pose.
 //!
 //! Both are pure and deterministic: the offline runner, the daemon, the tests
 //! and the benches drive the same code.
@@ -23,15 +27,17 @@ mod state;
 pub use layout::{FloorPlan, PlanWall};
 pub use state::EngineState;
 
-use crate::align::{self, AlignParams, Aligner, AlignmentStatus, Hypothesis, KeyframeInput};
+use crate::align::{
+    self, rransac::BoundaryInput, AlignParams, Aligner, AlignmentStatus, Hypothesis, KeyframeInput,
+};
 use crate::camera::Intrinsics;
 use crate::dataset::Return;
-use crate::geometry::Se2;
+use crate::geometry::{Se2, Segment2};
 use crate::lidar::filter::{filter_scan, FilterParams};
 use crate::lidar::lines::{extract_lines, LineParams as LidarLineParams};
 use crate::lidar::odometry::{LidarOdometry, OdometryError, OdometryParams, OdometryUpdate};
 use crate::lidar::wall_map::{WallMap, WallMapParams};
-use crate::render::{render_plan_labels, RenderOptions};
+use crate::planar::{OdometryKeyframe, PlanarParams, PlanarStep, PlanarTracker, VisionInput};
 use crate::vision::frontend::{Frame, FrontEnd, FrontEndParams};
 use crate::vision::topdown::floor_homography;
 use crate::vision::GrayView;
@@ -57,8 +63,19 @@ pub struct EngineParams {
     pub align: AlignParams,
     /// Floor plan extraction.
     pub plan: layout::PlanParams,
+    /// Fused planar localisation (camera floor motion + ICP, sliding-window
+    /// pose graph; DESIGN step 8). `planar.enabled = false` gives LiDAR-only
+    /// poses for comparison.
+    pub planar: PlanarParams,
     /// Segmentation output: `None` disables it; otherwise the label image size.
     pub segmentation_size: Option<(u32, u32)>,
+    /// Refine the tracked alignment on the ground-wall boundaries (the
+    /// paper's point-to-line step, DESIGN.md step 6). Off by default: on the
+    /// paper's scenes it changed nothing or cost segmentation (cluttered
+    /// 94.8 % -> 93.4 %), and it pulls a restored alignment off before new
+    /// motion cues constrain it; on the simulator it halves the camera
+    /// position error (4.0 -> 2.3 cm) but triples the rotation error.
+    pub refine_with_boundaries: bool,
 }
 
 impl EngineParams {
@@ -79,7 +96,9 @@ impl EngineParams {
             vision: FrontEndParams::default(),
             align: AlignParams::default(),
             plan: layout::PlanParams::default(),
+            planar: PlanarParams::default(),
             segmentation_size: Some((intrinsics.width, intrinsics.height)),
+            refine_with_boundaries: false,
         }
     }
 }
@@ -234,6 +253,14 @@ pub struct KeyframeEngine {
     map_pose: Se2,
     /// The camera pose of the keyframe being processed, when aligned.
     camera_pose: Option<Isometry3<f64>>,
+    /// The fused keyframe pose chain (a correction of the odometry's poses).
+    planar: PlanarTracker,
+    /// What the fused localisation did with the last keyframe.
+    planar_step: Option<PlanarStep>,
+    /// The last usable alignment and the keyframe it was usable at (the
+    /// camera's floor motion keeps using it for a while when the aligner
+    /// briefly loses support).
+    held_alignment: Option<(Hypothesis, u64)>,
 }
 
 impl KeyframeEngine {
@@ -243,6 +270,7 @@ impl KeyframeEngine {
         let aligner = Aligner::new(params.align.clone(), params.intrinsics);
         let walls = WallMap::new(params.wall_map.clone());
         let plan_builder = layout::PlanBuilder::new(params.plan.clone());
+        let planar = PlanarTracker::new(params.planar.clone(), params.odometry.icp.clone());
         Self {
             params,
             front_end,
@@ -253,6 +281,9 @@ impl KeyframeEngine {
             keyframes: 0,
             map_pose: Se2::identity(),
             camera_pose: None,
+            planar,
+            planar_step: None,
+            held_alignment: None,
         }
     }
 
@@ -284,11 +315,29 @@ impl KeyframeEngine {
     /// Drops the current alignment and searches anew (hot re-alignment on request).
     pub fn force_realign(&mut self) {
         self.aligner.force_realign();
+        self.held_alignment = None;
     }
 
     /// The current best alignment.
     pub fn alignment(&self) -> Option<&Hypothesis> {
         self.aligner.best()
+    }
+
+    /// What the fused localisation did with the last keyframe (`None` when
+    /// disabled or before the first keyframe).
+    pub fn planar_step(&self) -> Option<&PlanarStep> {
+        self.planar_step.as_ref()
+    }
+
+    /// The fused pose (LiDAR map frame, as measured) of an odometry pose
+    /// reported after the last keyframe, e.g. a non-keyframe scan's: the last
+    /// keyframe's correction applied to it (identity when disabled).
+    pub fn correct_pose(&self, odometry_pose: &Se2) -> Se2 {
+        if self.params.planar.enabled {
+            self.planar.correct(odometry_pose)
+        } else {
+            *odometry_pose
+        }
     }
 
     /// The floor plan now, in the world frame (`mirrored`: the handedness to
@@ -349,8 +398,31 @@ impl KeyframeEngine {
 
         // Alignment over the pair (previous keyframe, this one).
         let mut tracks = 0;
+        let planar = self.params.planar.enabled;
+        // The alignment in force before this keyframe: the one the camera's
+        // floor motion is computed with.
+        if self.aligner.status().usable {
+            if let Some(h) = self.aligner.best() {
+                self.held_alignment = Some((h.clone(), kf.id));
+            }
+        }
+        let aligned = self.held_alignment.as_ref().and_then(|(h, at)| {
+            (kf.id.saturating_sub(*at) <= self.params.planar.hold_alignment_keyframes)
+                .then(|| h.clone())
+        });
+        let mut pair: Option<(Vec<align::Track>, Matrix3<f64>)> = None;
         if let (Some(prev), Some(td)) = (&self.prev, self.front_end.top_down()) {
-            let prior = self.floor_prior(&prev.pose, &kf.pose);
+            // KLT prior: the fused prediction when fusing (ICP alone slides
+            // along a corridor), else the odometry's motion.
+            let predicted = if planar {
+                self.planar.predict(&kf.pose, &kf.pose_information)
+            } else {
+                None
+            };
+            let prior = match predicted {
+                Some(m) => self.floor_prior(&Se2::identity(), &m.inverse()),
+                None => self.floor_prior(&prev.pose, &kf.pose),
+            };
             let klt = self.front_end.track(&prev.frame, &frame, prior.as_ref());
             let pairs: Vec<align::Track> = klt
                 .iter()
@@ -363,7 +435,66 @@ impl KeyframeEngine {
                 })
                 .collect();
             tracks = pairs.len();
-            let input = KeyframeInput::from_poses(&prev.pose, &kf.pose, pairs, td.r_g);
+            pair = Some((pairs, td.r_g));
+        }
+        // Fused localisation (DESIGN step 8): the camera's floor motion fused
+        // with the ICP motion by information, refined over the window.
+        let mut information = kf.pose_information;
+        let mut aligner_motion = self.prev.as_ref().map(|p| (p.pose, kf.pose));
+        if planar {
+            let vision = match (&aligner_motion, &pair, &aligned) {
+                (Some(_), Some((tracks, _)), Some(h)) => Some(VisionInput {
+                    tracks,
+                    hypothesis: h,
+                    intrinsics: &self.params.intrinsics,
+                }),
+                _ => None,
+            };
+            let step = self.planar.step(
+                &OdometryKeyframe {
+                    id: kf.id,
+                    pose: kf.pose,
+                    pose_information: kf.pose_information,
+                    points: kf.points,
+                },
+                vision,
+            );
+            self.map_pose = step.pose;
+            information = step.information;
+            if self.params.planar.fused_motion_to_aligner {
+                if let Some(prev_pose) = step.prev_pose {
+                    aligner_motion = Some((prev_pose, step.pose));
+                }
+            }
+            // A pair whose motion nothing measured along ICP's free axis
+            // would teach the alignment a wrong scale: left out.
+            if step.icp_degenerate.is_some() && !step.visual_used {
+                aligner_motion = None;
+            }
+            self.planar_step = Some(step);
+        } else {
+            self.map_pose = kf.pose;
+        }
+        if let (Some((pairs, r_g)), Some((from, to))) = (pair, aligner_motion) {
+            let mut input = KeyframeInput::from_poses(&from, &to, pairs, r_g);
+            if self.params.refine_with_boundaries {
+                // Step 6: the image's non-vertical segments are the
+                // ground-wall boundary candidates the LiDAR points, projected
+                // as floor points, are pulled onto.
+                input.boundary = Some(BoundaryInput {
+                    lidar_points: kf.points.to_vec(),
+                    segments: frame
+                        .other
+                        .iter()
+                        .map(|l| {
+                            Segment2::new(
+                                Point2::new(f64::from(l.a.x), f64::from(l.a.y)),
+                                Point2::new(f64::from(l.b.x), f64::from(l.b.y)),
+                            )
+                        })
+                        .collect(),
+                });
+            }
             self.aligner.push(input);
         }
         self.prev = Some(PrevKeyframe {
@@ -371,7 +502,6 @@ impl KeyframeEngine {
             frame,
         });
         self.keyframes += 1;
-        self.map_pose = kf.pose;
 
         let status = self.aligner.status().clone();
         let best = if status.usable {
@@ -387,7 +517,7 @@ impl KeyframeEngine {
             id: kf.id,
             stamp_ns: kf.stamp_ns,
             lidar_pose,
-            lidar_covariance: covariance(&kf.pose_information, mirrored),
+            lidar_covariance: covariance(&information, mirrored),
             camera_pose,
             status,
             tracks,
@@ -420,29 +550,7 @@ impl KeyframeEngine {
         w: u32,
         h: u32,
     ) -> Option<Vec<u8>> {
-        let intr = self.params.intrinsics.scaled(w, h);
-        let mirrored = self.aligner.best().is_some_and(|b| b.mirrored);
-        // Walls the robot drove through would occlude everything behind them.
-        let walls: Vec<(u8, crate::geometry::Segment2)> = plan
-            .walls
-            .iter()
-            .filter(|pw| !self.plan_builder.path_crosses(&pw.segment, mirrored))
-            .map(|pw| (pw.id.clamp(1, 254) as u8, pw.segment))
-            .collect();
-        if walls.is_empty() {
-            return None;
-        }
-        // Walls are labelled up to the top of the image (the ground truth of
-        // the paper's data labels no ceiling).
-        render_plan_labels(
-            &walls,
-            0.0,
-            1.0e3,
-            &intr,
-            t_world_cam,
-            &RenderOptions::default(),
-        )
-        .ok()
+        layout::render_plan(plan, &self.params.intrinsics.scaled(w, h), t_world_cam)
     }
 
     /// The floor homography predicted by the current alignment, image i to
