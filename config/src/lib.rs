@@ -48,8 +48,8 @@ pub use sections::common::{
     secs, Backoff, IpcConfig, LogConfig, LogLevel, DEFAULT_SERVICE_ROOT, MAX_SERVICE_ROOT_LEN,
 };
 pub use sections::daemon::{
-    AlignmentConfig, DaemonConfig, Handedness, IntrinsicsConfig, KeyframeConfig, PairingConfig,
-    PublishConfig, QueueConfig, WatchdogConfig,
+    AlignmentConfig, DaemonConfig, Handedness, IntrinsicsConfig, KeyframeConfig,
+    LocalizationConfig, PairingConfig, PublishConfig, QueueConfig, WatchdogConfig,
 };
 pub use sections::replay::{OnMalformed, Pacing, ReplayConfig, MAX_REPLAY_SPEED};
 pub use sections::rplidar::{

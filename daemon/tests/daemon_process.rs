@@ -549,7 +549,11 @@ fn corrupt_state_and_reload() {
     );
     // The alignment's tuning reaches the running engine.
     env.wait_log(1, "alignment tuning reloaded", Duration::from_secs(5));
-    assert!(env.log(1).contains("ransac_iterations=40"), "{}", env.log(1));
+    assert!(
+        env.log(1).contains("ransac_iterations=40"),
+        "{}",
+        env.log(1)
+    );
     daemon.signal(libc::SIGINT);
     let (status, _) = daemon.wait_exit(Duration::from_secs(2));
     assert!(status.success());

@@ -177,8 +177,8 @@ impl Default for AlignmentConfig {
         AlignmentConfig {
             ransac_iterations: 25,
             epipolar_tau: 1.0e-7,
-            max_hypotheses: 8,
-            min_pair_rotation_rad: 0.1,
+            max_hypotheses: 6,
+            min_pair_rotation_rad: 0.0524,
             handedness: Handedness::Auto,
         }
     }
@@ -191,6 +191,27 @@ pub struct PublishConfig {
     /// Publish a segmentation label image per keyframe (about width x height
     /// bytes each).
     pub segmentation: bool,
+}
+
+/// `[daemon.localization]`: how keyframe poses are estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LocalizationConfig {
+    /// Fuse the camera's top-down floor motion with the LiDAR odometry by
+    /// information once the alignment is usable (what keeps a corridor's
+    /// length right); `false` gives LiDAR-only poses.
+    pub fuse_camera: bool,
+    /// Keyframes in the sliding-window pose graph, 2..=64.
+    pub window_keyframes: usize,
+}
+
+impl Default for LocalizationConfig {
+    fn default() -> Self {
+        LocalizationConfig {
+            fuse_camera: true,
+            window_keyframes: 10,
+        }
+    }
 }
 
 /// `[daemon.queues]`: bounded channels between the daemon's stages. When
@@ -264,6 +285,8 @@ pub struct DaemonConfig {
     pub alignment: AlignmentConfig,
     /// Optional outputs.
     pub publish: PublishConfig,
+    /// Pose estimation (camera fusion, pose graph window).
+    pub localization: LocalizationConfig,
     /// Stage queue depths.
     pub queues: QueueConfig,
     /// systemd watchdog.
@@ -280,6 +303,7 @@ impl Default for DaemonConfig {
             pairing: PairingConfig::default(),
             alignment: AlignmentConfig::default(),
             publish: PublishConfig::default(),
+            localization: LocalizationConfig::default(),
             queues: QueueConfig::default(),
             watchdog: WatchdogConfig::default(),
         }
@@ -329,6 +353,13 @@ impl DaemonConfig {
                 "rad",
             );
         }
+        c.table("localization").int_in(
+            "window_keyframes",
+            self.localization.window_keyframes,
+            2,
+            64,
+            "",
+        );
         {
             let q = &self.queues;
             let mut k = c.table("queues");

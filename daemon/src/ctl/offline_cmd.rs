@@ -27,6 +27,10 @@ pub struct RunArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Poses, map and floor plan from the LiDAR alone (overrides
+    /// daemon.localization.fuse_camera), for comparison with the fused run.
+    #[arg(long)]
+    pub lidar_only: bool,
 }
 
 /// `layoutctl eval --dataset DIR --out OUT`.
@@ -67,6 +71,9 @@ pub fn run(config: Option<&PathBuf>, a: &RunArgs) -> Result<ExitCode> {
             "mirrored" => layoutd_config::Handedness::Mirrored,
             other => anyhow::bail!("--handedness {other}: expected auto, upright or mirrored"),
         };
+    }
+    if a.lidar_only {
+        cfg.daemon.localization.fuse_camera = false;
     }
     let params = crate::daemon::convert::engine_params(&cfg, None);
     let opts = RunOptions {

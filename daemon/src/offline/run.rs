@@ -71,7 +71,8 @@ pub struct RunSummary {
 pub(super) struct KeyframeRecord {
     pub scan: u64,
     pub stem: String,
-    pub raw_pose: Se2,
+    /// The keyframe's LiDAR pose in the map frame as measured (not un-mirrored).
+    pub map_pose: Se2,
 }
 
 /// Runs the engine over `dataset` and writes the outputs under `out`.
@@ -166,7 +167,8 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
         records.push(KeyframeRecord {
             scan: files.index,
             stem,
-            raw_pose: tracked.update.pose,
+            // The fused pose when the camera is fused (the odometry's otherwise).
+            map_pose: engine.correct_pose(&tracked.update.pose),
         });
     }
     if opts.progress {
@@ -182,10 +184,10 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     let plan = engine.plan(mirrored);
     let poses: Vec<(u64, Se2)> = records
         .iter()
-        .map(|r| (r.scan, unmirror_se2(&r.raw_pose, mirrored)))
+        .map(|r| (r.scan, unmirror_se2(&r.map_pose, mirrored)))
         .collect();
     outputs::write_floorplan(out, &plan)?;
-    outputs::write_trajectory(out, &poses)?;
+    outputs::write_trajectory(out, &poses, &history)?;
     outputs::write_alignment(out, best.as_ref(), engine.status(), &history)?;
     outputs::write_floorplan_svg(out, &plan, &poses)?;
     if let Some(b) = &best {
@@ -194,7 +196,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
                 if opts.progress {
                     outputs::progress(k + 1, records.len());
                 }
-                let t = b.camera_pose_in_map(&r.raw_pose);
+                let t = b.camera_pose_in_map(&r.map_pose);
                 let labels = engine.render_labels(&plan, &t, w as u32, h as u32);
                 let Some(labels) = labels else { continue };
                 if opts.segmentation {
