@@ -37,6 +37,11 @@ pub struct KltParams {
     pub fb_threshold: f32,
     /// Subtract the patch means before comparing (robust to exposure changes).
     pub bias_compensation: bool,
+    /// With a prior, the window is sampled through its affine shape on the
+    /// finest `affine_levels` levels only; coarser levels, which only seed
+    /// the finer ones from the prior's guess, take the fast translational
+    /// path (the affine sampling is scalar and was most of a keyframe's time).
+    pub affine_levels: usize,
 }
 
 impl Default for KltParams {
@@ -49,6 +54,7 @@ impl Default for KltParams {
             min_eigen: 0.3,
             fb_threshold: 1.0,
             bias_compensation: false,
+            affine_levels: 2,
         }
     }
 }
@@ -769,6 +775,8 @@ fn track_feature<const SIMD: bool>(
         let img_j = next.padded_level(level);
         let (wl, hl) = next.level_size(level);
         let (wl, hl) = (wl as f32, hl as f32);
+        let affine_here = level < params.affine_levels.max(1);
+        let af_l = if affine_here { af } else { None };
         let t = if level == 0 {
             t0
         } else {
@@ -776,7 +784,7 @@ fn track_feature<const SIMD: bool>(
                 &prev.padded_level(level),
                 p.x * sc + bo,
                 p.y * sc + bo,
-                ait.as_ref(),
+                if affine_here { ait.as_ref() } else { None },
                 params.bias_compensation,
                 s,
             )
@@ -804,7 +812,7 @@ fn track_feature<const SIMD: bool>(
             }
             // Reuse the apron buffer for the current patch of image j.
             let st = s.stride;
-            let fused = match &af {
+            let fused = match &af_l {
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: `SIMD` is only set by `track_all_avx2`, which runs
                 // on CPUs with AVX2 and FMA.
@@ -828,7 +836,7 @@ fn track_feature<const SIMD: bool>(
                 Some(r) => r,
                 None => {
                     let jp = &mut s.patch[..n * st];
-                    match &af {
+                    match &af_l {
                         None => sample_translated(
                             &img_j,
                             d.0 - half + bo,
