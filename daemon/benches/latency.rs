@@ -3,7 +3,9 @@
 //! keyframe's pose arriving at a subscriber, through a real `layoutd`
 //! process, at 1920x1080. Keyframes are the simulator's room, played forth
 //! and back so the run can last as long as criterion wants; one keyframe is
-//! in flight at a time (the unloaded latency). Prints the median and p99
+//! in flight at a time, published at least 100 ms after the previous one (a
+//! robot at 1.5 m/s with keyframes 15 cm apart), so each measures the
+//! latency of an engine that has finished the previous keyframe's map. Prints the median and p99
 //! besides criterion's figures.
 //!
 //! `cargo bench -p layoutd --bench latency`
@@ -23,6 +25,8 @@ use layoutd_sim::{Scenario, Simulator};
 
 const KEYFRAMES: usize = 24;
 const STEP_NS: u64 = 200_000_000;
+/// Wall-clock spacing of the keyframes the bench publishes.
+const KEYFRAME_INTERVAL: Duration = Duration::from_millis(100);
 
 struct Keyframe {
     samples: Vec<LidarSample>,
@@ -117,6 +121,7 @@ fn main() {
     let latencies = Mutex::new(Vec::<Duration>::new());
     let mut lost = 0u32;
     // One keyframe through the daemon; None when no pose came (not a keyframe).
+    let mut last_publish: Option<Instant> = None;
     let mut one = || -> Option<Duration> {
         step += 1;
         let kf = &keyframes[index];
@@ -138,6 +143,16 @@ fn main() {
             payload_len: u64::from(w * h),
             ..Default::default()
         };
+        // Keyframes at a robot's pace: 15 cm apart at 1.5 m/s is one every
+        // 100 ms. Back to back, a scan would also wait for the previous
+        // keyframe's map and plan, which is throughput, not latency.
+        if let Some(last) = last_publish {
+            let next: Instant = last + KEYFRAME_INTERVAL;
+            let now = Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
+            }
+        }
         frames.publish_copy(&fh, &kf.pixels).expect("frame");
         let sh = ScanHeader {
             schema_version: SCHEMA_VERSION,
@@ -149,6 +164,7 @@ fn main() {
             ..Default::default()
         };
         let t0 = Instant::now();
+        last_publish = Some(t0);
         scans.publish_copy(&sh, &kf.samples).expect("scan");
         let deadline = t0 + Duration::from_secs(3);
         loop {

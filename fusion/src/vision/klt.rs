@@ -7,9 +7,11 @@
 //! to pixels of image j. Consecutive keyframes are 10-25 cm apart, so floor
 //! points near the camera move by a hundred pixels or more and their patches
 //! shear and scale; a pure pyramid search from zero motion loses them. With a
-//! prior, each feature starts at `H p` and its window in image j is sampled
-//! through the local affine part of `H` (its Jacobian at `p`), so the template
-//! is compared with a patch of the right shape. Features off the floor get a
+//! prior, each feature starts at `H p` and its template is sampled in image i
+//! through the inverse of the local affine part `A` of `H` (its Jacobian at
+//! `p`): `J(H p + y) = I(p + A^-1 y)`, so an axis-aligned window of image j is
+//! compared with a template of the right shape, and the iterations keep the
+//! fast translational sampling (the template is warped once per level). Features off the floor get a
 //! wrong initial guess; the pyramid search still recovers those whose error
 //! is within its reach, and the forward-backward check rejects the others.
 
@@ -37,10 +39,9 @@ pub struct KltParams {
     pub fb_threshold: f32,
     /// Subtract the patch means before comparing (robust to exposure changes).
     pub bias_compensation: bool,
-    /// With a prior, the window is sampled through its affine shape on the
-    /// finest `affine_levels` levels only; coarser levels, which only seed
-    /// the finer ones from the prior's guess, take the fast translational
-    /// path (the affine sampling is scalar and was most of a keyframe's time).
+    /// With a prior, the template is sampled through the prior's local affine
+    /// shape on the finest `affine_levels` levels (once per level; coarser
+    /// levels use the plain template).
     pub affine_levels: usize,
 }
 
@@ -54,7 +55,7 @@ impl Default for KltParams {
             min_eigen: 0.3,
             fb_threshold: 1.0,
             bias_compensation: false,
-            affine_levels: 2,
+            affine_levels: 5,
         }
     }
 }
@@ -658,7 +659,7 @@ fn template<const SIMD: bool>(
     img: &GrayView,
     x: f32,
     y: f32,
-    ait: Option<&[f32; 4]>,
+    warp: Option<&[f32; 4]>,
     bias: bool,
     s: &mut Scratch,
 ) -> Template {
@@ -666,12 +667,20 @@ fn template<const SIMD: bool>(
     let m = s.pstride;
     let half = (n / 2) as f32;
     let (x0, y0) = (x - half - 1.0, y - half - 1.0);
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: `SIMD` is only set by `track_all_avx2`, which runs on CPUs
-    // with AVX2 and FMA.
-    let sampled = SIMD && unsafe { sample_patch_avx2(img, x0, y0, n + 2, m, &mut s.patch) };
-    #[cfg(not(target_arch = "x86_64"))]
-    let sampled = false;
+    let sampled = match warp {
+        // The template seen through the prior's local shape: offsets of the
+        // window in image j map to `A^-1` offsets in image i. Sampled once
+        // per level, so the iterations keep the fast translational path.
+        Some(w) => {
+            sample_affine(img, (x, y), w, n + 2, m, &mut s.patch);
+            true
+        }
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `SIMD` is only set by `track_all_avx2`, which runs on CPUs
+        // with AVX2 and FMA.
+        None if SIMD => unsafe { sample_patch_avx2(img, x0, y0, n + 2, m, &mut s.patch) },
+        None => false,
+    };
     if !sampled {
         sample_translated(img, x0, y0, n + 2, st + 2, m, &mut s.patch);
     }
@@ -679,7 +688,7 @@ fn template<const SIMD: bool>(
     let simd_sums = if SIMD {
         // SAFETY: `SIMD` is only set by `track_all_avx2`, which runs on CPUs
         // with AVX2 and FMA.
-        Some(unsafe { template_core_avx2(s, ait) })
+        Some(unsafe { template_core_avx2(s, None) })
     } else {
         None
     };
@@ -687,7 +696,7 @@ fn template<const SIMD: bool>(
     let simd_sums: Option<[f32; 8]> = None;
     let sums = match simd_sums {
         Some(v) => v,
-        None => template_core(s, ait),
+        None => template_core(s, None),
     };
     let [mut sxx, mut sxy, mut syy, gsx, gsy, tsum, tgx, tgy] = sums;
     let npix = (n * n) as f32;
@@ -728,19 +737,9 @@ fn track_feature<const SIMD: bool>(
     let half = (n / 2) as f32;
     let npix = (n * n) as f32;
     let bo = BORDER as f32;
-    let af = shape.map(|a| {
-        [
-            a[(0, 0)] as f32,
-            a[(0, 1)] as f32,
-            a[(1, 0)] as f32,
-            a[(1, 1)] as f32,
-        ]
-    });
-    let ait = shape.map(|a| {
-        let m = a
-            .try_inverse()
-            .map(|m| m.transpose())
-            .unwrap_or_else(Matrix2::identity);
+    // The prior's local shape `A` (window offsets in image i to image j),
+    // inverted: the template is sampled through `A^-1` (see [`template`]).
+    let ainv = shape.and_then(|a| a.try_inverse()).map(|m| {
         [
             m[(0, 0)] as f32,
             m[(0, 1)] as f32,
@@ -754,7 +753,7 @@ fn track_feature<const SIMD: bool>(
         &prev.padded_level(0),
         p.x + bo,
         p.y + bo,
-        ait.as_ref(),
+        ainv.as_ref(),
         params.bias_compensation,
         s,
     );
@@ -776,7 +775,6 @@ fn track_feature<const SIMD: bool>(
         let (wl, hl) = next.level_size(level);
         let (wl, hl) = (wl as f32, hl as f32);
         let affine_here = level < params.affine_levels.max(1);
-        let af_l = if affine_here { af } else { None };
         let t = if level == 0 {
             t0
         } else {
@@ -784,7 +782,7 @@ fn track_feature<const SIMD: bool>(
                 &prev.padded_level(level),
                 p.x * sc + bo,
                 p.y * sc + bo,
-                if affine_here { ait.as_ref() } else { None },
+                if affine_here { ainv.as_ref() } else { None },
                 params.bias_compensation,
                 s,
             )
@@ -812,11 +810,11 @@ fn track_feature<const SIMD: bool>(
             }
             // Reuse the apron buffer for the current patch of image j.
             let st = s.stride;
-            let fused = match &af_l {
-                #[cfg(target_arch = "x86_64")]
+            #[cfg(target_arch = "x86_64")]
+            let fused = if SIMD {
                 // SAFETY: `SIMD` is only set by `track_all_avx2`, which runs
                 // on CPUs with AVX2 and FMA.
-                None if SIMD => unsafe {
+                unsafe {
                     sample_residual_avx2(
                         &img_j,
                         d.0 - half + bo,
@@ -829,25 +827,17 @@ fn track_feature<const SIMD: bool>(
                         &s.mask,
                         params.bias_compensation,
                     )
-                },
-                _ => None,
+                }
+            } else {
+                None
             };
+            #[cfg(not(target_arch = "x86_64"))]
+            let fused: Option<(f32, f32, f32)> = None;
             let (mut bx, mut by, jsum) = match fused {
                 Some(r) => r,
                 None => {
                     let jp = &mut s.patch[..n * st];
-                    match &af_l {
-                        None => sample_translated(
-                            &img_j,
-                            d.0 - half + bo,
-                            d.1 - half + bo,
-                            n,
-                            st,
-                            st,
-                            jp,
-                        ),
-                        Some(a) => sample_affine(&img_j, (d.0 + bo, d.1 + bo), a, n, st, jp),
-                    }
+                    sample_translated(&img_j, d.0 - half + bo, d.1 - half + bo, n, st, st, jp);
                     residual_sums(jp, &s.t, &s.gx, &s.gy, &s.mask)
                 }
             };
