@@ -26,17 +26,17 @@ use std::fs;
 use std::io::Read;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, Stdio};
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
+use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
-use layoutd_drivers::replay::{Pacing, ReplaySettings, Replayer};
 use layoutd_fusion::align::Hypothesis;
 use layoutd_ipc::transport::{Ipc, IpcOptions};
-use layoutd_ipc::{AlignedPose, AlignmentState, AlignmentStatus, Handedness, SCHEMA_VERSION};
+use layoutd_ipc::{AlignedPose, AlignmentState, AlignmentStatus, SCHEMA_VERSION};
 use layoutd_sim::{Scenario, Simulator};
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+mod support;
+use support::{hypothesis, state_name, within, Proc};
 
 /// The bump happens just before this keyframe (1-based, `bump.toml`).
 const BUMP: usize = 50;
@@ -48,40 +48,6 @@ const MAX_LATENCY: usize = 5;
 const TOLERANCE: [f64; 3] = [0.3, 0.02, 0.01];
 
 // ------------------------------------------------------------------ replay child
-
-fn replay_child(args: &[String]) -> ExitCode {
-    let (Some(root), Some(dataset)) = (args.first(), args.get(1)) else {
-        eprintln!("usage: --replay ROOT DATASET");
-        return ExitCode::from(2);
-    };
-    let ipc = match Ipc::open_with(root, &IpcOptions::new("bump-replay")) {
-        Ok(i) => i,
-        Err(e) => {
-            eprintln!("replay: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let settings = ReplaySettings {
-        dataset: PathBuf::from(dataset),
-        pacing: Pacing::Lockstep {
-            timeout: Duration::from_secs(60),
-        },
-        interval: Duration::from_millis(500),
-        on_malformed: layoutd_config::OnMalformed::Stop,
-        looping: false,
-        device_id: 0,
-    };
-    match Replayer::new(&ipc, settings, Arc::new(AtomicBool::new(false))).run() {
-        Ok(s) => {
-            eprintln!("replay: {} keyframes published", s.published);
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("replay: {e}");
-            ExitCode::FAILURE
-        }
-    }
-}
 
 // ------------------------------------------------------------------ truth
 
@@ -129,17 +95,6 @@ fn read_truth(dir: &Path) -> Vec<TruthKeyframe> {
         .collect()
 }
 
-/// The hypothesis a status carries.
-fn hypothesis(s: &AlignmentStatus) -> Option<Hypothesis> {
-    (s.has_hypothesis == 1).then(|| Hypothesis {
-        d: s.d,
-        phi: s.phi,
-        o: Vector2::new(s.o[0], s.o[1]),
-        mirrored: s.handedness == Handedness::Mirrored as u32,
-        r_g: Matrix3::from_row_slice(&s.r_g),
-    })
-}
-
 /// Rotation (deg), horizontal camera position (m) and height (m) errors of a
 /// hypothesis' camera pose in the (un-mirrored) LiDAR frame against the truth.
 fn errors(h: &Hypothesis, t: &TruthKeyframe) -> [f64; 3] {
@@ -153,51 +108,7 @@ fn errors(h: &Hypothesis, t: &TruthKeyframe) -> [f64; 3] {
     ]
 }
 
-fn within(e: &[f64; 3]) -> bool {
-    e.iter().zip(TOLERANCE).all(|(v, t)| *v <= t)
-}
-
 // ------------------------------------------------------------------ processes
-
-/// A child process killed when the test ends, however it ends.
-struct Proc {
-    child: Child,
-    name: &'static str,
-}
-
-impl Proc {
-    fn signal(&self, sig: i32) {
-        // SAFETY: kill(2) on our own child's pid.
-        let r = unsafe { libc::kill(self.child.id() as i32, sig) };
-        assert_eq!(r, 0, "kill {} {sig}", self.name);
-    }
-
-    fn exited(&mut self) -> Option<std::process::ExitStatus> {
-        self.child.try_wait().expect("try_wait")
-    }
-
-    fn wait_exit(&mut self, limit: Duration) -> std::process::ExitStatus {
-        let t0 = Instant::now();
-        loop {
-            if let Some(s) = self.exited() {
-                return s;
-            }
-            assert!(
-                t0.elapsed() < limit,
-                "{} did not exit within {limit:?}",
-                self.name
-            );
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 struct Env {
     root: String,
@@ -382,16 +293,6 @@ struct Subs {
     statuses: layoutd_ipc::transport::AlignmentSubscriber,
 }
 
-fn state_name(code: u32) -> &'static str {
-    match AlignmentState::from_code(code) {
-        Some(AlignmentState::Searching) => "searching",
-        Some(AlignmentState::Tracking) => "tracking",
-        Some(AlignmentState::Realigning) => "realigning",
-        Some(AlignmentState::Lost) => "lost",
-        None => "?",
-    }
-}
-
 // ------------------------------------------------------------------ the test
 
 fn bump_realigns_across_processes() {
@@ -473,7 +374,11 @@ fn bump_realigns_across_processes() {
                 e[0],
                 e[1] * 100.0,
                 e[2] * 1000.0,
-                if within(&e) { "" } else { "  (outside)" }
+                if within(&e, &TOLERANCE) {
+                    ""
+                } else {
+                    "  (outside)"
+                }
             ))
             .unwrap_or_else(|| "-".into())
         );
@@ -573,7 +478,7 @@ fn bump_realigns_across_processes() {
         end[0],
         end[1] * 100.0,
         end[2] * 1000.0,
-        within(&end)
+        within(&end, &TOLERANCE)
     );
     assert!(end[0] <= TOLERANCE[0], "rotation {:.3} deg", end[0]);
     assert!(end[1] < 0.03, "position {:.4} m", end[1]);
@@ -589,7 +494,7 @@ fn bump_realigns_across_processes() {
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("--replay") {
-        return replay_child(&args[2..]);
+        return support::replay_child(&args[2..], "bump-replay");
     }
     let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
     let tests: [(&str, fn()); 1] = [(

@@ -27,19 +27,19 @@ use std::fs;
 use std::io::Read;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, Stdio};
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
+use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use layoutd::daemon::convert::engine_params;
 use layoutd::offline::{run_dataset, RunOptions};
-use layoutd_drivers::replay::{Pacing, ReplaySettings, Replayer};
 use layoutd_fusion::align::Hypothesis;
 use layoutd_ipc::transport::{Ipc, IpcOptions};
 use layoutd_ipc::{AlignmentState, AlignmentStatus, Handedness, SCHEMA_VERSION};
 use layoutd_sim::{Scenario, Simulator};
-use nalgebra::{Isometry3, Matrix3, Vector2};
+use nalgebra::{Isometry3, Vector2};
+
+mod support;
+use support::{hypothesis, state_name, within, Proc};
 
 /// The alignment issue's tolerances: rotation (deg), camera position (m), height (m).
 const TOLERANCE: [f64; 3] = [0.3, 0.02, 0.01];
@@ -55,40 +55,6 @@ const RESTORE_UNTIL: usize = 16;
 const CONFIRM_WITHIN: usize = 5;
 
 // ------------------------------------------------------------------ replay child
-
-fn replay_child(args: &[String]) -> ExitCode {
-    let (Some(root), Some(dataset)) = (args.first(), args.get(1)) else {
-        eprintln!("usage: --replay ROOT DATASET");
-        return ExitCode::from(2);
-    };
-    let ipc = match Ipc::open_with(root, &IpcOptions::new("e2e-replay")) {
-        Ok(i) => i,
-        Err(e) => {
-            eprintln!("replay: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let settings = ReplaySettings {
-        dataset: PathBuf::from(dataset),
-        pacing: Pacing::Lockstep {
-            timeout: Duration::from_secs(60),
-        },
-        interval: Duration::from_millis(500),
-        on_malformed: layoutd_config::OnMalformed::Stop,
-        looping: false,
-        device_id: 0,
-    };
-    match Replayer::new(&ipc, settings, Arc::new(AtomicBool::new(false))).run() {
-        Ok(s) => {
-            eprintln!("replay: {} keyframes published", s.published);
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("replay: {e}");
-            ExitCode::FAILURE
-        }
-    }
-}
 
 // ------------------------------------------------------------------ data
 
@@ -118,17 +84,6 @@ fn room() -> Simulator {
     Simulator::new(Scenario::builtin("room").expect("builtin room")).expect("simulator")
 }
 
-/// The hypothesis a status carries.
-fn hypothesis(s: &AlignmentStatus) -> Option<Hypothesis> {
-    (s.has_hypothesis == 1).then(|| Hypothesis {
-        d: s.d,
-        phi: s.phi,
-        o: Vector2::new(s.o[0], s.o[1]),
-        mirrored: s.handedness == Handedness::Mirrored as u32,
-        r_g: Matrix3::from_row_slice(&s.r_g),
-    })
-}
-
 /// Rotation (deg), horizontal camera position (m) and height (m) errors of a
 /// hypothesis against the truth, as `layoutctl eval` scores them: the
 /// hypothesis' camera pose in the un-mirrored LiDAR frame (floor at z = 0)
@@ -151,51 +106,7 @@ fn same_mounting(a: &Hypothesis, b: &Hypothesis) -> bool {
         && (a.o - b.o).norm() <= 0.05
 }
 
-fn within(e: &[f64; 3]) -> bool {
-    e.iter().zip(TOLERANCE).all(|(v, t)| *v <= t)
-}
-
 // ------------------------------------------------------------------ processes
-
-/// A child process killed when the test ends, however it ends.
-struct Proc {
-    child: Child,
-    name: &'static str,
-}
-
-impl Proc {
-    fn signal(&self, sig: i32) {
-        // SAFETY: kill(2) on our own child's pid.
-        let r = unsafe { libc::kill(self.child.id() as i32, sig) };
-        assert_eq!(r, 0, "kill {} {sig}", self.name);
-    }
-
-    fn exited(&mut self) -> Option<std::process::ExitStatus> {
-        self.child.try_wait().expect("try_wait")
-    }
-
-    fn wait_exit(&mut self, limit: Duration) -> std::process::ExitStatus {
-        let t0 = Instant::now();
-        loop {
-            if let Some(s) = self.exited() {
-                return s;
-            }
-            assert!(
-                t0.elapsed() < limit,
-                "{} did not exit within {limit:?}",
-                self.name
-            );
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 struct Env {
     root: String,
@@ -400,16 +311,6 @@ fn assert_every_keyframe(seen: &Seen, count: usize) {
     }
 }
 
-fn state_name(code: u32) -> &'static str {
-    match AlignmentState::from_code(code) {
-        Some(AlignmentState::Searching) => "searching",
-        Some(AlignmentState::Tracking) => "tracking",
-        Some(AlignmentState::Realigning) => "realigning",
-        Some(AlignmentState::Lost) => "lost",
-        None => "?",
-    }
-}
-
 /// Prints the per-keyframe alignment against the truth; returns the errors.
 fn report(
     title: &str,
@@ -434,7 +335,11 @@ fn report(
                     e[0],
                     e[1] * 100.0,
                     e[2] * 1000.0,
-                    if within(&e) { "" } else { "  (outside)" }
+                    if within(&e, &TOLERANCE) {
+                        ""
+                    } else {
+                        "  (outside)"
+                    }
                 ),
                 None => println!(
                     "  {:3} {:10} {} {} -",
@@ -498,7 +403,7 @@ fn converges_across_processes() {
     );
     let first = errs
         .iter()
-        .position(|e| e.is_some_and(|e| within(&e)))
+        .position(|e| e.is_some_and(|e| within(&e, &TOLERANCE)))
         .expect("some keyframe within the tolerances");
     let end = errs.last().copied().flatten().expect("aligned at the end");
     println!(
@@ -508,14 +413,14 @@ fn converges_across_processes() {
         end[2] * 1000.0
     );
     assert!(
-        within(&end),
+        within(&end, &TOLERANCE),
         "the final alignment is outside {TOLERANCE:?}: {end:?}"
     );
     // Converged, not passing through: within the tolerances on each of the
     // last three keyframes.
     for e in errs.iter().rev().take(3) {
         let e = e.expect("aligned");
-        assert!(within(&e), "{e:?}");
+        assert!(within(&e, &TOLERANCE), "{e:?}");
     }
     daemon.signal(libc::SIGTERM);
     assert!(daemon.wait_exit(Duration::from_secs(2)).success());
@@ -718,7 +623,7 @@ fn sigkill_then_restore() {
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("--replay") {
-        return replay_child(&args[2..]);
+        return support::replay_child(&args[2..], "e2e-replay");
     }
     let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
     let tests: [(&str, fn()); 2] = [

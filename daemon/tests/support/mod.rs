@@ -1,0 +1,120 @@
+//! What the cross-process tests that replay a simulated dataset into a real
+//! `layoutd` share (bump_process.rs, e2e_convergence.rs): the replay child
+//! process, the child-process guard, and reading a status' hypothesis.
+
+use std::path::PathBuf;
+use std::process::{Child, ExitCode};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use layoutd_drivers::replay::{Pacing, ReplaySettings, Replayer};
+use layoutd_fusion::align::Hypothesis;
+use layoutd_ipc::transport::{Ipc, IpcOptions};
+use layoutd_ipc::{AlignmentState, AlignmentStatus, Handedness};
+use nalgebra::{Matrix3, Vector2};
+
+/// The replay process (`<test binary> --replay ROOT DATASET`): the
+/// `replay-driver` code (`Replayer`) in lockstep, so nothing is dropped.
+/// `node` names its iceoryx2 node.
+pub fn replay_child(args: &[String], node: &str) -> ExitCode {
+    let (Some(root), Some(dataset)) = (args.first(), args.get(1)) else {
+        eprintln!("usage: --replay ROOT DATASET");
+        return ExitCode::from(2);
+    };
+    let ipc = match Ipc::open_with(root, &IpcOptions::new(node)) {
+        Ok(i) => i,
+        Err(e) => {
+            eprintln!("replay: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let settings = ReplaySettings {
+        dataset: PathBuf::from(dataset),
+        pacing: Pacing::Lockstep {
+            timeout: Duration::from_secs(60),
+        },
+        interval: Duration::from_millis(500),
+        on_malformed: layoutd_config::OnMalformed::Stop,
+        looping: false,
+        device_id: 0,
+    };
+    match Replayer::new(&ipc, settings, Arc::new(AtomicBool::new(false))).run() {
+        Ok(s) => {
+            eprintln!("replay: {} keyframes published", s.published);
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("replay: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// A child process killed when the test ends, however it ends.
+pub struct Proc {
+    pub child: Child,
+    pub name: &'static str,
+}
+
+impl Proc {
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        let r = unsafe { libc::kill(self.child.id() as i32, sig) };
+        assert_eq!(r, 0, "kill {} {sig}", self.name);
+    }
+
+    pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.try_wait().expect("try_wait")
+    }
+
+    /// Waits for the exit, polling against a deadline.
+    pub fn wait_exit(&mut self, limit: Duration) -> std::process::ExitStatus {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.exited() {
+                return s;
+            }
+            assert!(
+                t0.elapsed() < limit,
+                "{} did not exit within {limit:?}",
+                self.name
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The hypothesis a status carries.
+pub fn hypothesis(s: &AlignmentStatus) -> Option<Hypothesis> {
+    (s.has_hypothesis == 1).then(|| Hypothesis {
+        d: s.d,
+        phi: s.phi,
+        o: Vector2::new(s.o[0], s.o[1]),
+        mirrored: s.handedness == Handedness::Mirrored as u32,
+        r_g: Matrix3::from_row_slice(&s.r_g),
+    })
+}
+
+/// Rotation (deg), position (m), height (m) errors all within `tolerance`.
+pub fn within(e: &[f64; 3], tolerance: &[f64; 3]) -> bool {
+    e.iter().zip(tolerance).all(|(v, t)| v <= t)
+}
+
+/// A state code's name for the printed tables.
+pub fn state_name(code: u32) -> &'static str {
+    match AlignmentState::from_code(code) {
+        Some(AlignmentState::Searching) => "searching",
+        Some(AlignmentState::Tracking) => "tracking",
+        Some(AlignmentState::Realigning) => "realigning",
+        Some(AlignmentState::Lost) => "lost",
+        None => "?",
+    }
+}
