@@ -24,9 +24,8 @@
 use std::collections::BTreeMap;
 use std::fs;
 use std::io::Read;
-use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode, Stdio};
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use layoutd_fusion::align::Hypothesis;
@@ -151,36 +150,11 @@ impl Env {
     }
 
     fn layoutd(&self) -> Proc {
-        let log = fs::File::create(self.log_path()).expect("log file");
-        let child = Command::new(env!("CARGO_BIN_EXE_layoutd"))
-            .arg("--config")
-            .arg(self.config_path())
-            .env_remove("RUST_LOG")
-            .env_remove("NOTIFY_SOCKET")
-            .env_remove("WATCHDOG_USEC")
-            .stdout(Stdio::null())
-            .stderr(log)
-            .spawn()
-            .expect("spawn layoutd");
-        Proc {
-            child,
-            name: "layoutd",
-        }
+        support::spawn_layoutd(&self.config_path(), &self.log_path())
     }
 
     fn replay(&self, dataset: &Path) -> Proc {
-        let child = Command::new(std::env::current_exe().expect("test exe"))
-            .arg("--replay")
-            .arg(&self.root)
-            .arg(dataset)
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn replay");
-        Proc {
-            child,
-            name: "replay",
-        }
+        support::spawn_replay(&self.root, dataset)
     }
 
     fn ipc(&self) -> Ipc {
@@ -501,26 +475,5 @@ fn main() -> ExitCode {
         "bump_realigns_across_processes",
         bump_realigns_across_processes,
     )];
-    let mut failed = 0;
-    let mut ran = 0;
-    for (name, f) in tests {
-        if filter.as_deref().is_some_and(|flt| !name.contains(flt)) {
-            continue;
-        }
-        ran += 1;
-        let t0 = Instant::now();
-        let ok = catch_unwind(AssertUnwindSafe(f)).is_ok();
-        println!(
-            "test {name} ... {} ({:.1} s)",
-            if ok { "ok" } else { "FAILED" },
-            t0.elapsed().as_secs_f64()
-        );
-        failed += usize::from(!ok);
-    }
-    println!("test result: {} passed; {failed} failed", ran - failed);
-    if failed == 0 {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    }
+    support::run_tests(&tests, filter.as_deref())
 }

@@ -25,9 +25,8 @@
 use std::collections::BTreeMap;
 use std::fs;
 use std::io::Read;
-use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode, Stdio};
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use layoutd::daemon::convert::engine_params;
@@ -148,36 +147,11 @@ impl Env {
     }
 
     fn layoutd(&self, n: u32) -> Proc {
-        let log = fs::File::create(self.log_path(n)).expect("log file");
-        let child = Command::new(env!("CARGO_BIN_EXE_layoutd"))
-            .arg("--config")
-            .arg(self.config_path())
-            .env_remove("RUST_LOG")
-            .env_remove("NOTIFY_SOCKET")
-            .env_remove("WATCHDOG_USEC")
-            .stdout(Stdio::null())
-            .stderr(log)
-            .spawn()
-            .expect("spawn layoutd");
-        Proc {
-            child,
-            name: "layoutd",
-        }
+        support::spawn_layoutd(&self.config_path(), &self.log_path(n))
     }
 
     fn replay(&self, dataset: &Path) -> Proc {
-        let child = Command::new(std::env::current_exe().expect("test exe"))
-            .arg("--replay")
-            .arg(&self.root)
-            .arg(dataset)
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn replay");
-        Proc {
-            child,
-            name: "replay",
-        }
+        support::spawn_replay(&self.root, dataset)
     }
 
     fn ipc(&self) -> Ipc {
@@ -630,26 +604,5 @@ fn main() -> ExitCode {
         ("converges_across_processes", converges_across_processes),
         ("sigkill_then_restore", sigkill_then_restore),
     ];
-    let mut failed = 0;
-    let mut ran = 0;
-    for (name, f) in tests {
-        if filter.as_deref().is_some_and(|flt| !name.contains(flt)) {
-            continue;
-        }
-        ran += 1;
-        let t0 = Instant::now();
-        let ok = catch_unwind(AssertUnwindSafe(f)).is_ok();
-        println!(
-            "test {name} ... {} ({:.1} s)",
-            if ok { "ok" } else { "FAILED" },
-            t0.elapsed().as_secs_f64()
-        );
-        failed += usize::from(!ok);
-    }
-    println!("test result: {} passed; {failed} failed", ran - failed);
-    if failed == 0 {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    }
+    support::run_tests(&tests, filter.as_deref())
 }

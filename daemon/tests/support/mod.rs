@@ -1,9 +1,12 @@
 //! What the cross-process tests that replay a simulated dataset into a real
 //! `layoutd` share (bump_process.rs, e2e_convergence.rs): the replay child
-//! process, the child-process guard, and reading a status' hypothesis.
+//! process, starting `layoutd` and the replay as children, the child-process
+//! guard, the test runner of their `main`, and reading a status' hypothesis.
 
-use std::path::PathBuf;
-use std::process::{Child, ExitCode};
+use std::fs;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -116,5 +119,68 @@ pub fn state_name(code: u32) -> &'static str {
         Some(AlignmentState::Realigning) => "realigning",
         Some(AlignmentState::Lost) => "lost",
         None => "?",
+    }
+}
+
+/// Starts `layoutd` with `config`, its log (stderr) written to `log`.
+pub fn spawn_layoutd(config: &Path, log: &Path) -> Proc {
+    let log = fs::File::create(log).expect("log file");
+    let child = Command::new(env!("CARGO_BIN_EXE_layoutd"))
+        .arg("--config")
+        .arg(config)
+        .env_remove("RUST_LOG")
+        .env_remove("NOTIFY_SOCKET")
+        .env_remove("WATCHDOG_USEC")
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .expect("spawn layoutd");
+    Proc {
+        child,
+        name: "layoutd",
+    }
+}
+
+/// Starts this test binary as the replay process ([`replay_child`]).
+pub fn spawn_replay(root: &str, dataset: &Path) -> Proc {
+    let child = Command::new(std::env::current_exe().expect("test exe"))
+        .arg("--replay")
+        .arg(root)
+        .arg(dataset)
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("spawn replay");
+    Proc {
+        child,
+        name: "replay",
+    }
+}
+
+/// Runs the tests whose name contains `filter` (all without one), each
+/// caught so that one failure does not hide the others, with the harness'
+/// summary line.
+pub fn run_tests(tests: &[(&str, fn())], filter: Option<&str>) -> ExitCode {
+    let mut failed = 0;
+    let mut ran = 0;
+    for (name, f) in tests {
+        if filter.is_some_and(|flt| !name.contains(flt)) {
+            continue;
+        }
+        ran += 1;
+        let t0 = Instant::now();
+        let ok = catch_unwind(AssertUnwindSafe(f)).is_ok();
+        println!(
+            "test {name} ... {} ({:.1} s)",
+            if ok { "ok" } else { "FAILED" },
+            t0.elapsed().as_secs_f64()
+        );
+        failed += usize::from(!ok);
+    }
+    println!("test result: {} passed; {failed} failed", ran - failed);
+    if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
     }
 }
