@@ -22,6 +22,7 @@
 //! exists the outputs are in the LiDAR map frame as measured.
 
 pub mod layout;
+mod segmentation;
 mod state;
 
 pub use layout::{FloorPlan, PlanWall};
