@@ -100,3 +100,47 @@ fn floor_homography_prior_helps() {
         errs_n.len()
     );
 }
+
+/// The daemon's two-thread front end (corners and lines on one thread, the
+/// KLT's features shared between both) gives exactly what one thread gives,
+/// in the same order, with and without a prior.
+#[test]
+fn two_threads_give_the_single_thread_result() {
+    use layoutd_fusion::camera::Intrinsics;
+    use layoutd_fusion::vision::{FrontEnd, FrontEndParams};
+    let a = texture(640, 480, 11);
+    let h = Matrix3::new(1.01, 0.002, 6.5, -0.003, 0.99, 4.25, 1e-6, 0.0, 1.0);
+    let b = warp(&a, &h);
+    let intr = Intrinsics {
+        fx: 500.0,
+        fy: 500.0,
+        cx: 320.0,
+        cy: 240.0,
+        skew: 0.0,
+        width: 640,
+        height: 480,
+    };
+    let fe = FrontEnd::new(intr, FrontEndParams::default());
+    let pa = fe.pyramid(&a.view()).expect("calibrated size");
+    let fa = fe.features(&pa);
+    let mut fe_mut = fe.clone();
+    let prev = fe_mut.finish(pa, fa);
+    assert!(prev.corners.len() > 100, "{} corners", prev.corners.len());
+    let pb = fe.pyramid(&b.view()).expect("calibrated size");
+    for prior in [None, Some(&h)] {
+        let (f1, t1) = fe.features_and_track(&pb, Some(&prev), prior, false);
+        let (f2, t2) = fe.features_and_track(&pb, Some(&prev), prior, true);
+        assert_eq!(f1.corners, f2.corners);
+        assert_eq!(f1.segments, f2.segments);
+        let (t1, t2) = (t1.expect("tracked"), t2.expect("tracked"));
+        assert_eq!(t1.len(), prev.corners.len());
+        assert_eq!(t1.len(), t2.len());
+        for (x, y) in t1.iter().zip(&t2) {
+            assert_eq!((x.p_i, x.p_j, x.status), (y.p_i, y.p_j, y.status));
+            assert!(
+                x.fb_error == y.fb_error || (x.fb_error.is_infinite() && y.fb_error.is_infinite())
+            );
+        }
+        assert!(t1.iter().filter(|t| t.is_ok()).count() > 50);
+    }
+}

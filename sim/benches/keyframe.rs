@@ -4,12 +4,16 @@
 //!
 //! - `front_end`: pyramid, corners, lines, vanishing point of the new frame
 //!   and the KLT against the previous keyframe (DESIGN.md steps 1-2, vision).
-//! - `pose`: [`KeyframeEngine::process_pose`], i.e. the front end plus the
-//!   recursive-RANSAC alignment and its refinement (steps 3-6).
+//! - `pose_one_core` and `pose`: [`KeyframeEngine::process_pose`], i.e. the
+//!   front end with the KLT's floor prior, the fused localisation (step 8)
+//!   and the recursive-RANSAC alignment (steps 3-6); on one core, and with
+//!   the frame's corners and lines on a second thread beside the KLT as the
+//!   daemon runs it. The engine's own stage timings split it.
 //! - `layout`: [`KeyframeEngine::update_layout`] with the segmentation
 //!   enabled: wall lines into the map, the floor plan, the labels (step 7).
 //!
-//! Steps 3-7 are `pose - front_end + layout`; the bench prints that sum.
+//! Steps 3-7 are the alignment's share of `pose_one_core` plus `layout`; the
+//! bench prints that sum.
 //! Each iteration processes the next keyframe of the run (the engine is
 //! stateful); a fresh engine starts over when the keyframes run out, and only
 //! the timed call is measured.
@@ -131,7 +135,7 @@ fn main() {
         .measurement_time(Duration::from_secs(8));
 
     // Total time and keyframes of each bench over all its samples (warm-up included).
-    let mut sums = [(0.0f64, 0u64); 3];
+    let mut sums = [(0.0f64, 0u64); 4];
     let mut fe = FrontEnd::new(params.intrinsics, params.vision.clone());
     let mut prev = None;
     let mut k = 0;
@@ -154,24 +158,46 @@ fn main() {
             total
         })
     });
-    let mut runner = Runner::new(&params, &kfs);
-    c.bench_function("keyframe/pose", |b| {
-        b.iter_custom(|iters| {
-            let total = runner.run(iters, |e, kf| {
-                let data = kf.data();
-                let t = Instant::now();
-                let r = e.process_pose(&data);
-                let dt = t.elapsed();
-                std::hint::black_box(r.expect("keyframe"));
-                // Keep the engine's map in step, untimed.
-                std::hint::black_box(e.update_layout(&data));
-                dt
-            });
-            sums[1].0 += total.as_secs_f64();
-            sums[1].1 += iters;
-            total
-        })
-    });
+    // The pose stage on one core (the front end's second thread off) and as
+    // the daemon runs it (corners and lines beside the KLT); the engine's own
+    // timings split it into the vision, localisation and alignment steps.
+    let serial = EngineParams {
+        parallel_front_end: false,
+        ..params.clone()
+    };
+    let mut split = [[0.0f64; 3]; 2];
+    let mut split_n = [0u64; 2];
+    for (v, (name, p)) in [
+        ("keyframe/pose_one_core", &serial),
+        ("keyframe/pose", &params),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut runner = Runner::new(p, &kfs);
+        c.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let total = runner.run(iters, |e, kf| {
+                    let data = kf.data();
+                    let t = Instant::now();
+                    let r = e.process_pose(&data);
+                    let dt = t.elapsed();
+                    let out = r.expect("keyframe");
+                    split[v][0] += out.timings.vision_s;
+                    split[v][1] += out.timings.localisation_s;
+                    split[v][2] += out.timings.alignment_s;
+                    split_n[v] += 1;
+                    std::hint::black_box(out);
+                    // Keep the engine's map in step, untimed.
+                    std::hint::black_box(e.update_layout(&data));
+                    dt
+                });
+                sums[1 + v].0 += total.as_secs_f64();
+                sums[1 + v].1 += iters;
+                total
+            })
+        });
+    }
     let mut runner = Runner::new(&params, &kfs);
     c.bench_function("keyframe/layout", |b| {
         b.iter_custom(|iters| {
@@ -184,18 +210,30 @@ fn main() {
                 std::hint::black_box(l);
                 dt
             });
-            sums[2].0 += total.as_secs_f64();
-            sums[2].1 += iters;
+            sums[3].0 += total.as_secs_f64();
+            sums[3].1 += iters;
             total
         })
     });
     c.final_summary();
     let means = sums.map(|(t, n)| t / n.max(1) as f64);
+    let ms = |v: usize, k: usize| split[v][k] / split_n[v].max(1) as f64 * 1e3;
     eprintln!(
-        "per keyframe (mean over all samples): front end {:.1} ms, pose {:.1} ms, layout {:.1} ms; steps 3-7 = pose - front end + layout = {:.1} ms",
+        "per keyframe (mean over all samples): front end alone {:.1} ms; pose on one core {:.1} ms \
+         (vision {:.1}, localisation {:.1}, alignment {:.1}); pose with the second thread {:.1} ms \
+         (vision {:.1}); layout {:.1} ms",
         means[0] * 1e3,
         means[1] * 1e3,
+        ms(0, 0),
+        ms(0, 1),
+        ms(0, 2),
         means[2] * 1e3,
-        (means[1] - means[0] + means[2]) * 1e3
+        ms(1, 0),
+        means[3] * 1e3,
+    );
+    eprintln!(
+        "steps 3-7 (alignment + layout, one core) = {:.1} ms; with step 8 (fused localisation) {:.1} ms",
+        ms(0, 2) + means[3] * 1e3,
+        ms(0, 1) + ms(0, 2) + means[3] * 1e3,
     );
 }

@@ -434,6 +434,9 @@ impl EngineLoop {
             hypotheses = output.status.hypotheses,
             walls = layout.plan.walls.len(),
             pose_ms,
+            vision_ms = output.timings.vision_s * 1e3,
+            localisation_ms = output.timings.localisation_s * 1e3,
+            alignment_ms = output.timings.alignment_s * 1e3,
             total_ms,
             "keyframe"
         );

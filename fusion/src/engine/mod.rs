@@ -26,7 +26,7 @@ mod segmentation;
 mod state;
 
 pub use layout::{FloorPlan, PlanWall};
-pub use state::EngineState;
+pub use state::{EngineState, StateError};
 
 use crate::align::{
     self, rransac::BoundaryInput, AlignParams, Aligner, AlignmentStatus, Hypothesis, KeyframeInput,
@@ -43,6 +43,7 @@ use crate::vision::frontend::{Frame, FrontEnd, FrontEndParams};
 use crate::vision::topdown::floor_homography;
 use crate::vision::GrayView;
 use nalgebra::{Isometry3, Matrix2, Matrix3, Point2};
+use std::time::Instant;
 use thiserror::Error;
 
 /// Every tuning parameter of the pipeline.
@@ -77,6 +78,10 @@ pub struct EngineParams {
     /// motion cues constrain it; on the simulator it halves the camera
     /// position error (4.0 -> 2.3 cm) but triples the rotation error.
     pub refine_with_boundaries: bool,
+    /// Detect this frame's corners and segments on a second thread while the
+    /// KLT runs (the outputs are the same either way; it halves the vision
+    /// step's latency on a two-core robot).
+    pub parallel_front_end: bool,
 }
 
 impl EngineParams {
@@ -100,6 +105,7 @@ impl EngineParams {
             planar: PlanarParams::default(),
             segmentation_size: Some((intrinsics.width, intrinsics.height)),
             refine_with_boundaries: false,
+            parallel_front_end: true,
         }
     }
 }
@@ -199,6 +205,21 @@ pub struct PoseOutput {
     pub status: AlignmentStatus,
     /// Tracks that passed the forward-backward check against the previous keyframe.
     pub tracks: usize,
+    /// Where the time went (wall clock; not part of the deterministic output).
+    pub timings: PoseTimings,
+}
+
+/// Wall-clock time of the stages of [`KeyframeEngine::process_pose`], in
+/// seconds: what a daemon logs and a bench splits the keyframe by.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PoseTimings {
+    /// DESIGN step 2: pyramid, corners, KLT (with the floor prior), lines and
+    /// the vanishing point.
+    pub vision_s: f64,
+    /// DESIGN step 8: the camera's floor motion fused with ICP over the window.
+    pub localisation_s: f64,
+    /// DESIGN steps 3-5: motion cues, RANSAC and the recursive hypothesis set.
+    pub alignment_s: f64,
 }
 
 /// The layout half of a keyframe's outputs ([`KeyframeEngine::update_layout`]).
@@ -293,8 +314,8 @@ impl KeyframeEngine {
     pub fn with_prior(params: EngineParams, state: &EngineState) -> Self {
         let mut e = Self::new(params);
         if let Some(h) = &state.alignment {
-            e.aligner =
-                Aligner::new(e.params.align.clone(), e.params.intrinsics).with_prior(h.clone());
+            e.aligner = Aligner::new(e.params.align.clone(), e.params.intrinsics)
+                .with_prior_evidence(h.clone(), state.alignment_evidence.clone());
         }
         e
     }
@@ -356,6 +377,7 @@ impl KeyframeEngine {
     pub fn state(&self) -> EngineState {
         EngineState {
             alignment: self.aligner.best().cloned(),
+            alignment_evidence: self.aligner.best_tracked().map(|t| t.evidence()),
             epoch: self.aligner.status().epoch,
             walls: self
                 .walls
@@ -389,17 +411,45 @@ impl KeyframeEngine {
     /// the recursive-RANSAC alignment. The map and the layout wait for
     /// [`Self::update_layout`], so a daemon can publish the pose first.
     pub fn process_pose(&mut self, kf: &KeyframeData) -> Result<PoseOutput, EngineError> {
-        let frame = self
+        let t_start = Instant::now();
+        let pyramid = self
             .front_end
-            .process(&kf.image)
+            .pyramid(&kf.image)
             .map_err(|e| EngineError::Image {
                 keyframe: kf.id,
                 message: e.to_string(),
             })?;
+        let planar = self.params.planar.enabled;
+        // KLT prior: the fused prediction when fusing (ICP alone slides
+        // along a corridor), else the odometry's motion. It uses the top-down
+        // view accumulated before this frame (this frame's vanishing point
+        // moves it by hundredths of a degree), so the KLT need not wait for
+        // the line detector.
+        let prior = self.prev.as_ref().and_then(|prev| {
+            let predicted = if planar {
+                self.planar.predict(&kf.pose, &kf.pose_information)
+            } else {
+                None
+            };
+            match predicted {
+                Some(m) => self.floor_prior(&Se2::identity(), &m.inverse()),
+                None => self.floor_prior(&prev.pose, &kf.pose),
+            }
+        });
+        // Corners and segments of this frame on a second thread while the
+        // KLT tracks the previous keyframe into its pyramid, the two sharing
+        // the KLT's features: the results do not depend on the threads.
+        let (features, klt) = self.front_end.features_and_track(
+            &pyramid,
+            self.prev.as_ref().map(|p| &p.frame),
+            prior.as_ref(),
+            self.params.parallel_front_end,
+        );
+        let frame = self.front_end.finish(pyramid, features);
+        let t_vision = Instant::now();
 
         // Alignment over the pair (previous keyframe, this one).
         let mut tracks = 0;
-        let planar = self.params.planar.enabled;
         // The alignment in force before this keyframe: the one the camera's
         // floor motion is computed with.
         if self.aligner.status().usable {
@@ -412,19 +462,7 @@ impl KeyframeEngine {
                 .then(|| h.clone())
         });
         let mut pair: Option<(Vec<align::Track>, Matrix3<f64>)> = None;
-        if let (Some(prev), Some(td)) = (&self.prev, self.front_end.top_down()) {
-            // KLT prior: the fused prediction when fusing (ICP alone slides
-            // along a corridor), else the odometry's motion.
-            let predicted = if planar {
-                self.planar.predict(&kf.pose, &kf.pose_information)
-            } else {
-                None
-            };
-            let prior = match predicted {
-                Some(m) => self.floor_prior(&Se2::identity(), &m.inverse()),
-                None => self.floor_prior(&prev.pose, &kf.pose),
-            };
-            let klt = self.front_end.track(&prev.frame, &frame, prior.as_ref());
+        if let (Some(klt), Some(td)) = (klt, self.front_end.top_down()) {
             let pairs: Vec<align::Track> = klt
                 .iter()
                 .filter(|t| t.is_ok())
@@ -476,6 +514,7 @@ impl KeyframeEngine {
         } else {
             self.map_pose = kf.pose;
         }
+        let t_localised = Instant::now();
         if let (Some((pairs, r_g)), Some((from, to))) = (pair, aligner_motion) {
             let mut input = KeyframeInput::from_poses(&from, &to, pairs, r_g);
             if self.params.refine_with_boundaries {
@@ -514,6 +553,7 @@ impl KeyframeEngine {
         let lidar_pose = align::extrinsic::unmirror_se2(&self.map_pose, mirrored);
         let camera_pose = best.as_ref().map(|h| h.camera_pose_in_map(&self.map_pose));
         self.camera_pose = camera_pose;
+        let t_end = Instant::now();
         Ok(PoseOutput {
             id: kf.id,
             stamp_ns: kf.stamp_ns,
@@ -522,6 +562,11 @@ impl KeyframeEngine {
             camera_pose,
             status,
             tracks,
+            timings: PoseTimings {
+                vision_s: (t_vision - t_start).as_secs_f64(),
+                localisation_s: (t_localised - t_vision).as_secs_f64(),
+                alignment_s: (t_end - t_localised).as_secs_f64(),
+            },
         })
     }
 

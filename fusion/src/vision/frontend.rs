@@ -3,6 +3,8 @@
 //! for one keyframe pair (forward-backward KLT), with the vertical direction
 //! accumulated across frames.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use nalgebra::{Matrix3, Point2, Vector3};
 use thiserror::Error;
 
@@ -85,6 +87,20 @@ pub struct Frame {
     pub vp_update: Option<VpUpdate>,
 }
 
+/// Features per unit of KLT work shared between the two threads of
+/// [`FrontEnd::features_and_track`]: small enough to balance, large enough
+/// that taking one costs nothing.
+const KLT_CHUNK: usize = 32;
+
+/// What [`FrontEnd::features`] finds in a frame's pyramid.
+#[derive(Debug, Clone)]
+pub struct Features {
+    /// Corners to track from this frame, level-0 pixels.
+    pub corners: Vec<Point2<f32>>,
+    /// All detected segments, level-0 pixels.
+    pub segments: Vec<LineSegment>,
+}
+
 /// The vision front end with its accumulated vertical direction.
 #[derive(Debug, Clone)]
 pub struct FrontEnd {
@@ -115,8 +131,17 @@ impl FrontEnd {
     /// Processes one frame: pyramid, corners, segments, vertical split and
     /// vanishing point (with the accumulated direction as prior; after
     /// `vp.change_frames` frames in a row where that finds nothing, once more
-    /// without, so that a bump can be detected).
+    /// without, so that a bump can be detected). The same as
+    /// [`Self::pyramid`], [`Self::features`] and [`Self::finish`] in turn.
     pub fn process(&mut self, img: &GrayView) -> Result<Frame, FrontEndError> {
+        let pyramid = self.pyramid(img)?;
+        let features = self.features(&pyramid);
+        Ok(self.finish(pyramid, features))
+    }
+
+    /// The frame's gray pyramid: the first step, which everything else of
+    /// the frame (and the KLT from the previous keyframe) reads.
+    pub fn pyramid(&self, img: &GrayView) -> Result<Pyramid, FrontEndError> {
         if img.width() != self.intr.width as usize || img.height() != self.intr.height as usize {
             return Err(FrontEndError::SizeMismatch {
                 got_w: img.width(),
@@ -126,10 +151,25 @@ impl FrontEnd {
             });
         }
         let p = &self.params;
-        let pyramid = Pyramid::build(img, p.pyramid_levels.max(p.line_level + 1));
-        let corners = corners::detect(&pyramid, &p.corners);
+        Ok(Pyramid::build(img, p.pyramid_levels.max(p.line_level + 1)))
+    }
+
+    /// Corners and line segments of a frame's pyramid. It only reads the
+    /// pyramid and the settings, so it can run on another thread while the
+    /// KLT tracks the previous keyframe into the same pyramid.
+    pub fn features(&self, pyramid: &Pyramid) -> Features {
+        let p = &self.params;
+        let corners = corners::detect(pyramid, &p.corners);
         let ll = p.line_level.min(pyramid.num_levels() - 1);
         let segments = lines::detect_segments(&pyramid.level(ll), (1u32 << ll) as f32, &p.lines);
+        Features { corners, segments }
+    }
+
+    /// The vertical split of the segments and the vanishing point, which
+    /// updates the accumulated direction: the last step of a frame.
+    pub fn finish(&mut self, pyramid: Pyramid, features: Features) -> Frame {
+        let p = &self.params;
+        let Features { corners, segments } = features;
         let prior = self.acc.direction();
         let prior_vp = prior.map(|d| self.intr.k() * d);
         let (mut vertical, mut other) =
@@ -159,7 +199,7 @@ impl FrontEnd {
             }
             Err(e) => (None, Some(e), None),
         };
-        Ok(Frame {
+        Frame {
             pyramid,
             corners,
             segments,
@@ -168,19 +208,78 @@ impl FrontEnd {
             vertical_estimate,
             vertical_error,
             vp_update,
-        })
+        }
     }
 
     /// Forward-backward KLT of `prev`'s corners into `next`; `prior` is a
     /// floor homography from `prev` pixels to `next` pixels.
     pub fn track(&self, prev: &Frame, next: &Frame, prior: Option<&Matrix3<f64>>) -> Vec<Track> {
-        klt::track(
-            &prev.pyramid,
-            &next.pyramid,
-            &prev.corners,
-            prior,
-            &self.params.klt,
-        )
+        self.track_into(prev, &next.pyramid, prior)
+    }
+
+    /// [`Self::track`] into the next frame's pyramid alone, before its
+    /// features are known.
+    pub fn track_into(
+        &self,
+        prev: &Frame,
+        next: &Pyramid,
+        prior: Option<&Matrix3<f64>>,
+    ) -> Vec<Track> {
+        klt::track(&prev.pyramid, next, &prev.corners, prior, &self.params.klt)
+    }
+
+    /// [`Self::features`] of a frame's pyramid and [`Self::track_into`] it
+    /// from `prev`, on two threads when `parallel`: one detects the corners
+    /// and segments, then both take chunks of the KLT's features in turn
+    /// (each feature's forward-backward track is independent of the others),
+    /// so the work is shared however the two costs compare. The result is
+    /// the same as on one thread, in the same order.
+    pub fn features_and_track(
+        &self,
+        pyramid: &Pyramid,
+        prev: Option<&Frame>,
+        prior: Option<&Matrix3<f64>>,
+        parallel: bool,
+    ) -> (Features, Option<Vec<Track>>) {
+        let Some(prev) = prev else {
+            return (self.features(pyramid), None);
+        };
+        if !parallel {
+            return (
+                self.features(pyramid),
+                Some(self.track_into(prev, pyramid, prior)),
+            );
+        }
+        let pts = &prev.corners;
+        let chunks = pts.len().div_ceil(KLT_CHUNK);
+        let next = AtomicUsize::new(0);
+        let work = || {
+            let mut done = Vec::new();
+            loop {
+                let c = next.fetch_add(1, Ordering::Relaxed);
+                if c >= chunks {
+                    return done;
+                }
+                let part = &pts[c * KLT_CHUNK..((c + 1) * KLT_CHUNK).min(pts.len())];
+                let tracks = klt::track(&prev.pyramid, pyramid, part, prior, &self.params.klt);
+                done.push((c, tracks));
+            }
+        };
+        let (features, mut parts) = std::thread::scope(|s| {
+            let helper = s.spawn(|| {
+                let features = self.features(pyramid);
+                (features, work())
+            });
+            let mut parts = work();
+            let (features, theirs) = helper
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            parts.extend(theirs);
+            (features, parts)
+        });
+        parts.sort_unstable_by_key(|(c, _)| *c);
+        let tracks = parts.into_iter().flat_map(|(_, t)| t).collect();
+        (features, Some(tracks))
     }
 
     /// The accumulated vertical direction (camera frame, towards the floor).
