@@ -1,20 +1,25 @@
 //! Runs the engine over a dataset folder.
 //!
 //! Every scan of a dataset is a keyframe (the robot stopped there), so the
-//! odometry's keyframe thresholds are set to zero. The trajectory, floor plan
-//! and segmentation are written with the *final* alignment: offline, the
-//! whole sequence is known, so every keyframe is rendered with the best
-//! hypothesis found (the per-keyframe history of the online state is kept in
-//! alignment.json).
+//! odometry's keyframe thresholds are set to zero. Offline the whole
+//! sequence is known, so each keyframe's segmentation is rendered with the
+//! final (most refined) hypothesis of the alignment epoch it belongs to: its
+//! own epoch when the alignment was usable there, else the epoch that won
+//! next (a keyframe while searching or re-aligning after a bump was taken
+//! with the camera where the next winner found it). A single-epoch run is
+//! rendered with the final alignment throughout. The per-keyframe history
+//! of the online state is kept in alignment.json.
 
 use super::outputs;
 use anyhow::{bail, Context, Result};
 use layoutd_drivers::replay::dataset::{load_keyframe, Dataset};
 use layoutd_fusion::align::extrinsic::unmirror_se2;
+use layoutd_fusion::align::Hypothesis;
 use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
 use layoutd_fusion::geometry::Se2;
 use layoutd_fusion::vision::GrayView;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Options of a run.
@@ -73,6 +78,38 @@ pub(super) struct KeyframeRecord {
     pub stem: String,
     /// The keyframe's LiDAR pose in the map frame as measured (not un-mirrored).
     pub map_pose: Se2,
+    /// Its alignment epoch.
+    pub epoch: u64,
+    /// What the alignment was at this keyframe.
+    pub aligned: Aligned,
+}
+
+/// The alignment at a keyframe, for choosing what to render it with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Aligned {
+    /// Usable: the epoch's hypothesis holds here.
+    Usable,
+    /// Not yet usable: the epoch's best may still be confirmed later.
+    Pending,
+    /// The epoch's hypothesis was usable before and lost its support here
+    /// (a bump): the camera is where the next winner finds it.
+    Stale,
+}
+
+/// The hypothesis keyframe `r` is rendered with (see the module doc): the
+/// final hypothesis of its epoch when that holds there (usable, or pending
+/// and confirmed later), else of the next epoch that became usable, else the
+/// run's final alignment.
+fn alignment_for<'a>(
+    r: &KeyframeRecord,
+    epochs: &'a BTreeMap<u64, Hypothesis>,
+    last: Option<&'a Hypothesis>,
+) -> Option<&'a Hypothesis> {
+    let from = match r.aligned {
+        Aligned::Usable | Aligned::Pending => r.epoch,
+        Aligned::Stale => r.epoch + 1,
+    };
+    epochs.range(from..).next().map(|(_, h)| h).or(last)
 }
 
 /// Runs the engine over `dataset` and writes the outputs under `out`.
@@ -93,6 +130,8 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     let mut records: Vec<KeyframeRecord> = Vec::new();
     let mut history: Vec<HistoryEntry> = Vec::new();
     let mut skipped = Vec::new();
+    // Each epoch's latest usable hypothesis (the most refined one).
+    let mut epochs: BTreeMap<u64, Hypothesis> = BTreeMap::new();
     let total = ds.keyframes.len();
     for (k, files) in ds.keyframes.iter().enumerate() {
         if opts.progress {
@@ -142,6 +181,18 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
             }
         };
         let st = &outk.status;
+        let aligned = if st.usable {
+            Aligned::Usable
+        } else if epochs.contains_key(&st.epoch) {
+            Aligned::Stale
+        } else {
+            Aligned::Pending
+        };
+        if st.usable {
+            if let Some(b) = &st.best {
+                epochs.insert(st.epoch, b.clone());
+            }
+        }
         history.push(HistoryEntry {
             scan: files.index,
             keyframe: id,
@@ -169,6 +220,8 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
             stem,
             // The fused pose when the camera is fused (the odometry's otherwise).
             map_pose: engine.correct_pose(&tracked.update.pose),
+            epoch: st.epoch,
+            aligned,
         });
     }
     if opts.progress {
@@ -180,6 +233,11 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
 
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let best = engine.alignment().cloned();
+    if let Some(b) = &best {
+        // The last epoch's final hypothesis is the engine's: the most refined
+        // (a single-epoch run is rendered with it throughout).
+        epochs.insert(engine.status().epoch, b.clone());
+    }
     let mirrored = best.as_ref().is_some_and(|b| b.mirrored);
     let plan = engine.plan(mirrored);
     let poses: Vec<(u64, Se2)> = records
@@ -190,12 +248,15 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     outputs::write_trajectory(out, &poses, &history)?;
     outputs::write_alignment(out, best.as_ref(), engine.status(), &history)?;
     outputs::write_floorplan_svg(out, &plan, &poses)?;
-    if let Some(b) = &best {
+    if best.is_some() {
         if opts.segmentation || opts.overlays {
             for (k, r) in records.iter().enumerate() {
                 if opts.progress {
                     outputs::progress(k + 1, records.len());
                 }
+                let Some(b) = alignment_for(r, &epochs, best.as_ref()) else {
+                    continue;
+                };
                 let t = b.camera_pose_in_map(&r.map_pose);
                 let labels = engine.render_labels(&plan, &t, w as u32, h as u32);
                 let Some(labels) = labels else { continue };
@@ -228,4 +289,52 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
         skipped,
         out: out.to_path_buf(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Vector2};
+
+    fn hyp(d: f64) -> Hypothesis {
+        Hypothesis {
+            d,
+            phi: 0.0,
+            o: Vector2::zeros(),
+            mirrored: false,
+            r_g: Matrix3::identity(),
+        }
+    }
+
+    fn rec(epoch: u64, aligned: Aligned) -> KeyframeRecord {
+        KeyframeRecord {
+            scan: 0,
+            stem: String::new(),
+            map_pose: Se2::identity(),
+            epoch,
+            aligned,
+        }
+    }
+
+    /// A run that found epoch 1, lost it to a bump, searched through epoch
+    /// 2 (never confirmed) and won epoch 3: each keyframe is rendered with
+    /// the hypothesis the camera was at, never the stale one after the bump.
+    #[test]
+    fn keyframes_are_rendered_with_their_epochs_alignment() {
+        let epochs: BTreeMap<u64, Hypothesis> = [(1, hyp(1.0)), (3, hyp(3.0))].into();
+        let last = hyp(3.0);
+        let d = |r: KeyframeRecord| alignment_for(&r, &epochs, Some(&last)).map(|h| h.d);
+        assert_eq!(d(rec(0, Aligned::Pending)), Some(1.0)); // searching at the start
+        assert_eq!(d(rec(1, Aligned::Pending)), Some(1.0)); // selected, confirmed later
+        assert_eq!(d(rec(1, Aligned::Usable)), Some(1.0));
+        assert_eq!(d(rec(1, Aligned::Stale)), Some(3.0)); // after the bump
+        assert_eq!(d(rec(2, Aligned::Pending)), Some(3.0)); // a candidate that never held
+        assert_eq!(d(rec(3, Aligned::Usable)), Some(3.0));
+        // A loss that never re-aligned falls back to the final alignment.
+        assert_eq!(d(rec(3, Aligned::Stale)), Some(3.0));
+        assert_eq!(
+            alignment_for(&rec(0, Aligned::Pending), &BTreeMap::new(), None),
+            None
+        );
+    }
 }
