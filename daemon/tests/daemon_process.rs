@@ -10,10 +10,13 @@
 
 use std::fs;
 use std::io::Read;
-use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
-use std::process::{Child, Command, ExitCode, Stdio};
+use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
+
+mod support;
+
+use support::Proc;
 
 use layoutd_ipc::transport::{FrameGeometry, Ipc, IpcOptions};
 use layoutd_ipc::{
@@ -122,51 +125,6 @@ fn feeder(args: &[String]) -> ExitCode {
 }
 
 // ------------------------------------------------------------------ helpers
-
-/// A child process killed when the test ends, however it ends.
-struct Proc {
-    child: Child,
-    name: &'static str,
-}
-
-impl Proc {
-    fn pid(&self) -> i32 {
-        self.child.id() as i32
-    }
-
-    fn signal(&self, sig: i32) {
-        // SAFETY: kill(2) on our own child's pid.
-        let r = unsafe { libc::kill(self.pid(), sig) };
-        assert_eq!(r, 0, "kill {} {sig}", self.name);
-    }
-
-    fn alive(&mut self) -> bool {
-        self.child.try_wait().expect("try_wait").is_none()
-    }
-
-    /// Waits for the exit up to `limit`; returns the status and the time.
-    fn wait_exit(&mut self, limit: Duration) -> (std::process::ExitStatus, Duration) {
-        let t0 = Instant::now();
-        loop {
-            if let Some(s) = self.child.try_wait().expect("try_wait") {
-                return (s, t0.elapsed());
-            }
-            assert!(
-                t0.elapsed() < limit,
-                "{} did not exit within {limit:?}",
-                self.name
-            );
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 struct Env {
     name: String,
@@ -417,7 +375,7 @@ fn pipeline_control_shutdown_restart() {
     // SIGTERM: a clean exit within 2 s, the state saved.
     fs::remove_file(env.state_path()).expect("remove state");
     daemon.signal(libc::SIGTERM);
-    let (status, took) = daemon.wait_exit(Duration::from_secs(2));
+    let (status, took) = daemon.wait_exit_timed(Duration::from_secs(2));
     assert!(status.success(), "exit {status:?}:\n{}", env.log(1));
     assert!(took < Duration::from_secs(2), "took {took:?}");
     let saved: serde_json::Value = serde_json::from_slice(
@@ -443,7 +401,7 @@ fn pipeline_control_shutdown_restart() {
     let (s, _) = wait_for!(statuses, Duration::from_secs(10), |m| m.keyframe_id < 3);
     let _: AlignmentStatus = s;
     daemon.signal(libc::SIGTERM);
-    let (status, _) = daemon.wait_exit(Duration::from_secs(2));
+    let (status, _) = daemon.wait_exit_timed(Duration::from_secs(2));
     assert!(status.success());
 }
 
@@ -462,7 +420,7 @@ fn stale_sensor_and_resume() {
         && m.keyframe_id >= 1);
 
     feeder.signal(libc::SIGKILL);
-    let _ = feeder.wait_exit(Duration::from_secs(2));
+    let _ = feeder.wait_exit_timed(Duration::from_secs(2));
     let (s, after) = wait_for!(statuses, Duration::from_secs(5), |m| m.stale_sensors
         & STALE_LIDAR
         != 0);
@@ -490,7 +448,7 @@ fn stale_sensor_and_resume() {
     env.wait_log(1, "LiDAR data resumed", Duration::from_secs(2));
     assert!(daemon.alive());
     daemon.signal(libc::SIGTERM);
-    let (status, _) = daemon.wait_exit(Duration::from_secs(2));
+    let (status, _) = daemon.wait_exit_timed(Duration::from_secs(2));
     assert!(status.success());
 }
 
@@ -555,7 +513,7 @@ fn corrupt_state_and_reload() {
         env.log(1)
     );
     daemon.signal(libc::SIGINT);
-    let (status, _) = daemon.wait_exit(Duration::from_secs(2));
+    let (status, _) = daemon.wait_exit_timed(Duration::from_secs(2));
     assert!(status.success());
     assert!(
         env.state_path().exists(),
@@ -628,7 +586,7 @@ fn notify_ready_watchdog_stopping() {
             .lines()
             .any(|l| l == "STOPPING=1");
     }
-    let (status, _) = daemon.wait_exit(Duration::from_secs(2));
+    let (status, _) = daemon.wait_exit_timed(Duration::from_secs(2));
     assert!(status.success());
 }
 
@@ -650,26 +608,5 @@ fn main() -> ExitCode {
         ("stale_sensor_and_resume", stale_sensor_and_resume),
         ("corrupt_state_and_reload", corrupt_state_and_reload),
     ];
-    let mut failed = 0;
-    let mut ran = 0;
-    for (name, f) in tests {
-        if filter.as_deref().is_some_and(|flt| !name.contains(flt)) {
-            continue;
-        }
-        ran += 1;
-        let t0 = Instant::now();
-        let ok = catch_unwind(AssertUnwindSafe(f)).is_ok();
-        println!(
-            "test {name} ... {} ({:.1} s)",
-            if ok { "ok" } else { "FAILED" },
-            t0.elapsed().as_secs_f64()
-        );
-        failed += usize::from(!ok);
-    }
-    println!("test result: {} passed; {failed} failed", ran - failed);
-    if failed == 0 {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    }
+    support::run_tests(&tests, filter.as_deref())
 }

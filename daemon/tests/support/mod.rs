@@ -1,7 +1,10 @@
-//! What the cross-process tests that replay a simulated dataset into a real
-//! `layoutd` share (bump_process.rs, e2e_convergence.rs): the replay child
-//! process, starting `layoutd` and the replay as children, the child-process
-//! guard, the test runner of their `main`, and reading a status' hypothesis.
+//! What the cross-process tests share (bump_process.rs, e2e_convergence.rs,
+//! daemon_process.rs): the replay child process, starting `layoutd` and the
+//! replay as children, the child-process guard, the test runner of their
+//! `main`, and reading a status' hypothesis.
+
+// Each test binary uses its own subset of these.
+#![allow(dead_code)]
 
 use std::fs;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -61,9 +64,13 @@ pub struct Proc {
 }
 
 impl Proc {
+    pub fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
     pub fn signal(&self, sig: i32) {
         // SAFETY: kill(2) on our own child's pid.
-        let r = unsafe { libc::kill(self.child.id() as i32, sig) };
+        let r = unsafe { libc::kill(self.pid(), sig) };
         assert_eq!(r, 0, "kill {} {sig}", self.name);
     }
 
@@ -71,12 +78,21 @@ impl Proc {
         self.child.try_wait().expect("try_wait")
     }
 
+    pub fn alive(&mut self) -> bool {
+        self.exited().is_none()
+    }
+
     /// Waits for the exit, polling against a deadline.
     pub fn wait_exit(&mut self, limit: Duration) -> std::process::ExitStatus {
+        self.wait_exit_timed(limit).0
+    }
+
+    /// [`Self::wait_exit`], with how long the exit took.
+    pub fn wait_exit_timed(&mut self, limit: Duration) -> (std::process::ExitStatus, Duration) {
         let t0 = Instant::now();
         loop {
             if let Some(s) = self.exited() {
-                return s;
+                return (s, t0.elapsed());
             }
             assert!(
                 t0.elapsed() < limit,
