@@ -13,15 +13,34 @@
 //!   found without the vertical: if the vertical wanders by estimation
 //!   error, h . v follows it; if the camera really tilts, h . v stays 0.
 //!
+//!
+//! Then, replaying the front end's loop on the same segments, the spread of
+//! every frame's estimate for each estimator variant: the vertical segments
+//! alone (`estimate_vertical_vp`), the maximum-likelihood refinement with
+//! endpoint distances (plain and Cauchy), and the joint estimate with the
+//! horizontal directions (`estimate_vertical_joint`), each with the spread
+//! of the accumulated direction (what the top-down homography uses) beside
+//! it; and the independent-evidence check: per frame the vertical from the
+//! vertical segments alone and from the horizontal directions alone, whose
+//! covariance is the part of the spread that is real camera motion.
+//!
 //! Run: `cargo run --release -p layoutd-fusion --example vision_vp [SCENE...] [--step N] [--verbose]`
 //! (environment `VP_MINLEN` = minimum vertical segment length in pixels and
-//! `VP_INL` = inlier threshold in degrees override the defaults).
+//! `VP_INL` = inlier threshold in degrees override the defaults;
+//! `VP_VARIANTS="hw:2,hinl:0.7;hfam:2"` adds joint variants with changed
+//! `VpParams` (hw, hinl, hmin, hfam, hmem, hx, rounds, inl);
+//! `VP_FSCALE` / `VP_DCY` perturb the calibration; `VP_SERIES=1` prints the
+//! per-frame pitch and roll of both independent estimates).
 
 use std::path::PathBuf;
 
 use layoutd_fusion::camera::Intrinsics;
 use layoutd_fusion::vision::corners::CornerParams;
-use layoutd_fusion::vision::vanishing::angle_deg;
+use layoutd_fusion::vision::lines::{split_vertical, LineParams, LineSegment};
+use layoutd_fusion::vision::vanishing::{
+    angle_deg, estimate_vertical_joint, estimate_vertical_vp, VerticalEstimate, VpAccumulator,
+    VpError, VpParams,
+};
 use layoutd_fusion::vision::{FrontEnd, FrontEndParams, GrayImage};
 use nalgebra::Vector3;
 
@@ -57,7 +76,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if scenes.is_empty() {
         scenes = vec!["noncluttered-scene".into(), "cluttered-scene".into()];
     }
-    let intr = Intrinsics::paper_dataset();
+    let mut intr = Intrinsics::paper_dataset();
+    // Sensitivity to the calibration: `VP_FSCALE` scales the focal lengths,
+    // `VP_DCY` shifts the principal point's row (pixels).
+    if let Some(f) = std::env::var("VP_FSCALE")
+        .ok()
+        .and_then(|s| s.parse::<f64>().ok())
+    {
+        intr.fx *= f;
+        intr.fy *= f;
+    }
+    if let Some(d) = std::env::var("VP_DCY")
+        .ok()
+        .and_then(|s| s.parse::<f64>().ok())
+    {
+        intr.cy += d;
+    }
     for scene in &scenes {
         let dir = root.join(scene);
         if !dir.is_dir() {
@@ -78,7 +112,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let Some(v) = env("VP_INL") {
             params.vp.inlier_deg = v;
         }
-        let mut fe = FrontEnd::new(intr, params);
+        let mut fe = FrontEnd::new(intr, params.clone());
         let mut rows = Vec::new();
         // Signed per-segment residuals of the inliers against their own
         // frame's estimate, with the segment's normalised midpoint (X, Y):
@@ -98,8 +132,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         // estimation error, h . v follows the wander.
         let mut orth: Vec<(Vector3<f64>, f64)> = Vec::new();
         let mut k = 1;
+        let mut all_segments: Vec<Vec<LineSegment>> = Vec::new();
         while let Some(img) = load(&dir, k) {
             let f = fe.process(&img.view())?;
+            all_segments.push(f.segments.clone());
             if let Some(e) = &f.vertical_estimate {
                 let normals: Vec<(Vector3<f64>, f64)> = f
                     .other
@@ -385,6 +421,351 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "{scene}: {} frames, sd {sd:.3} deg (pitch {sdp:.3}, roll {sdr:.3}), consecutive rms diff {rms_diff:.3} deg, mean pitch {pm:.2} roll {rm:.2}",
             dirs.len()
         );
+        variants(scene, &all_segments, &intr, &params.lines, &params.vp);
     }
     Ok(())
+}
+
+type Estimator = dyn Fn(
+    &[LineSegment],
+    &[LineSegment],
+    &Intrinsics,
+    Option<&Vector3<f64>>,
+    &VpParams,
+) -> Result<VerticalEstimate, VpError>;
+
+/// Per-frame and accumulated directions of one estimator, replaying the
+/// front end's loop (`FrontEnd::process`: the accumulated direction is the
+/// prior of the split and of the search; after `change_frames` misses, a
+/// search without it) on the frames' detected segments.
+fn replay(
+    frames: &[Vec<LineSegment>],
+    intr: &Intrinsics,
+    lp: &LineParams,
+    vp: &VpParams,
+    est: &Estimator,
+    time: &mut f64,
+) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>, usize) {
+    let mut acc = VpAccumulator::new(vp.clone());
+    let mut misses = 0;
+    let (mut per, mut accd) = (Vec::new(), Vec::new());
+    for segs in frames {
+        let prior = acc.direction();
+        let pvp = prior.map(|d| intr.k() * d);
+        let (v, o) = split_vertical(segs, pvp.as_ref(), lp);
+        let t = std::time::Instant::now();
+        let mut r = est(&v, &o, intr, prior.as_ref(), vp);
+        *time += t.elapsed().as_secs_f64();
+        if r.is_err() && prior.is_some() {
+            misses += 1;
+        } else {
+            misses = 0;
+        }
+        if r.is_err() && prior.is_some() && misses >= vp.change_frames.max(1) {
+            let (v2, o2) = split_vertical(segs, None, lp);
+            let r2 = est(&v2, &o2, intr, None, vp);
+            if r2.is_ok() {
+                r = r2;
+            }
+        }
+        if let Ok(e) = r {
+            acc.push(&e);
+            per.push(e.direction);
+        }
+        if let Some(d) = acc.direction() {
+            accd.push(d);
+        }
+    }
+    (per, accd, acc.changes())
+}
+
+/// Angular standard deviation about the mean, pitch and roll parts, and
+/// the rms difference of consecutive directions, degrees.
+fn spread(d: &[Vector3<f64>]) -> (f64, f64, f64, f64) {
+    if d.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN, f64::NAN);
+    }
+    let mean = d.iter().fold(Vector3::zeros(), |a, x| a + x).normalize();
+    let n = d.len() as f64;
+    let sd = (d.iter().map(|x| angle_deg(x, &mean).powi(2)).sum::<f64>() / n).sqrt();
+    let pitch = |x: &Vector3<f64>| x.z.atan2(x.y).to_degrees();
+    let roll = |x: &Vector3<f64>| x.x.atan2(x.y).to_degrees();
+    let sp = (d
+        .iter()
+        .map(|x| (pitch(x) - pitch(&mean)).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    let sr = (d
+        .iter()
+        .map(|x| (roll(x) - roll(&mean)).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    let cd = (d
+        .windows(2)
+        .map(|w| angle_deg(&w[0], &w[1]).powi(2))
+        .sum::<f64>()
+        / (d.len() - 1).max(1) as f64)
+        .sqrt();
+    (sd, sp, sr, cd)
+}
+
+/// The spread of every frame's estimate for each estimator variant.
+fn variants(
+    scene: &str,
+    frames: &[Vec<LineSegment>],
+    intr: &Intrinsics,
+    lp: &LineParams,
+    base: &VpParams,
+) {
+    let only: &Estimator = &|v, _o, i, p, q| estimate_vertical_vp(v, i, p, q);
+    let joint: &Estimator =
+        &|v, o, i, p, q| estimate_vertical_joint(v, o, i, p, q).map(|j| j.vertical);
+    let ml: &Estimator =
+        &|v, _o, i, p, q| estimate_vertical_vp(v, i, p, q).map(|e| ml_refine(v, i, &e, false));
+    let ml_cauchy: &Estimator =
+        &|v, _o, i, p, q| estimate_vertical_vp(v, i, p, q).map(|e| ml_refine(v, i, &e, true));
+    let mut list: Vec<(String, VpParams, &Estimator)> = vec![
+        ("vertical only".into(), base.clone(), only),
+        (
+            "vertical only, ML endpoint distances".into(),
+            base.clone(),
+            ml,
+        ),
+        (
+            "vertical only, ML endpoint distances, Cauchy".into(),
+            base.clone(),
+            ml_cauchy,
+        ),
+        ("joint".into(), base.clone(), joint),
+    ];
+    if let Ok(spec) = std::env::var("VP_VARIANTS") {
+        // name=field:value,field:value;...
+        for item in spec.split(';').filter(|s| !s.is_empty()) {
+            let mut q = base.clone();
+            for kv in item.split(',') {
+                let Some((k, val)) = kv.split_once(':') else {
+                    continue;
+                };
+                let Ok(x) = val.parse::<f64>() else { continue };
+                match k {
+                    "hw" => q.horizontal_weight = x,
+                    "hinl" => q.horizontal_inlier_deg = x,
+                    "hmin" => q.horizontal_min_length = x,
+                    "hfam" => q.horizontal_families = x as usize,
+                    "hmem" => q.horizontal_min_members = x as usize,
+                    "hx" => q.horizon_exclusion_deg = x,
+                    "rounds" => q.joint_rounds = x as usize,
+                    "inl" => q.inlier_deg = x,
+                    _ => eprintln!("unknown variant field {k}"),
+                }
+            }
+            list.push((format!("joint {item}"), q, joint));
+        }
+    }
+    independent(scene, frames, intr, lp, base);
+    for (name, q, est) in &list {
+        let mut el = 0.0;
+        let (per, accd, changes) = replay(frames, intr, lp, q, *est, &mut el);
+        el /= frames.len().max(1) as f64;
+        let (sd, sp, sr, cd) = spread(&per);
+        let mean = per.iter().fold(Vector3::zeros(), |a, x| a + x).normalize();
+        let mut devs: Vec<f64> = per.iter().map(|x| angle_deg(x, &mean)).collect();
+        devs.sort_by(f64::total_cmp);
+        let top: Vec<String> = devs
+            .iter()
+            .rev()
+            .take(4)
+            .map(|d| format!("{d:.2}"))
+            .collect();
+        let (asd, _, _, _) = spread(&accd);
+        println!(
+            "{scene} [{name}]: {}/{} frames, per-frame sd {sd:.3} deg (pitch {sp:.3} roll {sr:.3}, consecutive {cd:.3}); accumulated sd {asd:.3}; changes {changes}; {:.3} ms/frame in the estimator; largest deviations {}",
+            per.len(),
+            frames.len(),
+            el * 1e3,
+            top.join(" ")
+        );
+    }
+}
+
+/// Independent evidence: per frame, the vertical from the vertical
+/// segments alone and the vertical from the horizontal directions alone
+/// (each family's vanishing direction refitted freely from its own
+/// segments, then the direction perpendicular to all of them). If the
+/// camera really tilts from frame to frame, both move together.
+fn independent(
+    scene: &str,
+    frames: &[Vec<LineSegment>],
+    intr: &Intrinsics,
+    lp: &LineParams,
+    vp: &VpParams,
+) {
+    let kinv = intr.k_inv();
+    let mut acc = VpAccumulator::new(vp.clone());
+    let mut pairs: Vec<(usize, Vector3<f64>, Vector3<f64>, usize)> = Vec::new();
+    for (k, segs) in frames.iter().enumerate() {
+        let prior = acc.direction();
+        let pvp = prior.map(|d| intr.k() * d);
+        let (v, o) = split_vertical(segs, pvp.as_ref(), lp);
+        let Ok(j) = estimate_vertical_joint(&v, &o, intr, prior.as_ref(), vp) else {
+            continue;
+        };
+        acc.push(&j.vertical_only);
+        let mut hm = nalgebra::Matrix3::zeros();
+        let mut fams = 0;
+        let normal = |s: &LineSegment| {
+            let a = kinv * Vector3::new(s.a.x as f64, s.a.y as f64, 1.0);
+            let b = kinv * Vector3::new(s.b.x as f64, s.b.y as f64, 1.0);
+            a.cross(&b).normalize()
+        };
+        let thr = vp.horizontal_inlier_deg.to_radians().sin();
+        for f in &j.horizontals {
+            // Refit freely, re-selecting members by the free direction
+            // (not the one constrained to be perpendicular to v), so that
+            // the selection does not tie h to v.
+            let mut h = f.direction;
+            let mut members = f.members.clone();
+            for _ in 0..4 {
+                let mut m = nalgebra::Matrix3::zeros();
+                for &i in &members {
+                    let n = normal(&o[i]);
+                    m += n * n.transpose() * (o[i].length() as f64).powi(2);
+                }
+                let eig = nalgebra::SymmetricEigen::new(m);
+                h = eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+                members = (0..o.len())
+                    .filter(|&i| {
+                        o[i].length() as f64 >= vp.horizontal_min_length
+                            && normal(&o[i]).dot(&h).abs() < thr
+                    })
+                    .collect();
+                if members.len() < 3 {
+                    break;
+                }
+            }
+            hm += h * h.transpose() * f.support;
+            fams += 1;
+        }
+        if fams < 2 {
+            continue;
+        }
+        let eig = nalgebra::SymmetricEigen::new(hm);
+        let vh = eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+        let vh = if vh.y < 0.0 { -vh } else { vh };
+        // Two nearly parallel families do not fix v.
+        let mut ev = eig.eigenvalues.as_slice().to_vec();
+        ev.sort_by(f64::total_cmp);
+        if ev[1] < 0.05 * ev[2] {
+            continue;
+        }
+        pairs.push((k + 1, j.vertical_only.direction, vh, fams));
+    }
+    if pairs.len() < 4 {
+        return;
+    }
+    let pitch = |x: &Vector3<f64>| x.z.atan2(x.y).to_degrees();
+    let roll = |x: &Vector3<f64>| x.x.atan2(x.y).to_degrees();
+    let stats = |f: &dyn Fn(&Vector3<f64>) -> f64| {
+        let a: Vec<f64> = pairs.iter().map(|p| f(&p.1)).collect();
+        let b: Vec<f64> = pairs.iter().map(|p| f(&p.2)).collect();
+        let n = a.len() as f64;
+        let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+        let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+        for (x, y) in a.iter().zip(&b) {
+            sab += (x - ma) * (y - mb);
+            saa += (x - ma).powi(2);
+            sbb += (y - mb).powi(2);
+        }
+        (
+            ma,
+            mb,
+            (saa / n).sqrt(),
+            (sbb / n).sqrt(),
+            sab / (saa * sbb).sqrt(),
+        )
+    };
+    let (pa, pb, spa, spb, cp) = stats(&pitch);
+    let (ra, rb, sra, srb, cr) = stats(&roll);
+    println!(
+        "{scene}: {} frames with >= 2 horizontal families: pitch vertical-only {pa:.2} sd {spa:.3}, horizontal-only {pb:.2} sd {spb:.3}, correlation {cp:+.2}; roll {ra:.2} sd {sra:.3} / {rb:.2} sd {srb:.3}, correlation {cr:+.2}",
+        pairs.len()
+    );
+    // With independent errors, cov(a, b) = var(common motion).
+    let common = (cp * spa * spb + cr * sra * srb).max(0.0).sqrt();
+    println!(
+        "{scene}: motion common to both (covariance of pitch plus of roll): sd {common:.3} deg"
+    );
+    if std::env::var("VP_SERIES").is_ok() {
+        for (k, a, b, f) in &pairs {
+            println!(
+                "{scene} {k:4}: pitch {:+.3} {:+.3} roll {:+.3} {:+.3} ({f} families)",
+                pitch(a) - pa,
+                pitch(b) - pb,
+                roll(a) - ra,
+                roll(b) - rb
+            );
+        }
+    }
+}
+
+/// Idea 2, evaluated here: the maximum-likelihood vanishing point under
+/// endpoint noise. Each inlier's endpoints' distances (pixels) to the line
+/// through its midpoint and the vanishing point K v; Gauss-Newton over the
+/// tangent plane of v (numeric Jacobian), optionally Cauchy-weighted at
+/// 1 px.
+fn ml_refine(
+    segs: &[LineSegment],
+    intr: &Intrinsics,
+    e: &VerticalEstimate,
+    cauchy: bool,
+) -> VerticalEstimate {
+    let k = intr.k();
+    let res = |v: &Vector3<f64>, s: &LineSegment| -> f64 {
+        let p = k * v;
+        let m = s.midpoint();
+        let mh = Vector3::new(m.x as f64, m.y as f64, 1.0);
+        let l = mh.cross(&p);
+        let nrm = (l.x * l.x + l.y * l.y).sqrt().max(1e-12);
+        // Both endpoints are equally far on opposite sides: one residual
+        // per endpoint, sqrt(2) of one.
+        l.dot(&Vector3::new(s.a.x as f64, s.a.y as f64, 1.0)) / nrm
+    };
+    let mut v = e.direction;
+    for _ in 0..5 {
+        let (e1, e2) = {
+            let a = if v.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
+            let e1 = (a - v * v.dot(&a)).normalize();
+            (e1, v.cross(&e1))
+        };
+        let h = 1e-6;
+        let mut hm = nalgebra::Matrix2::zeros();
+        let mut g = nalgebra::Vector2::zeros();
+        for &i in &e.inliers {
+            let s = &segs[i];
+            let r = res(&v, s);
+            let j = nalgebra::Vector2::new(
+                (res(&(v + e1 * h).normalize(), s) - r) / h,
+                (res(&(v + e2 * h).normalize(), s) - r) / h,
+            );
+            let w = if cauchy { 1.0 / (1.0 + r * r) } else { 1.0 };
+            hm += j * j.transpose() * (2.0 * w);
+            g += j * (2.0 * w * r);
+        }
+        let Some(d) = hm.try_inverse().map(|m| -(m * g)) else {
+            break;
+        };
+        v = (v + e1 * d.x + e2 * d.y).normalize();
+    }
+    let v = if v.y < 0.0 { -v } else { v };
+    VerticalEstimate {
+        direction: v,
+        vp: k * v,
+        ..e.clone()
+    }
 }

@@ -8,7 +8,9 @@ use layoutd_fusion::vision::corners::CornerParams;
 use layoutd_fusion::vision::lines::{detect_segments, split_vertical, LineParams, LineSegment};
 use layoutd_fusion::vision::pyramid::Pyramid;
 use layoutd_fusion::vision::topdown::TopDown;
-use layoutd_fusion::vision::vanishing::{angle_deg, estimate_vertical_vp, VpParams};
+use layoutd_fusion::vision::vanishing::{
+    angle_deg, estimate_vertical_joint, estimate_vertical_vp, VpAccumulator, VpParams,
+};
 use layoutd_fusion::vision::{FrontEnd, FrontEndParams, GrayImage};
 use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -83,6 +85,140 @@ fn synthetic_segments_with_known_tilt() {
             "e_Z points to the floor"
         );
     }
+}
+
+/// Projects the 3D segment a-b (world) with endpoint noise, if both ends
+/// are in the image and it is at least `min_len` pixels long.
+fn project_segment(
+    intr: &Intrinsics,
+    r: &Matrix3<f64>,
+    c: &Vector3<f64>,
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    min_len: f64,
+    rng: &mut ChaCha8Rng,
+) -> Option<LineSegment> {
+    let pa = intr.project(&(r * (a - c)))?;
+    let pb = intr.project(&(r * (b - c)))?;
+    let inside = |p: &Point2<f64>| p.x > 0.0 && p.y > 0.0 && p.x < 1920.0 && p.y < 1080.0;
+    if !inside(&pa) || !inside(&pb) || (pa - pb).norm() < min_len {
+        return None;
+    }
+    let mut n = || rng.random_range(-0.5..0.5) as f32;
+    Some(LineSegment {
+        a: Point2::new(pa.x as f32 + n(), pa.y as f32 + n()),
+        b: Point2::new(pb.x as f32 + n(), pb.y as f32 + n()),
+        width: 1.0,
+        significance: 10.0,
+    })
+}
+
+/// The joint estimate on synthetic vertical segments plus floor lines along
+/// two perpendicular directions and a third, oblique one (not Manhattan),
+/// with slanted clutter: the vertical stays within 0.2 degrees, every
+/// horizontal direction found is one of the true ones and perpendicular
+/// to the estimate, and the horizontal lines tighten the estimate.
+#[test]
+fn joint_estimate_with_known_tilt() {
+    let intr = Intrinsics::paper_dataset();
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let c = Vector3::new(0.0, 0.0, 1.0);
+    let oblique = Vector3::new(1.0, 0.6, 0.0).normalize();
+    let truths = [Vector3::x(), Vector3::y(), oblique];
+    let (mut err_joint, mut err_vert) = (0.0, 0.0);
+    let trials = 40;
+    for t in 0..trials {
+        let (pitch, roll) = (rng.random_range(10.0..35.0), rng.random_range(-4.0..4.0));
+        let r = camera_rotation(pitch, roll);
+        let mut vertical = Vec::new();
+        while vertical.len() < 25 {
+            let x = rng.random_range(1.0..6.0);
+            let y = rng.random_range(-3.0..3.0);
+            let z0 = rng.random_range(0.0..1.0);
+            let z1 = z0 + rng.random_range(0.3..1.5);
+            let a = Vector3::new(x, y, z0);
+            let b = Vector3::new(x, y, z1);
+            if let Some(s) = project_segment(&intr, &r, &c, a, b, 40.0, &mut rng) {
+                vertical.push(s);
+            }
+        }
+        let mut other = Vec::new();
+        let mut tries = 0;
+        while other.len() < 90 && tries < 100_000 {
+            tries += 1;
+            let p = Vector3::new(rng.random_range(0.5..6.0), rng.random_range(-3.0..3.0), 0.0);
+            let len = rng.random_range(0.3..2.0);
+            // Two thirds along the three horizontal directions, a third
+            // slanted or random clutter on the floor and in the air.
+            let d = match other.len() % 9 {
+                0..=2 => truths[0],
+                3 | 4 => truths[1],
+                5 => truths[2],
+                _ => Vector3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-0.5..0.5),
+                ),
+            };
+            let p = if other.len() % 9 >= 6 {
+                p + Vector3::new(0.0, 0.0, rng.random_range(0.0..1.0))
+            } else {
+                p
+            };
+            if let Some(s) = project_segment(&intr, &r, &c, p, p + d * len, 40.0, &mut rng) {
+                other.push(s);
+            }
+        }
+        let params = VpParams::default();
+        let j = estimate_vertical_joint(&vertical, &other, &intr, None, &params).expect("estimate");
+        let truth = true_down(&r);
+        let e = angle_deg(&j.vertical.direction, &truth);
+        let ev = angle_deg(&j.vertical_only.direction, &truth);
+        if t < 4 {
+            println!(
+                "pitch {pitch:.1} roll {roll:.1}: joint error {e:.4} deg, vertical-only {ev:.4} deg, {} horizontal directions",
+                j.horizontals.len()
+            );
+        }
+        assert!(e < 0.2, "joint error {e} deg");
+        assert!(j.horizontals.len() >= 2, "found {:?}", j.horizontals);
+        for h in &j.horizontals {
+            assert!(h.direction.dot(&j.vertical.direction).abs() < 1e-9);
+            let best = truths
+                .iter()
+                .map(|t| angle_deg(&h.direction, &(r * t)))
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                best < 1.0,
+                "horizontal direction {best} deg from the nearest true one, {} members, pitch {pitch} roll {roll}: {:?}",
+                h.members.len(),
+                j.horizontals.iter().map(|h| h.members.len()).collect::<Vec<_>>()
+            );
+        }
+        err_joint += e * e;
+        err_vert += ev * ev;
+    }
+    let (rj, rv) = (
+        (err_joint / trials as f64).sqrt(),
+        (err_vert / trials as f64).sqrt(),
+    );
+    println!("{trials} trials: joint rms error {rj:.4} deg, vertical-only {rv:.4} deg");
+    assert!(rj < rv, "joint rms {rj} vs vertical-only rms {rv}");
+    // Without horizontal evidence the joint estimate is the vertical one.
+    let r = camera_rotation(22.0, 1.0);
+    let mut vertical = Vec::new();
+    while vertical.len() < 25 {
+        let (x, y) = (rng.random_range(1.0..6.0), rng.random_range(-3.0..3.0));
+        let a = Vector3::new(x, y, 0.2);
+        if let Some(s) = project_segment(&intr, &r, &c, a, a + Vector3::z(), 40.0, &mut rng) {
+            vertical.push(s);
+        }
+    }
+    let p = VpParams::default();
+    let j = estimate_vertical_joint(&vertical, &[], &intr, None, &p).expect("estimate");
+    let v = estimate_vertical_vp(&vertical, &intr, None, &p).expect("estimate");
+    assert!(j.horizontals.is_empty());
+    assert_eq!(j.vertical, v);
 }
 
 /// Renders a box room (walls with vertical stripes, plain floor and ceiling)
@@ -160,6 +296,16 @@ fn rendered_room_with_known_tilt() {
             est.inliers.len()
         );
         assert!(err < 0.2, "error {err} deg");
+        // Jointly with the floor-wall and ceiling-wall boundaries.
+        let (vert, other) = split_vertical(&segs, None, &params);
+        let j = estimate_vertical_joint(&vert, &other, &intr, None, &VpParams::default())
+            .expect("estimate");
+        let errj = angle_deg(&j.vertical.direction, &true_down(&r));
+        println!(
+            "rendered pitch {pitch} roll {roll}: joint error {errj:.4} deg with {} horizontal directions",
+            j.horizontals.len()
+        );
+        assert!(errj < 0.2, "joint error {errj} deg");
         // Re-splitting with the vanishing point keeps the inliers vertical.
         let (vert2, _) = split_vertical(&segs, Some(&est.vp), &params);
         assert!(vert2.len() >= est.inliers.len() * 9 / 10);
@@ -193,8 +339,14 @@ fn dataset_frames_agree() {
             },
             ..FrontEndParams::default()
         };
+        // Both estimators replay the front end's loop beside it on the same
+        // segments, each with its own accumulator as the prior, whichever
+        // of them FrontEnd::process calls.
+        let (lp, vp) = (params.lines.clone(), params.vp.clone());
+        let mut vacc = VpAccumulator::new(vp.clone());
+        let mut jacc = VpAccumulator::new(vp.clone());
         let mut fe = FrontEnd::new(intr, params);
-        let mut dirs = Vec::new();
+        let (mut dirs, mut vdirs, mut jdirs) = (Vec::new(), Vec::new(), Vec::new());
         let frames: Vec<usize> = (1..=n).step_by(step).collect();
         for &k in &frames {
             let img = vision_common::load_gray(&dir, k).expect("readable image");
@@ -204,7 +356,33 @@ fn dataset_frames_agree() {
                 (None, Some(e)) => println!("{scene} frame {k}: {e}"),
                 (None, None) => unreachable!("an estimate or an error"),
             }
+            let prior = vacc.direction();
+            let pvp = prior.map(|d| intr.k() * d);
+            let (v, _) = split_vertical(&f.segments, pvp.as_ref(), &lp);
+            if let Ok(e) = estimate_vertical_vp(&v, &intr, prior.as_ref(), &vp) {
+                vacc.push(&e);
+                vdirs.push(e.direction);
+            }
+            let prior = jacc.direction();
+            let pvp = prior.map(|d| intr.k() * d);
+            let (v, o) = split_vertical(&f.segments, pvp.as_ref(), &lp);
+            if let Ok(j) = estimate_vertical_joint(&v, &o, &intr, prior.as_ref(), &vp) {
+                jacc.push(&j.vertical);
+                jdirs.push(j.vertical.direction);
+            }
         }
+        let sd_of = |d: &[Vector3<f64>]| {
+            let m = d.iter().fold(Vector3::zeros(), |a, x| a + x).normalize();
+            (d.iter().map(|x| angle_deg(x, &m).powi(2)).sum::<f64>() / d.len() as f64).sqrt()
+        };
+        let (vsd, jsd) = (sd_of(&vdirs), sd_of(&jdirs));
+        println!(
+            "{scene}: per-frame standard deviation, vertical segments only {vsd:.3} deg ({} frames), jointly with the horizontal directions {jsd:.3} deg ({} frames), of {}",
+            vdirs.len(),
+            jdirs.len(),
+            frames.len()
+        );
+        assert!(jdirs.len() >= vdirs.len(), "the joint estimate lost frames");
         let acc_dir = fe.vertical().expect("some estimate");
         // Standard deviation of the per-frame directions about their own mean.
         let mean = dirs.iter().fold(Vector3::zeros(), |a, d| a + d).normalize();
@@ -221,15 +399,22 @@ fn dataset_frames_agree() {
             fe.accumulator().changes()
         );
         assert!(dirs.len() * 10 >= frames.len() * 7, "too few estimates");
-        // Target 0.3 deg, not met: measured 0.40 (non-cluttered; 0.40 over all
-        // frames) and 0.39 (cluttered; 0.41 over all frames). The
-        // spread does not shrink with length weighting, inlier threshold,
-        // minimum length or sub-pixel re-fitting of the segments on level 0,
-        // and consecutive frames agree better than independent errors would
-        // (about half of it varies slowly along the path: camera tilt on the
-        // floor or wall structure, see the example `vision_vp`). The bound
-        // guards against regressions.
-        assert!(sd < 0.5, "{scene}: per-frame spread {sd} deg");
+        // Target 0.3 deg, not met. Over all frames (example `vision_vp`):
+        // vertical segments alone 0.40 / 0.41 deg (non-cluttered /
+        // cluttered), jointly with the horizontal directions 0.33 / 0.35.
+        // The vertical-only and the horizontal-only estimates move together
+        // from frame to frame (correlation 0.3-0.6 in pitch, 0.65-0.75 in
+        // roll): their common part, 0.25-0.3 deg, is the camera (or the
+        // scene's structure) really tilting, which no per-frame estimator
+        // can remove. The bounds guard against regressions.
+        assert!(sd < 0.5, "{scene}: front end's per-frame spread {sd} deg");
+        assert!(
+            vsd < 0.5,
+            "{scene}: vertical-only per-frame spread {vsd} deg"
+        );
+        assert!(jsd < 0.4, "{scene}: joint per-frame spread {jsd} deg");
+        assert!(jsd < vsd, "{scene}: joint {jsd} vs vertical-only {vsd} deg");
+        assert_eq!(jacc.changes(), 0, "the camera is rigid in the dataset");
         assert_eq!(
             fe.accumulator().changes(),
             0,

@@ -13,6 +13,14 @@
 //! Working with directions rather than image points keeps vanishing points
 //! near infinity (a level camera) well conditioned. The vanishing point of
 //! the paper is `p_v = K v` (homogeneous), i.e. `n_v = K^-1 p_v / h_v = v`.
+//!
+//! [`estimate_vertical_joint`] adds the horizontal structure: segments along
+//! a horizontal direction h (floor-tile joints, floor-wall boundaries,
+//! horizontal wall joints) satisfy `n . h = 0` with `h . v = 0`, so they
+//! constrain v as well. On the paper's scenes this lowers the per-frame
+//! spread from 0.40 / 0.41 to 0.33 / 0.35 degrees; what remains is mostly
+//! shared by the vertical-only and the horizontal-only evidence, i.e. the
+//! camera (or the scene's structure) really tilting between frames.
 
 use std::collections::VecDeque;
 
@@ -63,6 +71,29 @@ pub struct VpParams {
     pub change_frames: usize,
     /// Accumulator: frames kept in the running estimate.
     pub window: usize,
+    /// Joint estimate: minimum length of a non-vertical segment used as
+    /// evidence of a horizontal direction, level-0 pixels.
+    pub horizontal_min_length: f64,
+    /// Joint estimate: inlier threshold on the angle between a horizontal
+    /// direction and a segment's plane, degrees.
+    pub horizontal_inlier_deg: f64,
+    /// Joint estimate: at most this many horizontal directions.
+    pub horizontal_families: usize,
+    /// Joint estimate: a horizontal direction needs this many segments.
+    pub horizontal_min_members: usize,
+    /// Joint estimate: segments whose plane is within this angle of the
+    /// horizon plane (normal along v) or of a vertical plane (normal
+    /// perpendicular to v) say nothing reliable about a horizontal
+    /// direction, degrees.
+    pub horizon_exclusion_deg: f64,
+    /// Joint estimate: weight of the horizontal evidence relative to the
+    /// vertical segments (each group is first normalised by its own
+    /// residual variance). On the paper's scenes 2 gives per-frame spreads
+    /// of 0.333 / 0.346 deg, 1 gives 0.338 / 0.360, 4 gives 0.339 / 0.345
+    /// and 10 gives 0.361 / 0.369 (non-cluttered / cluttered).
+    pub horizontal_weight: f64,
+    /// Joint estimate: Gauss-Newton / re-selection rounds.
+    pub joint_rounds: usize,
 }
 
 impl Default for VpParams {
@@ -79,6 +110,13 @@ impl Default for VpParams {
             gate_deg: 1.0,
             change_frames: 3,
             window: 200,
+            horizontal_min_length: 40.0,
+            horizontal_inlier_deg: 0.5,
+            horizontal_families: 3,
+            horizontal_min_members: 8,
+            horizon_exclusion_deg: 5.0,
+            horizontal_weight: 2.0,
+            joint_rounds: 4,
         }
     }
 }
@@ -247,6 +285,318 @@ pub fn estimate_vertical_vp(
         support,
         rms_deg: rms,
     })
+}
+
+/// A horizontal direction found by [`estimate_vertical_joint`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct HorizontalFamily {
+    /// Unit direction in the camera frame, perpendicular to the vertical.
+    pub direction: Vector3<f64>,
+    /// Indices (into the non-vertical segments) of its segments.
+    pub members: Vec<usize>,
+    /// Sum of the members' lengths, pixels.
+    pub support: f64,
+}
+
+/// The vertical direction estimated jointly with the scene's dominant
+/// horizontal directions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointEstimate {
+    /// The vertical estimate (inliers index the vertical segments).
+    pub vertical: VerticalEstimate,
+    /// The horizontal directions that constrained it (may be empty).
+    pub horizontals: Vec<HorizontalFamily>,
+    /// The vertical-only estimate it started from.
+    pub vertical_only: VerticalEstimate,
+}
+
+fn plane_normal(kinv: &Matrix3<f64>, s: &LineSegment) -> Vector3<f64> {
+    let a = kinv * Vector3::new(s.a.x as f64, s.a.y as f64, 1.0);
+    let b = kinv * Vector3::new(s.b.x as f64, s.b.y as f64, 1.0);
+    a.cross(&b).normalize()
+}
+
+/// Two unit vectors completing `v` to an orthonormal frame.
+fn tangent_basis(v: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let a = if v.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = (a - v * v.dot(&a)).normalize();
+    (e1, v.cross(&e1))
+}
+
+/// Estimates the vertical direction jointly with the dominant horizontal
+/// directions of the scene ("Atlanta world": any number of horizontal
+/// directions, each perpendicular to the vertical, not necessarily to each
+/// other). The vertical segments give `n_i . v = 0`; a segment along a
+/// horizontal direction h_k gives `n_j . h_k = 0` with `h_k . v = 0`, so
+/// floor-tile joints, floor-wall boundaries and horizontal wall joints
+/// constrain the vertical too. Starts from [`estimate_vertical_vp`],
+/// finds up to `horizontal_families` horizontal directions by a vote over
+/// the one horizontal direction each segment's plane contains, then
+/// refines v and all h_k together by Gauss-Newton on the rotation group
+/// (orthogonality exact), each group weighted by its own residual variance
+/// and each residual Huber-weighted. Falls back to the vertical-only
+/// estimate when no horizontal direction has `horizontal_min_members`
+/// segments, or when the joint direction leaves the search cone or loses
+/// the vertical inliers.
+///
+/// The horizontal directions are not forced to be perpendicular to each
+/// other: coupling near-perpendicular pairs (a Manhattan frame) was
+/// measured worse on the paper's scenes (0.376 / 0.374 deg against 0.338
+/// / 0.360 at equal weights). The joint estimate is only as good as the
+/// calibration, because an error in K breaks the perpendicularity of the
+/// vertical and the horizontal directions: with the focal lengths scaled
+/// by 0.98 / 0.995 / 1.005 / 1.02 the spreads become 0.38 / 0.32 / 0.36 /
+/// 0.64 deg on the non-cluttered scene (0.333 as calibrated), while the
+/// vertical-only estimate hardly changes (0.40-0.41).
+pub fn estimate_vertical_joint(
+    vertical: &[LineSegment],
+    other: &[LineSegment],
+    intr: &Intrinsics,
+    prior: Option<&Vector3<f64>>,
+    params: &VpParams,
+) -> Result<JointEstimate, VpError> {
+    let base = estimate_vertical_vp(vertical, intr, prior, params)?;
+    let kinv = intr.k_inv();
+    let vn: Vec<Vector3<f64>> = vertical.iter().map(|s| plane_normal(&kinv, s)).collect();
+    let vw: Vec<f64> = vertical
+        .iter()
+        .map(|s| (s.length() as f64).powi(2))
+        .collect();
+    let sin_v = params.inlier_deg.to_radians().sin();
+    let sin_h = params.horizontal_inlier_deg.to_radians().sin();
+    let sin_x = params.horizon_exclusion_deg.to_radians().sin();
+    let mut v = base.direction;
+    // Usable horizontal evidence: long enough, not (nearly) vertical, not
+    // on the horizon.
+    let hs: Vec<(usize, Vector3<f64>, f64)> = other
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.length() as f64 >= params.horizontal_min_length)
+        .map(|(i, s)| (i, plane_normal(&kinv, s), (s.length() as f64).powi(2)))
+        .filter(|(_, n, _)| n.dot(&v).abs() >= sin_x && n.cross(&v).norm() >= sin_x)
+        .collect();
+    let (e1, e2) = tangent_basis(&v);
+    // Each plane contains exactly one direction perpendicular to v: n x v.
+    const BINS: usize = 360;
+    let bin_w = std::f64::consts::PI / BINS as f64;
+    let phis: Vec<f64> = hs
+        .iter()
+        .map(|(_, n, _)| {
+            let h = n.cross(&v);
+            h.dot(&e2)
+                .atan2(h.dot(&e1))
+                .rem_euclid(std::f64::consts::PI)
+        })
+        .collect();
+    let mut free = vec![true; hs.len()];
+    let mut fams: Vec<Vector3<f64>> = Vec::new();
+    for _ in 0..params.horizontal_families {
+        let mut hist = [0.0f64; BINS];
+        for (k, phi) in phis.iter().enumerate() {
+            if free[k] {
+                hist[((phi / bin_w) as usize).min(BINS - 1)] += hs[k].2.sqrt();
+            }
+        }
+        let (best, _) = (0..BINS)
+            .map(|b| {
+                let s = hist[(b + BINS - 1) % BINS] + hist[b] + hist[(b + 1) % BINS];
+                (b, s)
+            })
+            .fold((0, 0.0), |acc, x| if x.1 > acc.1 { x } else { acc });
+        let phi = (best as f64 + 0.5) * bin_w;
+        let mut h = e1 * phi.cos() + e2 * phi.sin();
+        let mut members = Vec::new();
+        for _ in 0..3 {
+            members = (0..hs.len())
+                .filter(|&k| free[k] && hs[k].1.dot(&h).abs() < sin_h)
+                .collect();
+            if members.len() < 2 {
+                break;
+            }
+            // In-plane refit: h = a e1 + b e2 minimising sum w (n . h)^2.
+            let mut m = nalgebra::Matrix2::zeros();
+            for &k in &members {
+                let (n, w) = (&hs[k].1, hs[k].2);
+                let q = nalgebra::Vector2::new(n.dot(&e1), n.dot(&e2));
+                m += q * q.transpose() * w;
+            }
+            let eig = nalgebra::SymmetricEigen::new(m);
+            let q = eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+            h = (e1 * q.x + e2 * q.y).normalize();
+        }
+        if members.len() < params.horizontal_min_members.max(2) {
+            break;
+        }
+        for &k in &members {
+            free[k] = false;
+        }
+        fams.push(h);
+    }
+    let needed = needed_inliers(params, prior);
+    let mut members: Vec<Vec<usize>> = Vec::new();
+    for _ in 0..params.joint_rounds {
+        let (e1, e2) = tangent_basis(&v);
+        let vin: Vec<usize> = (0..vn.len())
+            .filter(|&i| vn[i].dot(&v).abs() < sin_v)
+            .collect();
+        members = vec![Vec::new(); fams.len()];
+        for (k, (_, n, _)) in hs.iter().enumerate() {
+            if n.dot(&v).abs() < sin_x {
+                continue;
+            }
+            let best = fams
+                .iter()
+                .enumerate()
+                .map(|(f, h)| (f, n.dot(h).abs()))
+                .fold((usize::MAX, sin_h), |a, x| if x.1 < a.1 { x } else { a });
+            if best.0 != usize::MAX {
+                members[best.0].push(k);
+            }
+        }
+        // A direction that lost its support says nothing any more.
+        let keep: Vec<bool> = members
+            .iter()
+            .map(|m| m.len() >= params.horizontal_min_members.max(2))
+            .collect();
+        let mut it = keep.iter();
+        fams.retain(|_| *it.next().unwrap_or(&false));
+        members.retain(|m| m.len() >= params.horizontal_min_members.max(2));
+        if fams.is_empty() {
+            break;
+        }
+        let dim = 2 + fams.len();
+        // Group variances of the length-scaled residuals (ML for
+        // var(r) = s_g / length^2).
+        let scale = |it: &mut dyn Iterator<Item = (f64, f64)>| -> f64 {
+            let (mut s, mut c) = (0.0, 0.0);
+            for (r, w) in it {
+                s += w * r * r;
+                c += 1.0;
+            }
+            if c > 0.0 {
+                (s / c).max(1e-12)
+            } else {
+                1.0
+            }
+        };
+        let s_v = scale(&mut vin.iter().map(|&i| (vn[i].dot(&v), vw[i])));
+        let mut hmat = nalgebra::DMatrix::<f64>::zeros(dim, dim);
+        let mut g = nalgebra::DVector::<f64>::zeros(dim);
+        let huber = |z: f64| if z.abs() <= 1.5 { 1.0 } else { 1.5 / z.abs() };
+        let mut add = |j: &[(usize, f64)], r: f64, w: f64| {
+            for &(a, ja) in j {
+                g[a] += w * ja * r;
+                for &(b, jb) in j {
+                    hmat[(a, b)] += w * ja * jb;
+                }
+            }
+        };
+        for &i in &vin {
+            let (n, wl) = (&vn[i], vw[i]);
+            let r = n.dot(&v);
+            let c = v.cross(n);
+            let w = wl / s_v * huber(r * wl.sqrt() / s_v.sqrt());
+            add(&[(0, e1.dot(&c)), (1, e2.dot(&c))], r, w);
+        }
+        for (f, h) in fams.iter().enumerate() {
+            let s_h = scale(&mut members[f].iter().map(|&k| (hs[k].1.dot(h), hs[k].2)));
+            for &k in &members[f] {
+                let (n, wl) = (&hs[k].1, hs[k].2);
+                let r = n.dot(h);
+                let c = h.cross(n);
+                let w = params.horizontal_weight * wl / s_h * huber(r * wl.sqrt() / s_h.sqrt());
+                add(
+                    &[(0, e1.dot(&c)), (1, e2.dot(&c)), (2 + f, v.dot(&c))],
+                    r,
+                    w,
+                );
+            }
+        }
+        for d in 0..dim {
+            hmat[(d, d)] += 1e-9;
+        }
+        let Some(ch) = hmat.cholesky() else {
+            break;
+        };
+        let delta = ch.solve(&(-g));
+        let omega = e1 * delta[0] + e2 * delta[1];
+        let rot = nalgebra::Rotation3::new(omega);
+        v = (rot * v).normalize();
+        let axis = nalgebra::Unit::new_normalize(v);
+        for (f, h) in fams.iter_mut().enumerate() {
+            let hr = nalgebra::Rotation3::from_axis_angle(&axis, delta[2 + f]) * (rot * *h);
+            *h = (hr - v * v.dot(&hr)).normalize();
+        }
+    }
+    let (axis, cos_gate) = match prior.and_then(|p| p.try_normalize(1e-12)) {
+        Some(p) => (p, params.prior_deg.to_radians().cos()),
+        None => (Vector3::y(), params.max_tilt_deg.to_radians().cos()),
+    };
+    let inliers: Vec<usize> = (0..vn.len())
+        .filter(|&i| vn[i].dot(&v).abs() < sin_v)
+        .collect();
+    let admissible = v.dot(&axis).abs() >= cos_gate;
+    if fams.is_empty() || inliers.len() < needed || !admissible {
+        return Ok(JointEstimate {
+            vertical: base.clone(),
+            horizontals: Vec::new(),
+            vertical_only: base,
+        });
+    }
+    let support = inliers.iter().map(|&i| vw[i].sqrt()).sum();
+    let rms = (inliers
+        .iter()
+        .map(|&i| vn[i].dot(&v).asin().powi(2))
+        .sum::<f64>()
+        / inliers.len() as f64)
+        .sqrt()
+        .to_degrees();
+    let direction = towards_floor(v);
+    let horizontals = fams
+        .iter()
+        .zip(&members)
+        .map(|(h, m)| HorizontalFamily {
+            direction: *h,
+            members: m.iter().map(|&k| hs[k].0).collect(),
+            support: m.iter().map(|&k| hs[k].2.sqrt()).sum(),
+        })
+        .collect();
+    Ok(JointEstimate {
+        vertical: VerticalEstimate {
+            direction,
+            vp: intr.k() * direction,
+            inliers,
+            support,
+            rms_deg: rms,
+        },
+        horizontals,
+        vertical_only: base,
+    })
+}
+
+/// [`estimate_vertical_joint`]'s vertical estimate alone, a drop-in for
+/// [`estimate_vertical_vp`] that also takes the non-vertical segments.
+pub fn estimate_vertical_vp_joint(
+    vertical: &[LineSegment],
+    other: &[LineSegment],
+    intr: &Intrinsics,
+    prior: Option<&Vector3<f64>>,
+    params: &VpParams,
+) -> Result<VerticalEstimate, VpError> {
+    estimate_vertical_joint(vertical, other, intr, prior, params).map(|j| j.vertical)
+}
+
+fn needed_inliers(params: &VpParams, prior: Option<&Vector3<f64>>) -> usize {
+    if prior.is_some() {
+        params.min_inliers
+    } else {
+        params.min_inliers.max(params.min_inliers_without_prior)
+    }
+    .max(2)
 }
 
 /// Angle between two directions (sign-insensitive), degrees.
