@@ -15,7 +15,8 @@ use super::lines::{self, LineParams, LineSegment};
 use super::pyramid::Pyramid;
 use super::topdown::TopDown;
 use super::vanishing::{
-    estimate_vertical_vp, VerticalEstimate, VpAccumulator, VpError, VpParams, VpUpdate,
+    estimate_vertical_vp, estimate_vertical_vp_joint, VerticalEstimate, VpAccumulator, VpError,
+    VpParams, VpUpdate,
 };
 use crate::camera::Intrinsics;
 
@@ -174,7 +175,15 @@ impl FrontEnd {
         let prior_vp = prior.map(|d| self.intr.k() * d);
         let (mut vertical, mut other) =
             lines::split_vertical(&segments, prior_vp.as_ref(), &p.lines);
-        let mut result = estimate_vertical_vp(&vertical, &self.intr, prior.as_ref(), &p.vp);
+        let intr = &self.intr;
+        let estimate = |vertical: &[LineSegment], other: &[LineSegment], prior| {
+            if p.vp.joint {
+                estimate_vertical_vp_joint(vertical, other, intr, prior, &p.vp)
+            } else {
+                estimate_vertical_vp(vertical, intr, prior, &p.vp)
+            }
+        };
+        let mut result = estimate(&vertical, &other, prior.as_ref());
         // Without support around the prior for `change_frames` frames in a
         // row, the camera may have been bumped by more than `prior_deg`:
         // search without the prior and let the accumulator decide.
@@ -185,7 +194,7 @@ impl FrontEnd {
         }
         if result.is_err() && prior.is_some() && self.misses >= p.vp.change_frames.max(1) {
             let (v2, o2) = lines::split_vertical(&segments, None, &p.lines);
-            let r2 = estimate_vertical_vp(&v2, &self.intr, None, &p.vp);
+            let r2 = estimate(&v2, &o2, None);
             if r2.is_ok() {
                 vertical = v2;
                 other = o2;

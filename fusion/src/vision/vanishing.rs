@@ -94,6 +94,10 @@ pub struct VpParams {
     pub horizontal_weight: f64,
     /// Joint estimate: Gauss-Newton / re-selection rounds.
     pub joint_rounds: usize,
+    /// The front end estimates each frame's vertical jointly with the
+    /// horizontal line directions ([`estimate_vertical_vp_joint`]) rather
+    /// than from the vertical segments alone ([`estimate_vertical_vp`]).
+    pub joint: bool,
 }
 
 impl Default for VpParams {
@@ -117,6 +121,7 @@ impl Default for VpParams {
             horizon_exclusion_deg: 5.0,
             horizontal_weight: 2.0,
             joint_rounds: 4,
+            joint: true,
         }
     }
 }
