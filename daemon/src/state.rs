@@ -6,6 +6,21 @@
 //! old or the new file, never a torn one. A file that cannot be trusted (corrupt,
 //! foreign, another version) is reported and moved aside with a timestamped
 //! suffix: never trusted, never deleted.
+//!
+//! # Versions
+//! - 1: `state` = `{alignment, epoch, walls, keyframes}`.
+//! - 2 (this build writes): adds `state.alignment_evidence`, the motion-cue
+//!   evidence the alignment was fitted on (`{normal: {n, b, pairs},
+//!   r_g_count}`: the 4x4 information matrix `n` = sum A^T W A, column-major,
+//!   and the vector `b` = sum A^T W t of the normal equations in
+//!   `x = (d cos phi, d sin phi, o_x, o_y)`, over `pairs` keyframe pairs;
+//!   see `layoutd_fusion::align::similarity::MotionCueNormal`), or null.
+//!
+//! This build reads versions 1 and 2. A version 1 file is accepted: it is a
+//! version 2 file without evidence (the alignment is restored as a bare
+//! prior, as before; logged). Any other version is refused and set aside
+//! with the versions this build reads (a newer build's file is never
+//! half-read). An older build refuses a version 2 file the same way.
 
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use std::fs::{self, File, OpenOptions};
@@ -15,8 +30,23 @@ use thiserror::Error;
 
 /// The format tag every layoutd state file carries.
 pub const STATE_FORMAT: &str = "layoutd-state";
-/// The version of the state file layout.
-pub const STATE_VERSION: u32 = 1;
+/// The version of the state file layout this build writes.
+pub const STATE_VERSION: u32 = 2;
+/// The oldest version this build still reads (see the module docs).
+pub const OLDEST_STATE_VERSION: u32 = 1;
+
+/// Checks on a loaded state beyond its JSON schema (values in their
+/// domains); the error names the key and what is wrong with it.
+pub trait Validate {
+    /// `Err(reason)` when the state must not be trusted.
+    fn validate(&self) -> Result<(), String>;
+}
+
+impl Validate for layoutd_fusion::engine::EngineState {
+    fn validate(&self) -> Result<(), String> {
+        layoutd_fusion::engine::EngineState::validate(self).map_err(|e| format!("state.{e}"))
+    }
+}
 
 /// Errors writing a state file.
 #[derive(Debug, Error)]
@@ -108,7 +138,7 @@ pub fn save_atomic<T: Serialize>(path: &Path, state: &T) -> Result<(), SaveError
 }
 
 /// Loads a state file; anything untrustworthy is set aside, not deleted.
-pub fn load<T: DeserializeOwned>(path: &Path) -> LoadOutcome<T> {
+pub fn load<T: DeserializeOwned + Validate>(path: &Path) -> LoadOutcome<T> {
     let bytes = match fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return LoadOutcome::Missing,
@@ -134,7 +164,7 @@ pub fn load<T: DeserializeOwned>(path: &Path) -> LoadOutcome<T> {
     LoadOutcome::SetAside { reason, moved_to }
 }
 
-fn check<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
+fn check<T: DeserializeOwned + Validate>(bytes: &[u8]) -> Result<T, String> {
     let v: serde_json::Value =
         serde_json::from_slice(bytes).map_err(|e| format!("not valid JSON: {e}"))?;
     let format = v.get("format").and_then(|f| f.as_str());
@@ -144,13 +174,30 @@ fn check<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
         ));
     }
     let version = v.get("version").and_then(|f| f.as_u64());
-    if version != Some(u64::from(STATE_VERSION)) {
-        return Err(format!(
-            "state version {version:?}, this build reads version {STATE_VERSION}"
-        ));
+    let readable = u64::from(OLDEST_STATE_VERSION)..=u64::from(STATE_VERSION);
+    match version {
+        Some(n) if readable.contains(&n) => {
+            if n < u64::from(STATE_VERSION) {
+                tracing::info!(
+                    version = n,
+                    current = STATE_VERSION,
+                    "state file of an older version: read without the fields it lacks \
+                     (version 1: no alignment evidence, the alignment is a bare prior)"
+                );
+            }
+        }
+        _ => {
+            return Err(format!(
+            "state version {}: this build reads versions {OLDEST_STATE_VERSION} to {STATE_VERSION}",
+            version.map_or_else(|| "missing or not a number".to_string(), |n| n.to_string())
+        ))
+        }
     }
-    let env: Envelope<T> =
-        serde_json::from_value(v).map_err(|e| format!("state does not match the schema: {e}"))?;
+    // From the bytes, not the parsed value, so a schema error says where
+    // (line and column) as well as what (serde names the field or the type).
+    let env: Envelope<T> = serde_json::from_slice(bytes)
+        .map_err(|e| format!("state does not match the schema: {e}"))?;
+    env.state.validate()?;
     Ok(env.state)
 }
 
@@ -162,6 +209,16 @@ mod tests {
     struct S {
         d: f64,
         epoch: u64,
+    }
+
+    impl Validate for S {
+        fn validate(&self) -> Result<(), String> {
+            if self.d > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("state.d: must be positive, got {}", self.d))
+            }
+        }
     }
 
     fn tmpdir(name: &str) -> PathBuf {
@@ -203,6 +260,80 @@ mod tests {
             other => panic!("unexpected {other:?}"),
         }
         assert!(!p.exists());
+    }
+
+    /// A version 1 engine state (before the evidence was saved).
+    const V1: &str = r#"{"format":"layoutd-state","version":1,"saved_unix_ms":0,"state":{
+        "alignment":{"d":0.9,"phi":-1.57,"o":[0.08,0.0],"mirrored":false,
+                     "r_g":[1.0,0.0,0.0, 0.0,1.0,0.0, 0.0,0.0,1.0]},
+        "epoch":3,"walls":[[1,{"a":[0.0,0.0],"b":[1.0,0.0]}]],"keyframes":40}}"#;
+
+    #[test]
+    fn engine_state_of_version_1_is_read_without_evidence() {
+        use layoutd_fusion::engine::EngineState;
+        let d = tmpdir("v1");
+        let p = d.join("state.json");
+        fs::write(&p, V1).expect("w");
+        let s = match load::<EngineState>(&p) {
+            LoadOutcome::Loaded(s) => s,
+            other => panic!("unexpected {other:?}"),
+        };
+        assert_eq!(s.epoch, 3);
+        assert!(s.alignment.is_some() && s.alignment_evidence.is_none());
+        // Saved again, it is version 2.
+        save_atomic(&p, &s).expect("save");
+        let v: serde_json::Value = serde_json::from_slice(&fs::read(&p).expect("r")).expect("json");
+        assert_eq!(v["version"], 2);
+        assert!(v["state"]["alignment_evidence"].is_null());
+    }
+
+    #[test]
+    fn engine_state_errors_name_the_key() {
+        use layoutd_fusion::engine::EngineState;
+        let d = tmpdir("keys");
+        let p = d.join("state.json");
+        let reason = |text: &str| {
+            fs::write(&p, text).expect("w");
+            match load::<EngineState>(&p) {
+                LoadOutcome::SetAside { reason, .. } => reason,
+                other => panic!("unexpected {other:?}"),
+            }
+        };
+        let v2 = V1.replace("\"version\":1", "\"version\":2");
+        // Evidence whose information matrix is not symmetric.
+        let bad = v2.replace(
+            "\"epoch\":3",
+            "\"alignment_evidence\":{\"normal\":{\"n\":[1,2,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1],\
+             \"b\":[0,0,0,0],\"pairs\":2},\"r_g_count\":1},\"epoch\":3",
+        );
+        let r = reason(&bad);
+        assert!(
+            r.contains("state.alignment_evidence: normal.n: not symmetric"),
+            "{r}"
+        );
+        // A wrong length: serde says what, and where.
+        let bad = v2.replace(
+            "\"epoch\":3",
+            "\"alignment_evidence\":{\"normal\":{\"n\":[1,0,0],\"b\":[0,0,0,0],\"pairs\":2},\
+             \"r_g_count\":1},\"epoch\":3",
+        );
+        let r = reason(&bad);
+        assert!(
+            r.contains("does not match the schema") && r.contains("line"),
+            "{r}"
+        );
+        // A negative camera height.
+        let r = reason(&v2.replace("\"d\":0.9", "\"d\":-0.9"));
+        assert!(r.contains("state.alignment.d"), "{r}");
+        // Not a rotation.
+        let r = reason(&v2.replace("[1.0,0.0,0.0, 0.0,1.0,0.0", "[2.0,0.0,0.0, 0.0,1.0,0.0"));
+        assert!(r.contains("state.alignment.r_g: not a rotation"), "{r}");
+        // A version from a newer build.
+        let r = reason(&V1.replace("\"version\":1", "\"version\":3"));
+        assert!(
+            r.contains("state version 3: this build reads versions 1 to 2"),
+            "{r}"
+        );
     }
 
     #[test]

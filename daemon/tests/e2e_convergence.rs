@@ -10,7 +10,12 @@
 //! - `sigkill_then_restore`: layoutd is SIGKILLed mid-run (no shutdown save);
 //!   the restarted daemon restores state.json as a prior and publishes it as
 //!   confirmed (Tracking) after a few keyframes of the rest of the path, with
-//!   the same epoch and the same hypothesis: no new alignment won.
+//!   the same epoch and the same hypothesis: no new alignment won; from the
+//!   confirmation on it is within the tolerances (the saved motion-cue
+//!   evidence is restored with it).
+//! - `restore_in_process`: the same kill and restore with the engine in this
+//!   process (deterministic), against an engine that ran through the same
+//!   keyframes: the restart costs no accuracy.
 //!
 //! This binary has its own `main` (`harness = false`) so that it can also be
 //! the replay process: `e2e_convergence --replay ROOT DATASET` (SIGKILLable,
@@ -31,7 +36,10 @@ use std::time::{Duration, Instant};
 
 use layoutd::daemon::convert::engine_params;
 use layoutd::offline::{run_dataset, RunOptions};
+use layoutd_drivers::replay::dataset::{load_keyframe, Dataset};
 use layoutd_fusion::align::Hypothesis;
+use layoutd_fusion::engine::{EngineState, KeyframeData, KeyframeEngine, ScanTracker};
+use layoutd_fusion::vision::GrayView;
 use layoutd_ipc::transport::{Ipc, IpcOptions};
 use layoutd_ipc::{AlignmentState, AlignmentStatus, Handedness, SCHEMA_VERSION};
 use layoutd_sim::{Scenario, Simulator};
@@ -94,6 +102,16 @@ fn errors(h: &Hypothesis, t_lidar_cam: &Isometry3<f64>, height: f64) -> [f64; 3]
         .to_degrees();
     let pos = (t_lidar_cam.translation.vector.xy() - ours.translation.vector.xy()).norm();
     [rot, pos, (h.d - height).abs()]
+}
+
+/// The tilt part of the rotation error (deg): the angle between the true and
+/// the estimated vertical seen from the camera (what `R_g` decides; the rest
+/// of the rotation error is the heading `phi`).
+fn tilt_error(h: &Hypothesis, t_lidar_cam: &Isometry3<f64>) -> f64 {
+    let up = nalgebra::Vector3::z();
+    let ours = h.camera_pose_in_lidar().rotation.inverse() * up;
+    let truth = t_lidar_cam.rotation.inverse() * up;
+    ours.angle(&truth).to_degrees()
 }
 
 /// Two hypotheses describe the same mounting (the daemon's test for a
@@ -293,7 +311,7 @@ fn report(
     height: f64,
 ) -> Vec<Option<[f64; 3]>> {
     println!(
-        "{title}: keyframe, state, epoch, live hypotheses, rotation deg / position cm / height mm"
+        "{title}: keyframe, state, epoch, live hypotheses, rotation deg / position cm / height mm (tilt deg)"
     );
     seen.statuses
         .values()
@@ -301,7 +319,7 @@ fn report(
             let e = hypothesis(s).map(|h| errors(&h, t_lidar_cam, height));
             match e {
                 Some(e) => println!(
-                    "  {:3} {:10} {} {} {:.3} / {:.1} / {:.1}{}",
+                    "  {:3} {:10} {} {} {:.3} / {:.1} / {:.1} ({:.3}){}",
                     s.keyframe_id,
                     state_name(s.state),
                     s.epoch,
@@ -309,6 +327,7 @@ fn report(
                     e[0],
                     e[1] * 100.0,
                     e[2] * 1000.0,
+                    hypothesis(s).map_or(f64::NAN, |h| tilt_error(&h, t_lidar_cam)),
                     if within(&e, &TOLERANCE) {
                         ""
                     } else {
@@ -589,9 +608,206 @@ fn sigkill_then_restore() {
             ))
             .unwrap_or_default()
     );
+    // The restored evidence keeps the accuracy: within the tolerances from
+    // the confirmation on (before the alignment's motion-cue evidence was
+    // saved, 0.75 deg / 3.1 cm at the confirmation and 6 cm at the end).
+    for (k, e) in errs.iter().enumerate().skip(confirmed) {
+        let e = e.expect("aligned");
+        assert!(
+            within(&e, &TOLERANCE),
+            "keyframe {k} after the restart: {e:?} outside {TOLERANCE:?}"
+        );
+    }
     env.wait_log(2, "restored alignment confirmed", Duration::from_secs(2));
     daemon.signal(libc::SIGTERM);
     assert!(daemon.wait_exit(Duration::from_secs(2)).success());
+}
+
+/// The same keyframes in process, deterministic and fast: the room's keyframes
+/// 1..=RESTORE_UNTIL through one engine, against an engine killed after
+/// KILL_AFTER whose state (as the daemon saves it at the last epoch change,
+/// through the state file) is restored as a prior for the rest. The restart
+/// must not cost accuracy: after its confirmation the restored alignment is
+/// within the tolerances (with margin), and not much worse than the engine
+/// that ran through.
+fn restore_in_process() {
+    let env = Env::new("inproc");
+    let sim = room();
+    let truth = sim.extrinsic_at(0);
+    let data = env.dir.join("room");
+    write_room(&sim, &data, 1..=RESTORE_UNTIL);
+    let ds = Dataset::open(&data).expect("dataset");
+    let mut params = engine_params(&layoutd_config::Config::default(), None);
+    params.odometry.keyframe_distance = 0.0;
+    params.odometry.keyframe_angle = 0.0;
+    params.segmentation_size = None;
+
+    // Runs `files` through an engine; returns the statuses and the state at
+    // the last epoch change within the first KILL_AFTER keyframes (what the
+    // daemon's "alignment changed" save holds when it is killed there: the
+    // engine is deterministic, so the run through serves as the killed one).
+    let run = |engine: &mut KeyframeEngine,
+               tracker: &mut ScanTracker,
+               files: &[layoutd_drivers::replay::dataset::KeyframeFiles]| {
+        let mut out = Vec::new();
+        let mut saved = None;
+        let mut epoch = engine.status().epoch;
+        for (id, f) in files.iter().enumerate() {
+            let kf = load_keyframe(f).expect("keyframe");
+            let t = tracker.track(&kf.returns).expect("tracked");
+            let (w, h) = (kf.image.width() as usize, kf.image.height() as usize);
+            let image = GrayView::new(kf.image.as_raw(), w, h, w).expect("image");
+            let o = engine
+                .process(&KeyframeData {
+                    id: id as u64,
+                    stamp_ns: f.index,
+                    pose: t.update.pose,
+                    pose_information: t.update.pose_information,
+                    points: &t.points,
+                    image,
+                })
+                .expect("processed");
+            if o.status.epoch != epoch && id < KILL_AFTER {
+                epoch = o.status.epoch;
+                saved = Some(engine.state());
+            }
+            out.push(o.status);
+        }
+        (out, saved)
+    };
+    let (through, saved) = {
+        let mut e = KeyframeEngine::new(params.clone());
+        let mut t = ScanTracker::new(&params);
+        run(&mut e, &mut t, &ds.keyframes)
+    };
+    let saved = saved.expect("an alignment was saved before the kill");
+    let path = env.state_path();
+    layoutd::state::save_atomic(&path, &saved).expect("save");
+    let restored = match layoutd::state::load::<EngineState>(&path) {
+        layoutd::state::LoadOutcome::Loaded(s) => s,
+        other => panic!("state not restored: {other:?}"),
+    };
+    // The file round-trips (to the last digit or so: serde_json's default
+    // float parsing is not exact to the ulp).
+    let (a, b) = (
+        restored.alignment.as_ref().expect("alignment restored"),
+        saved.alignment.as_ref().expect("alignment saved"),
+    );
+    assert!(
+        (a.d - b.d).abs() < 1e-12 && (a.o - b.o).norm() < 1e-12 && (a.r_g - b.r_g).norm() < 1e-12
+    );
+    let (ea, eb) = (
+        restored
+            .alignment_evidence
+            .as_ref()
+            .expect("evidence restored"),
+        saved.alignment_evidence.as_ref().expect("evidence saved"),
+    );
+    assert_eq!(ea.normal.pairs, eb.normal.pairs);
+    assert!((ea.normal.n - eb.normal.n).norm() <= 1e-12 * eb.normal.n.norm());
+    let se = errors(a, &truth.t_lidar_cam, truth.camera_height);
+    println!(
+        "saved: {:.3} / {:.1} / {:.1} ({:.3}), evidence of {} pairs",
+        se[0],
+        se[1] * 100.0,
+        se[2] * 1000.0,
+        tilt_error(a, &truth.t_lidar_cam),
+        ea.normal.pairs
+    );
+    let mut second = KeyframeEngine::with_prior(params.clone(), &restored);
+    // A restart starts the odometry afresh too.
+    let mut t2 = ScanTracker::new(second.params());
+    let (after, _) = run(&mut second, &mut t2, &ds.keyframes[KILL_AFTER..]);
+
+    let err = |s: &layoutd_fusion::align::AlignmentStatus| {
+        s.best
+            .as_ref()
+            .map(|h| errors(h, &truth.t_lidar_cam, truth.camera_height))
+    };
+    println!("in process: keyframe, through: state deg / cm / mm, restarted: state deg / cm / mm");
+    let fmt = |s: &layoutd_fusion::align::AlignmentStatus| match err(s) {
+        Some(e) => format!(
+            "{:10} {:.3} / {:.1} / {:.1} ({:.3})",
+            format!("{:?}", s.state),
+            e[0],
+            e[1] * 100.0,
+            e[2] * 1000.0,
+            s.best
+                .as_ref()
+                .map_or(f64::NAN, |h| tilt_error(h, &truth.t_lidar_cam))
+        ),
+        None => format!("{:10} -", format!("{:?}", s.state)),
+    };
+    for (k, a) in after.iter().enumerate() {
+        println!(
+            "  {:3}  {}   {}",
+            KILL_AFTER + k,
+            fmt(&through[KILL_AFTER + k]),
+            fmt(a)
+        );
+    }
+    let confirmed = after
+        .iter()
+        .position(|s| s.state == layoutd_fusion::align::AlignmentState::Tracking)
+        .expect("the restored alignment is confirmed");
+    assert!(confirmed < CONFIRM_WITHIN, "confirmed at {confirmed}");
+    for (k, s) in after.iter().enumerate().skip(confirmed) {
+        assert_eq!(
+            s.epoch, 1,
+            "the restored hypothesis stays the only best (a new one bumps the epoch)"
+        );
+        let e = err(s).expect("aligned");
+        let t = err(&through[KILL_AFTER + k]).expect("aligned");
+        assert!(
+            within(&e, &TOLERANCE),
+            "keyframe {} after the restart: {e:?} outside {TOLERANCE:?}",
+            KILL_AFTER + k
+        );
+        // And no worse than without the restart, beyond noise.
+        assert!(
+            e[0] <= t[0] + 0.1 && e[1] <= t[1] + 0.01 && e[2] <= t[2] + 0.005,
+            "keyframe {}: restarted {e:?}, without the restart {t:?}",
+            KILL_AFTER + k
+        );
+    }
+
+    // The camera was turned and shifted on the robot while it was off: the
+    // restored prior (guiding the KLT until a pair contradicts it) is never
+    // used, a new search wins and describes the camera.
+    let mut moved = restored.clone();
+    if let Some(h) = moved.alignment.as_mut() {
+        h.phi += 8f64.to_radians();
+        h.o += Vector2::new(0.06, -0.04);
+    }
+    moved.alignment_evidence = None;
+    let stale = moved.alignment.clone().expect("alignment");
+    let mut third = KeyframeEngine::with_prior(params.clone(), &moved);
+    let mut t3 = ScanTracker::new(third.params());
+    let (st, _) = run(&mut third, &mut t3, &ds.keyframes[KILL_AFTER..]);
+    for (k, s) in st.iter().enumerate() {
+        if let (true, Some(b)) = (s.usable, &s.best) {
+            assert!(
+                !same_mounting(b, &stale),
+                "keyframe {}: the moved camera's stale prior is used",
+                KILL_AFTER + k
+            );
+        }
+    }
+    let last = st.last().expect("statuses");
+    let e = err(last).expect("aligned at the end");
+    println!(
+        "moved while off: {:?} at the end, epoch {}, {:.3} deg / {:.1} cm / {:.1} mm",
+        last.state,
+        last.epoch,
+        e[0],
+        e[1] * 100.0,
+        e[2] * 1000.0
+    );
+    assert_eq!(last.state, layoutd_fusion::align::AlignmentState::Tracking);
+    assert!(
+        e[0] < 0.5 && e[1] < 0.03 && e[2] < 0.02,
+        "the new search at the end: {e:?}"
+    );
 }
 
 fn main() -> ExitCode {
@@ -600,9 +816,10 @@ fn main() -> ExitCode {
         return support::replay_child(&args[2..], "e2e-replay");
     }
     let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
-    let tests: [(&str, fn()); 2] = [
+    let tests: [(&str, fn()); 3] = [
         ("converges_across_processes", converges_across_processes),
         ("sigkill_then_restore", sigkill_then_restore),
+        ("restore_in_process", restore_in_process),
     ];
     support::run_tests(&tests, filter.as_deref())
 }

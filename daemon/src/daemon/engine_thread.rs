@@ -322,6 +322,7 @@ impl EngineLoop {
         if let Some(p) = &self.prior {
             if s.alignment.is_none() {
                 s.alignment = p.alignment.clone();
+                s.alignment_evidence = p.alignment_evidence.clone();
                 s.epoch = s.epoch.max(p.epoch);
             }
             if s.walls.is_empty() {

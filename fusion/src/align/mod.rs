@@ -49,7 +49,9 @@ pub mod topdown;
 
 pub use extrinsic::Hypothesis;
 pub use params::{AlignParams, EpipolarTest, HandednessMode};
-pub use rransac::{Aligner, AlignmentState, AlignmentStatus, KeyframeInput};
+pub use rransac::{
+    Aligner, AlignmentState, AlignmentStatus, EvidenceError, HypothesisEvidence, KeyframeInput,
+};
 
 /// A KLT track between two keyframes: pixel in the earlier keyframe, pixel in
 /// the later keyframe (same feature).

@@ -120,6 +120,10 @@ pub struct AlignParams {
     /// The hypothesis' `R_g` is the running mean of about this many recent
     /// `R_g` measurements.
     pub r_g_average_window: usize,
+    /// A restored prior's persisted motion-cue evidence counts at most this
+    /// many pairs' worth (scaled down when it holds more): fresh pairs after
+    /// a restart can still move it.
+    pub prior_evidence_pairs: usize,
     /// RNG seed (runs are deterministic).
     pub seed: u64,
 }
@@ -157,6 +161,7 @@ impl Default for AlignParams {
             max_offset: 3.0,
             r_g_adopt_angle: 1f64.to_radians(),
             r_g_average_window: 10,
+            prior_evidence_pairs: 50,
             seed: 0x001a_700d,
         }
     }

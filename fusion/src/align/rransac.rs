@@ -97,6 +97,148 @@ pub struct TrackedHypothesis {
     pub r_g_count: u32,
 }
 
+/// What a hypothesis has learned from the pairs that supported it, beyond
+/// its parameters: persisted with it, so that a restored alignment's refits
+/// add new pairs to this evidence instead of starting over from the first
+/// few new pairs (two pairs fit `(d, phi, o)` poorly: centimetres).
+///
+/// Fixed size whatever the run length: the motion-cue normal equations
+/// (their information matrix and vector, eq. 3 rearranged, see
+/// [`MotionCueNormal`]) expressed in the hypothesis' above-view axes (its
+/// `R_g`), and how many `R_g` measurements its `R_g` averages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HypothesisEvidence {
+    /// Accumulated motion-cue normal equations of the supported pairs.
+    pub normal: MotionCueNormal,
+    /// Number of `R_g` measurements averaged into the hypothesis' `R_g`.
+    pub r_g_count: u32,
+}
+
+/// Why persisted evidence was not accepted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EvidenceError {
+    /// A number is NaN or infinite.
+    #[error("{field}: not a finite number")]
+    NotFinite {
+        /// Which value (`normal.n`, `normal.b`).
+        field: &'static str,
+    },
+    /// The information matrix is not symmetric.
+    #[error("normal.n: not symmetric (largest asymmetry {asymmetry:.3e})")]
+    NotSymmetric {
+        /// max |n_ij - n_ji|.
+        asymmetry: f64,
+    },
+    /// The information matrix has a negative eigenvalue.
+    #[error("normal.n: not positive semi-definite (smallest eigenvalue {min_eigenvalue:.3e})")]
+    NotPositive {
+        /// Its smallest eigenvalue.
+        min_eigenvalue: f64,
+    },
+    /// Information without pairs, or pairs without information.
+    #[error("normal.pairs is {pairs} but the information matrix is {what}")]
+    PairsMismatch {
+        /// The recorded pair count.
+        pairs: usize,
+        /// "zero" or "non-zero".
+        what: &'static str,
+    },
+    /// The normal equations are singular or give an implausible mounting
+    /// (height or offset out of the configured bounds).
+    #[error("normal: its solution is singular or an implausible mounting")]
+    Unsolvable,
+    /// The evidence does not describe the hypothesis it was saved with.
+    #[error(
+        "it does not describe the alignment: its solution differs by {angle_deg:.2} deg, \
+         {distance_m:.3} m, {height_ratio:.3} relative height"
+    )]
+    Inconsistent {
+        /// Heading difference (deg).
+        angle_deg: f64,
+        /// Camera centre difference (m).
+        distance_m: f64,
+        /// Relative height difference.
+        height_ratio: f64,
+    },
+}
+
+impl HypothesisEvidence {
+    /// Checks what can be checked without the hypothesis: finite numbers, a
+    /// symmetric positive semi-definite information matrix, a pair count
+    /// that matches it. Persisted files are checked with this at load.
+    pub fn validate(&self) -> Result<(), EvidenceError> {
+        let n = &self.normal.n;
+        if n.iter().any(|v| !v.is_finite()) {
+            return Err(EvidenceError::NotFinite { field: "normal.n" });
+        }
+        if self.normal.b.iter().any(|v| !v.is_finite()) {
+            return Err(EvidenceError::NotFinite { field: "normal.b" });
+        }
+        let scale = n.amax().max(1e-300);
+        let asymmetry = (n - n.transpose()).amax();
+        if asymmetry > 1e-9 * scale {
+            return Err(EvidenceError::NotSymmetric { asymmetry });
+        }
+        let zero = n.amax() == 0.0;
+        match (self.normal.pairs, zero) {
+            (0, false) => {
+                return Err(EvidenceError::PairsMismatch {
+                    pairs: 0,
+                    what: "non-zero",
+                })
+            }
+            (p, true) if p > 0 => {
+                return Err(EvidenceError::PairsMismatch {
+                    pairs: p,
+                    what: "zero",
+                })
+            }
+            _ => {}
+        }
+        let min_eigenvalue = n.symmetric_eigenvalues().min();
+        if min_eigenvalue < -1e-9 * scale {
+            return Err(EvidenceError::NotPositive { min_eigenvalue });
+        }
+        Ok(())
+    }
+
+    /// Checks that the evidence describes `h`: the normal equations, solved
+    /// around `h` like a refit does, must land within the duplicate-merge
+    /// distances of `h` (the same mounting).
+    pub fn check_against(&self, h: &Hypothesis, params: &AlignParams) -> Result<(), EvidenceError> {
+        self.validate()?;
+        if self.normal.pairs == 0 {
+            return Ok(());
+        }
+        let Some(s) = solve_normal(h, &self.normal, params) else {
+            return Err(EvidenceError::Unsolvable);
+        };
+        let (ang, dist, dh) = hypothesis_distance(h, &s);
+        if ang < params.merge_angle
+            && dist < params.merge_distance
+            && dh < params.merge_height_ratio
+        {
+            Ok(())
+        } else {
+            Err(EvidenceError::Inconsistent {
+                angle_deg: ang.to_degrees(),
+                distance_m: dist,
+                height_ratio: dh,
+            })
+        }
+    }
+}
+
+impl TrackedHypothesis {
+    /// Its evidence, to persist with the hypothesis.
+    pub fn evidence(&self) -> HypothesisEvidence {
+        HypothesisEvidence {
+            normal: self.normal,
+            r_g_count: self.r_g_count,
+        }
+    }
+}
+
 /// Status after each keyframe (what the daemon publishes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct AlignmentStatus {
@@ -153,6 +295,8 @@ pub struct Aligner {
     status: AlignmentStatus,
     /// Recent keyframes' boundary evidence (keyframe index, data).
     boundaries: VecDeque<(u64, BoundaryInput)>,
+    /// Id of the hypothesis restored from a saved state, if any.
+    prior_id: Option<u64>,
 }
 
 impl Aligner {
@@ -177,6 +321,7 @@ impl Aligner {
             prev_r_g: None,
             status: AlignmentStatus::default(),
             boundaries: VecDeque::new(),
+            prior_id: None,
         }
     }
 
@@ -194,23 +339,88 @@ impl Aligner {
         self.refine_params = p;
     }
 
-    /// Restores a persisted alignment as a prior: it starts with little
-    /// support, so new keyframes must confirm it (or a new one wins).
-    pub fn with_prior(mut self, h: Hypothesis) -> Self {
+    /// Restores a persisted alignment as a prior without its evidence (a
+    /// state file from before evidence was saved): it starts with little
+    /// support, so new keyframes must confirm it (or a new one wins), and its
+    /// first refits rest on the new pairs alone.
+    pub fn with_prior(self, h: Hypothesis) -> Self {
+        self.with_prior_evidence(h, None)
+    }
+
+    /// Restores a persisted alignment as a prior with the evidence it had
+    /// accumulated ([`HypothesisEvidence`]).
+    ///
+    /// The prior semantics are those of [`Self::with_prior`]: no support and
+    /// no supporting pairs, so it is reported `Tracking` only after
+    /// `min_supported_pairs` new pairs support it, and a prior the new pairs
+    /// contradict (the camera moved while the robot was off) fails, expires
+    /// and a newly generated hypothesis wins. The evidence only changes its
+    /// refits: the new pairs' motion-cue equations are added to the restored
+    /// ones instead of replacing them. The restored information is capped at
+    /// `prior_evidence_pairs` pairs' worth (scaled down, not truncated), so
+    /// that evidence from before an unknown time off cannot outweigh fresh
+    /// data indefinitely. Evidence that does not describe `h` (see
+    /// [`HypothesisEvidence::check_against`]) is dropped with a warning.
+    pub fn with_prior_evidence(
+        mut self,
+        h: Hypothesis,
+        evidence: Option<HypothesisEvidence>,
+    ) -> Self {
         let id = self.next_id;
         self.next_id += 1;
+        let (mut normal, r_g_count) = match evidence {
+            Some(e) => match e.check_against(&h, &self.params) {
+                Ok(()) => (e.normal, e.r_g_count.max(1)),
+                Err(err) => {
+                    tracing::warn!("alignment: restored evidence dropped: {err}");
+                    (MotionCueNormal::default(), 1)
+                }
+            },
+            None => (MotionCueNormal::default(), 1),
+        };
+        let cap = self.params.prior_evidence_pairs;
+        if normal.pairs > cap {
+            let f = cap as f64 / normal.pairs as f64;
+            normal.n *= f;
+            normal.b *= f;
+            normal.pairs = cap;
+        }
+        tracing::info!(
+            evidence_pairs = normal.pairs,
+            r_g_count,
+            "alignment: prior restored (evidence_pairs: motion-cue pairs its refits build on)"
+        );
+        self.prior_id = Some(id);
         self.hyps.push(TrackedHypothesis {
             id,
             hypothesis: h,
-            normal: MotionCueNormal::default(),
+            normal,
             support: 0.0,
             last_ratio: 0.0,
             failures: 0,
             supported_pairs: 0,
             born: 0,
-            r_g_count: 1,
+            r_g_count,
         });
         self
+    }
+
+    /// The restored prior while it awaits confirmation and no new pair has
+    /// contradicted it: not usable for outputs, but the best guess of the
+    /// mounting for what only needs a starting point (the KLT's floor
+    /// prediction), so that the pairs that are to confirm it are tracked
+    /// as well as those of a confirmed alignment. `None` once it failed a
+    /// pair, expired, lost to another hypothesis, once any alignment was
+    /// established (confirmed), or without a prior.
+    pub fn pending_prior(&self) -> Option<&Hypothesis> {
+        let id = self.prior_id?;
+        if self.was_established || self.best_id.is_some_and(|b| b != id) {
+            return None;
+        }
+        self.hyps
+            .iter()
+            .find(|t| t.id == id && t.failures == 0)
+            .map(|t| &t.hypothesis)
     }
 
     /// The parameters.

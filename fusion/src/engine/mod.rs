@@ -606,10 +606,13 @@ impl KeyframeEngine {
     /// (`S` mirrors a mirrored LiDAR, `D` turns the top-down view of a proper
     /// `R_g` into the view from above; see [`crate::align`]).
     fn floor_prior(&self, prev: &Se2, cur: &Se2) -> Option<Matrix3<f64>> {
-        if !self.aligner.status().usable {
-            return None;
-        }
-        let h = self.aligner.best()?;
+        // A restored prior awaiting confirmation already predicts the floor
+        // (without it the pairs that are to confirm it track worse).
+        let h = if self.aligner.status().usable {
+            self.aligner.best()?
+        } else {
+            self.aligner.pending_prior()?
+        };
         let td = self.front_end.top_down()?;
         let motion = crate::lidar::motion_between(prev, cur);
         let s = if h.mirrored {
