@@ -61,6 +61,14 @@ impl PixelRays {
         self.base + self.du * u + self.dv * v
     }
 
+    /// The affine map of the rays: `(base, du, dv)`, the ray of pixel (u, v)
+    /// being `base + u du + v dv`. Anything linear in the ray is then
+    /// `x0 + u xu + v xv` with three dot products per frame.
+    #[inline]
+    pub fn basis(&self) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        (self.base, self.du, self.dv)
+    }
+
     /// Direction of row `v`'s pixel at u = 0 and the per-column step.
     #[inline]
     pub fn row(&self, v: f64) -> (Vector3<f64>, Vector3<f64>) {
@@ -109,8 +117,10 @@ pub fn render_labels_into(
 }
 
 /// A floor plan's labels in one call: walls `(id 1..=254, footprint)` in the
-/// world frame from `z_bottom` to `z_top` metres. Building the scene costs
-/// microseconds; keep a [`Scene`] yourself when rendering many frames.
+/// world frame from `z_bottom` to `z_top` metres, rendered scanline by
+/// scanline ([`super::render_walls_into`]; the labels of [`render_labels`]).
+/// Building the scene costs microseconds; keep a [`Scene`] yourself when
+/// rendering many frames.
 pub fn render_plan_labels(
     walls: &[(u8, Segment2)],
     z_bottom: f64,
@@ -120,7 +130,9 @@ pub fn render_plan_labels(
     opts: &RenderOptions,
 ) -> Result<Vec<u8>, SceneError> {
     let scene = Scene::from_walls(walls, z_bottom, z_top)?;
-    Ok(render_labels(&scene, intr, t_world_cam, opts))
+    let mut out = vec![UNKNOWN; intr.width as usize * intr.height as usize];
+    super::render_walls_into(&scene, intr, t_world_cam, opts, &mut out, |_, _, _| {});
+    Ok(out)
 }
 
 #[cfg(test)]

@@ -1,0 +1,129 @@
+//! The segmentation of a floor plan at 1920x1080 (DESIGN step 7, issue 7:
+//! steps 3-7 in 20 ms, of which this render should take at most 4 ms):
+//! the scanline renderer (`render_plan`) and the per-pixel reference
+//! (`render_plan_per_pixel`), on a synthetic room seen through its door and,
+//! when the paper's data is present, on the cluttered scene's LiDAR-only
+//! plan from its middle scan.
+//!
+//! `taskset -c 1 cargo bench -p layoutd-fusion --bench render`
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use layoutd_fusion::camera::Intrinsics;
+use layoutd_fusion::dataset::parse_scan;
+use layoutd_fusion::engine::layout::{
+    render_plan, render_plan_per_pixel, FloorPlan, PlanBuilder, PlanWall,
+};
+use layoutd_fusion::engine::{EngineParams, ScanTracker};
+use layoutd_fusion::geometry::{Se2, Segment2};
+use layoutd_fusion::lidar::lines::extract_lines;
+use layoutd_fusion::lidar::wall_map::WallMap;
+use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, UnitQuaternion, Vector3};
+use std::hint::black_box;
+use std::path::PathBuf;
+
+/// A camera 0.73 m up, pitched down 25 degrees, looking along `yaw`.
+fn camera(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
+    let pitch = 25f64.to_radians();
+    let z = Vector3::new(
+        yaw.cos() * pitch.cos(),
+        yaw.sin() * pitch.cos(),
+        -pitch.sin(),
+    );
+    let xc = Vector3::new(yaw.sin(), -yaw.cos(), 0.0);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[xc, z.cross(&xc), z]));
+    Isometry3::from_parts(
+        Translation3::new(x, y, 0.73),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
+}
+
+/// An 8 x 5 m room with a 1 m door in its far wall, an alcove, and the
+/// explored floor a little inside the walls.
+fn synthetic_room() -> FloorPlan {
+    let p = Point2::new;
+    let outline = [
+        p(0.0, 0.0),
+        p(8.0, 0.0),
+        p(8.0, 2.0),
+        p(8.0, 3.0),
+        p(8.0, 5.0),
+        p(4.0, 5.0),
+        p(4.0, 5.6),
+        p(2.5, 5.6),
+        p(2.5, 5.0),
+        p(0.0, 5.0),
+    ];
+    let walls = (0..outline.len())
+        .filter(|&i| i != 2) // the door
+        .enumerate()
+        .map(|(k, i)| PlanWall {
+            id: k as u32 + 1,
+            segment: Segment2::new(outline[i], outline[(i + 1) % outline.len()]),
+            support: 10,
+        })
+        .collect();
+    let region = outline
+        .iter()
+        .map(|q| p(q.x.clamp(0.1, 7.9), q.y.clamp(0.1, 5.5)))
+        .collect();
+    FloorPlan {
+        walls,
+        corners: outline.to_vec(),
+        region,
+    }
+}
+
+/// The cluttered scene's LiDAR-only plan and the pose of its middle scan.
+fn cluttered_scene() -> Option<(FloorPlan, Se2)> {
+    let root = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/lidar-camera-dataset/cluttered-scene"
+    ));
+    let mut params = EngineParams::new(Intrinsics::paper_dataset());
+    params.odometry.keyframe_distance = 0.0;
+    params.odometry.keyframe_angle = 0.0;
+    let mut tracker = ScanTracker::new(&params);
+    let mut walls = WallMap::new(params.wall_map.clone());
+    let mut builder = PlanBuilder::new(params.plan.clone());
+    let mut poses = Vec::new();
+    while let Ok(text) =
+        std::fs::read_to_string(root.join("lidar").join(format!("{}.txt", poses.len() + 1)))
+    {
+        let returns = parse_scan("cluttered-scene", &text).ok()?;
+        let tracked = tracker.track(&returns).ok()?;
+        let lines = extract_lines(&tracked.points, &params.lidar_lines);
+        walls.insert(&tracked.update.pose, &lines, poses.len());
+        builder.add_scan(&tracked.update.pose, &tracked.points);
+        poses.push(tracked.update.pose);
+    }
+    let mid = *poses.get(poses.len() / 2)?;
+    Some((builder.plan(&walls, false), mid))
+}
+
+fn bench(c: &mut Criterion) {
+    let intr = Intrinsics::paper_dataset();
+    let mut cases = vec![("synthetic_room", synthetic_room(), camera(1.0, 1.5, 0.25))];
+    match cluttered_scene() {
+        Some((plan, pose)) => cases.push((
+            "cluttered_scene",
+            plan,
+            camera(pose.x, pose.y, pose.theta + std::f64::consts::FRAC_PI_2),
+        )),
+        None => println!("skipped cluttered_scene: the paper's data is not present"),
+    }
+    for (name, plan, pose) in &cases {
+        c.bench_function(&format!("render_plan_1920x1080_{name}"), |b| {
+            b.iter(|| black_box(render_plan(plan, &intr, pose)))
+        });
+        c.bench_function(&format!("render_plan_per_pixel_1920x1080_{name}"), |b| {
+            b.iter(|| black_box(render_plan_per_pixel(plan, &intr, pose)))
+        });
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20);
+    targets = bench
+}
+criterion_main!(benches);
