@@ -20,6 +20,9 @@
 #   OUT            output folder (default out/soak); the dataset is kept there
 #                  and reused while the scenario file is unchanged
 #   SOAK_NO_BUILD  1: use the release binaries as they are (no cargo build)
+#   SOAK_WRAP      a command prefix to run layoutd under, e.g.
+#                  "heaptrack -o /tmp/soak-heap" (the RSS is still layoutd's
+#                  own; a profiler's overhead shows in it)
 # Exit status: 0 when RSS grew less than 5 % after the warm-up and no keyframe
 # was dropped, 1 otherwise (the figures are printed either way).
 set -euo pipefail
@@ -68,8 +71,21 @@ cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; wait 
 trap cleanup EXIT
 ctl() { "$BIN/layoutctl" --config "$CFG" --root "$ROOT" "$@"; }
 
-"$BIN/layoutd" --config "$CFG" --root "$ROOT" --state-dir "$STATE" 2> "$OUT/layoutd.log" &
+# shellcheck disable=SC2086 # SOAK_WRAP is a command prefix, split on purpose
+${SOAK_WRAP:-} "$BIN/layoutd" --config "$CFG" --root "$ROOT" --state-dir "$STATE" 2> "$OUT/layoutd.log" &
 LAYOUTD=$!
+if [ -n "${SOAK_WRAP:-}" ]; then
+    # The wrapper's child is layoutd itself: sample and stop that one (a
+    # profiler writes its data when its client exits).
+    inner=""
+    for _ in $(seq 100); do
+        inner=$(pgrep -P "$LAYOUTD" -x layoutd || true)
+        [ -n "$inner" ] && break
+        sleep 0.1   # waiting for the wrapper to start layoutd, not a synchronisation of data
+    done
+    [ -n "$inner" ] || { echo "soak: no layoutd under $SOAK_WRAP" >&2; exit 2; }
+    LAYOUTD=$inner
+fi
 pids+=("$LAYOUTD")
 ctl echo alignment --count 1 --timeout 20 > /dev/null
 "$BIN/replay-driver" --config "$CFG" --root "$ROOT" --dataset "$DATASET" --loop \

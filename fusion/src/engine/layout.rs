@@ -27,12 +27,14 @@
 //! space wraps around.
 
 pub use super::segmentation::render_plan;
+pub use super::segmentation::render_plan_per_pixel;
 use crate::align::extrinsic::unmirror_point;
 use crate::geometry::{Se2, Segment2};
 use crate::lidar::corners::{find_corners, find_steps, CornerParams, Step};
 use crate::lidar::wall_map::{Wall, WallMap};
 use nalgebra::Point2;
 use serde::Serialize;
+use std::collections::HashSet;
 
 /// Floor plan extraction parameters.
 #[derive(Debug, Clone)]
@@ -475,6 +477,108 @@ impl FreeGrid {
     }
 }
 
+/// The robot's path as the steps it took between 4-adjacent cells of the
+/// free-space grid: each keyframe's origin joined to the previous one by a
+/// 4-connected run of cells, and only the steps between neighbouring cell
+/// centres kept, each once. A loop driven again and again adds no step it
+/// already holds, so the path's size grows with the area driven over, not
+/// with the time driven (a polyline of every keyframe grew by a point per
+/// keyframe and every crossing test scanned all of it). Crossings are tested
+/// against the steps, which stay within a cell of the driven path.
+#[derive(Debug, Clone)]
+struct PathCells {
+    cell: f64,
+    /// `(x, y, horizontal)`: the step from cell `(x, y)` to `(x + 1, y)`
+    /// when horizontal, else to `(x, y + 1)`.
+    steps: HashSet<(i64, i64, bool)>,
+    /// The steps in the order first taken (deterministic iteration).
+    order: Vec<(i64, i64, bool)>,
+    last: Option<(i64, i64)>,
+}
+
+impl PathCells {
+    fn new(cell: f64) -> Self {
+        Self {
+            cell,
+            steps: HashSet::new(),
+            order: Vec::new(),
+            last: None,
+        }
+    }
+
+    fn cell_of(&self, p: &Point2<f64>) -> (i64, i64) {
+        (
+            (p.x / self.cell).floor() as i64,
+            (p.y / self.cell).floor() as i64,
+        )
+    }
+
+    fn centre(&self, c: (i64, i64)) -> Point2<f64> {
+        Point2::new(
+            (c.0 as f64 + 0.5) * self.cell,
+            (c.1 as f64 + 0.5) * self.cell,
+        )
+    }
+
+    fn step(&mut self, a: (i64, i64), b: (i64, i64)) {
+        let key = if a.1 == b.1 {
+            (a.0.min(b.0), a.1, true)
+        } else {
+            (a.0, a.1.min(b.1), false)
+        };
+        if self.steps.insert(key) {
+            self.order.push(key);
+        }
+    }
+
+    /// Extends the path to `p` (a keyframe's origin).
+    fn push(&mut self, p: &Point2<f64>) {
+        let to = self.cell_of(p);
+        let Some(from) = self.last.replace(to) else {
+            return;
+        };
+        // The cells of the straight run from the previous origin, made
+        // 4-connected as FreeGrid::line does.
+        let n = (to.0 - from.0).abs().max((to.1 - from.1).abs());
+        let mut prev = from;
+        for k in 1..=n {
+            let x = from.0 + ((to.0 - from.0) * k + n / 2).div_euclid(n);
+            let y = from.1 + ((to.1 - from.1) * k + n / 2).div_euclid(n);
+            if prev.0 != x && prev.1 != y {
+                self.step(prev, (x, prev.1));
+                prev = (x, prev.1);
+            }
+            if prev != (x, y) {
+                self.step(prev, (x, y));
+            }
+            prev = (x, y);
+        }
+    }
+
+    /// The steps as segments between cell centres (map frame).
+    fn segments(&self) -> impl Iterator<Item = Segment2> + '_ {
+        self.order.iter().map(|&(x, y, h)| {
+            let b = if h { (x + 1, y) } else { (x, y + 1) };
+            Segment2::new(self.centre((x, y)), self.centre(b))
+        })
+    }
+
+    /// Whether a step of the path crosses `s` (map frame). The steps are
+    /// bounded by the area driven over (a few thousand for a room), so a
+    /// scan with a bounding-box reject is cheap.
+    fn crosses(&self, s: &Segment2) -> bool {
+        let (x0, x1) = (s.a.x.min(s.b.x), s.a.x.max(s.b.x));
+        let (y0, y1) = (s.a.y.min(s.b.y), s.a.y.max(s.b.y));
+        self.segments().any(|step| {
+            step.a.x.max(step.b.x) >= x0
+                && step.a.x.min(step.b.x) <= x1
+                && step.a.y.max(step.b.y) >= y0
+                && step.a.y.min(step.b.y) <= y1
+                && segments_cross(s, &step)
+        })
+    }
+}
+
 fn segments_cross(a: &Segment2, b: &Segment2) -> bool {
     let cross = |o: Point2<f64>, p: Point2<f64>, q: Point2<f64>| {
         (p.x - o.x) * (q.y - o.y) - (p.y - o.y) * (q.x - o.x)
@@ -506,7 +610,7 @@ fn is_twin(a: &Wall, b: &Wall, max_distance: f64) -> bool {
 /// Openings to close: pairs of ends of different walls, nearest first, each
 /// end used once, no wider than `max_width`, that the robot's path does not
 /// cross.
-fn closed_openings(walls: &[Wall], path: &[Point2<f64>], max_width: f64) -> Vec<Segment2> {
+fn closed_openings(walls: &[Wall], path: &PathCells, max_width: f64) -> Vec<Segment2> {
     let ends: Vec<(usize, Point2<f64>)> = walls
         .iter()
         .enumerate()
@@ -529,9 +633,7 @@ fn closed_openings(walls: &[Wall], path: &[Point2<f64>], max_width: f64) -> Vec<
             continue;
         }
         let gap = Segment2::new(ends[x].1, ends[y].1);
-        let crossed = path
-            .windows(2)
-            .any(|s| segments_cross(&gap, &Segment2::new(s[0], s[1])));
+        let crossed = path.crosses(&gap);
         // A wall across the back of the gap, close behind it, makes it an
         // alcove or a recess of the room, not an opening.
         let behind = walls[ends[x].0].normal + walls[ends[y].0].normal;
@@ -607,18 +709,19 @@ pub struct PlanBuilder {
     params: PlanParams,
     grid: FreeGrid,
     first: Option<Point2<f64>>,
-    path: Vec<Point2<f64>>,
+    path: PathCells,
 }
 
 impl PlanBuilder {
     /// An empty builder.
     pub fn new(params: PlanParams) -> Self {
         let grid = FreeGrid::new(params.cell);
+        let path = PathCells::new(params.cell);
         Self {
             params,
             grid,
             first: None,
-            path: Vec::new(),
+            path,
         }
     }
 
@@ -626,7 +729,7 @@ impl PlanBuilder {
     pub fn add_scan(&mut self, pose: &Se2, points: &[Point2<f64>]) {
         let origin = Point2::new(pose.x, pose.y);
         self.first.get_or_insert(origin);
-        self.path.push(origin);
+        self.path.push(&origin);
         let mut pts: Vec<(f64, Point2<f64>)> = points
             .iter()
             .filter(|p| p.coords.norm() <= self.params.max_range && p.coords.norm() > 0.05)
@@ -657,13 +760,11 @@ impl PlanBuilder {
     /// for [`Self::plan`]). A wall cannot stand where the robot drove: such a
     /// segment is a bad merge or an outlier line in the map.
     pub fn path_crosses(&self, wall: &Segment2, mirrored: bool) -> bool {
-        self.path.windows(2).any(|s| {
-            let seg = Segment2::new(
-                unmirror_point(s[0], mirrored),
-                unmirror_point(s[1], mirrored),
-            );
-            segments_cross(wall, &seg)
-        })
+        // Un-mirroring is its own inverse: the wall back in the map frame.
+        self.path.crosses(&Segment2::new(
+            unmirror_point(wall.a, mirrored),
+            unmirror_point(wall.b, mirrored),
+        ))
     }
 
     /// Per probe along `w` (5 cm apart), whether the space behind it was seen
@@ -724,11 +825,7 @@ impl PlanBuilder {
                 let probe =
                     |k: f64| self.grid.count_at(&(m + n * k)) >= self.params.see_through_scans;
                 let depth = self.params.see_through_depth;
-                probe(depth) != probe(-depth)
-                    && !self
-                        .path
-                        .windows(2)
-                        .any(|p| segments_cross(c, &Segment2::new(p[0], p[1])))
+                probe(depth) != probe(-depth) && !self.path.crosses(c)
             })
             .collect()
     }
@@ -774,10 +871,7 @@ impl PlanBuilder {
                 let gap = Segment2::new(at(from), at(to));
                 let m = Point2::from((gap.a.coords + gap.b.coords) * 0.5);
                 let seen_through = free(m + n * d) || free(m + n * (d + 0.1));
-                let driven = self
-                    .path
-                    .windows(2)
-                    .any(|p| segments_cross(&gap, &Segment2::new(p[0], p[1])));
+                let driven = self.path.crosses(&gap);
                 if seen_through || driven {
                     continue;
                 }
@@ -849,8 +943,8 @@ impl PlanBuilder {
         }
         // Where the robot drove is free, whatever a (possibly misplaced)
         // wall says: this also keeps every visited part connected to the start.
-        for w in self.path.windows(2) {
-            grid.line(&w[0], &w[1], true);
+        for step in self.path.segments() {
+            grid.line(&step.a, &step.b, true);
         }
         let (cx, cy) = grid.cell_of(&f);
         grid.set(cx - grid.x0, cy - grid.y0);
@@ -901,12 +995,7 @@ impl PlanBuilder {
         let mut chosen = self.plan_walls(walls);
         // A wall cannot stand where the robot drove (a bad merge or an
         // outlier line); it would also occlude everything behind it.
-        chosen.retain(|w| {
-            !self
-                .path
-                .windows(2)
-                .any(|s| segments_cross(&w.segment, &Segment2::new(s[0], s[1])))
-        });
+        chosen.retain(|w| !self.path.crosses(&w.segment));
         // Walls away from the outer boundary of the free space are islands
         // inside it (the faces of furniture and boxes), not walls of the room.
         if let Some(outline) = self.outline(&chosen, false) {
@@ -993,6 +1082,40 @@ mod tests {
         let (l, step) = labels[3];
         assert_eq!(l, 3);
         assert!((step.length() - 0.17).abs() < 1e-9, "{step:?}");
+    }
+
+    #[test]
+    fn the_path_of_a_loop_driven_again_does_not_grow() {
+        // A 3 m x 2 m rectangle driven ten times, keyframes 0.13 m apart,
+        // each lap a little off the last (noise below a cell).
+        let corners = [(0.0, 0.0), (3.0, 0.0), (3.0, 2.0), (0.0, 2.0), (0.0, 0.0)];
+        let mut path = PathCells::new(0.05);
+        let mut sizes = Vec::new();
+        for lap in 0..10 {
+            let jitter = 0.004 * f64::from(lap % 3);
+            for c in corners.windows(2) {
+                let a: Point2<f64> = Point2::new(c[0].0, c[0].1);
+                let b: Point2<f64> = Point2::new(c[1].0, c[1].1);
+                let n = ((b - a).norm() / 0.13).ceil() as usize;
+                for k in 0..n {
+                    let p = a + (b - a) * (k as f64 / n as f64);
+                    path.push(&Point2::new(p.x + 0.011 + jitter, p.y + 0.013 + jitter));
+                }
+            }
+            sizes.push(path.order.len());
+        }
+        // About one step per cell of the 10 m perimeter.
+        assert!((190..=260).contains(&sizes[0]), "{sizes:?}");
+        assert!(sizes[9] <= sizes[0] + 10, "{sizes:?}");
+        // Crossings: a doorway across the bottom edge is crossed, a wall
+        // inside the loop and one outside it are not.
+        let seg = |a: (f64, f64), b: (f64, f64)| {
+            Segment2::new(Point2::new(a.0, a.1), Point2::new(b.0, b.1))
+        };
+        assert!(path.crosses(&seg((1.5, -0.4), (1.5, 0.4))));
+        assert!(path.crosses(&seg((2.6, 1.0), (3.4, 1.2))));
+        assert!(!path.crosses(&seg((1.0, 0.5), (2.0, 1.5))));
+        assert!(!path.crosses(&seg((-0.5, -0.5), (3.5, -0.5))));
     }
 
     #[test]

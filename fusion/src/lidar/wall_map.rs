@@ -10,12 +10,23 @@
 //! it grows, and when a segment bridges two walls the younger one is folded
 //! into the older one, whose id survives; [`WallMap::resolve`] maps a retired
 //! id to the surviving one so downstream labels stay consistent.
+//!
+//! Ids are segmentation labels, 1..=[`MAX_WALL_ID`]. A long drive retires
+//! many (fragments of a wall seen apart, then bridged): once every id has
+//! been given out, a new wall gets the smallest id that no wall holds and
+//! that was retired more than [`WallMapParams::alias_keyframes`] ago, so the
+//! ids, and the record of retired ones, stay bounded however long the map
+//! is kept.
 
 use super::lines::LineSegment;
 use super::normals::symmetric_eigen2;
 use crate::geometry::{Se2, Segment2};
 use nalgebra::{Matrix2, Point2, Vector2};
 use std::collections::BTreeMap;
+
+/// The largest wall id: ids are the walls' segmentation labels, and the
+/// plan labels what lies beyond its walls 254 (`BEYOND_LABEL`), the unknown 255.
+pub const MAX_WALL_ID: u32 = 253;
 
 /// Merge tests of [`WallMap`].
 #[derive(Debug, Clone, PartialEq)]
@@ -29,6 +40,10 @@ pub struct WallMapParams {
     /// Maximum gap along the line between the segment and the wall (m);
     /// smaller than a doorway so openings stay open.
     pub gap_tolerance: f64,
+    /// Keyframes a retired id keeps resolving to the wall it was merged
+    /// into (labels published before the merge stay readable); after that
+    /// it may be given to a new wall once all ids are in use.
+    pub alias_keyframes: usize,
 }
 
 impl Default for WallMapParams {
@@ -37,6 +52,8 @@ impl Default for WallMapParams {
             angle_tolerance: 10f64.to_radians(),
             distance_tolerance: 0.08,
             gap_tolerance: 0.15,
+            // A minute at the soak's 5 keyframes/s.
+            alias_keyframes: 300,
         }
     }
 }
@@ -158,7 +175,9 @@ pub struct WallMap {
     params: WallMapParams,
     walls: Vec<Wall>,
     next_id: u32,
-    aliases: BTreeMap<u32, u32>,
+    /// Retired id -> (surviving id, keyframe it was retired at). Always one
+    /// step: a survivor that is itself merged later takes its aliases along.
+    aliases: BTreeMap<u32, (u32, usize)>,
 }
 
 impl WallMap {
@@ -170,6 +189,11 @@ impl WallMap {
             next_id: 1,
             aliases: BTreeMap::new(),
         }
+    }
+
+    /// Retired ids still resolving to a surviving wall.
+    pub fn retired_ids(&self) -> usize {
+        self.aliases.len()
     }
 
     /// All walls, ordered by id.
@@ -189,19 +213,59 @@ impl WallMap {
     }
 
     /// The surviving id of a (possibly merged) wall id.
-    pub fn resolve(&self, mut id: u32) -> Option<u32> {
-        while let Some(&to) = self.aliases.get(&id) {
-            id = to;
-        }
+    pub fn resolve(&self, id: u32) -> Option<u32> {
+        let id = self.aliases.get(&id).map_or(id, |a| a.0);
         self.walls.iter().any(|w| w.id == id).then_some(id)
+    }
+
+    /// An id for a new wall: the next unused one while any is left, else the
+    /// smallest one no wall holds whose retirement is older than
+    /// `alias_keyframes` (its alias is dropped then). With every id held by
+    /// a live wall or a recent alias, the oldest alias gives its id up; only
+    /// a map of more than `MAX_WALL_ID` live walls goes beyond it.
+    fn allocate_id(&mut self, keyframe: usize) -> u32 {
+        if self.next_id <= MAX_WALL_ID {
+            self.next_id += 1;
+            return self.next_id - 1;
+        }
+        let keep = self.params.alias_keyframes;
+        self.aliases
+            .retain(|_, (_, at)| keyframe.saturating_sub(*at) <= keep);
+        let live = |id: u32| self.walls.binary_search_by_key(&id, |w| w.id).is_ok();
+        if let Some(id) = (1..=MAX_WALL_ID).find(|&id| !live(id) && !self.aliases.contains_key(&id))
+        {
+            return id;
+        }
+        let oldest = self
+            .aliases
+            .iter()
+            .filter(|(id, _)| **id <= MAX_WALL_ID)
+            .min_by_key(|(id, (_, at))| (*at, **id))
+            .map(|(id, _)| *id);
+        if let Some(id) = oldest {
+            self.aliases.remove(&id);
+            return id;
+        }
+        tracing::warn!(
+            walls = self.walls.len(),
+            "wall map: more walls than labels; wall ids beyond {MAX_WALL_ID}"
+        );
+        self.next_id += 1;
+        self.next_id - 1
     }
 
     /// Folds wall `k` into wall `keep` (`keep < k`, so the older id
     /// survives); returns the absorbed wall's endpoints. Call `refit` after.
-    fn absorb(&mut self, keep: usize, k: usize) -> [Point2<f64>; 2] {
+    fn absorb(&mut self, keep: usize, k: usize, keyframe: usize) -> [Point2<f64>; 2] {
         debug_assert!(keep < k);
         let other = self.walls.remove(k);
-        self.aliases.insert(other.id, self.walls[keep].id);
+        let survivor = self.walls[keep].id;
+        for a in self.aliases.values_mut() {
+            if a.0 == other.id {
+                a.0 = survivor;
+            }
+        }
+        self.aliases.insert(other.id, (survivor, keyframe));
         let w = &mut self.walls[keep];
         w.weight += other.weight;
         w.sum += other.sum;
@@ -222,13 +286,15 @@ impl WallMap {
                 .filter(|&k| self.walls[k].matches(&l, &self.params))
                 .collect();
             let Some(&first) = hits.first() else {
-                let id = self.next_id;
-                self.next_id += 1;
-                self.walls.push(Wall::from_segment(id, &l, keyframe));
+                let id = self.allocate_id(keyframe);
+                // Ordered by id (a recycled id is not the largest).
+                let at = self.walls.partition_point(|w| w.id < id);
+                self.walls.insert(at, Wall::from_segment(id, &l, keyframe));
                 ids.push(id);
                 continue;
             };
-            // `walls` is ordered by id, so `first` is the oldest: it survives.
+            // `walls` is ordered by id, so `first` has the smallest id (the
+            // oldest until ids are recycled): it survives.
             let mut endpoints = vec![
                 self.walls[first].segment.a,
                 self.walls[first].segment.b,
@@ -236,7 +302,7 @@ impl WallMap {
                 l.segment.b,
             ];
             for &k in hits.iter().skip(1).rev() {
-                endpoints.extend(self.absorb(first, k));
+                endpoints.extend(self.absorb(first, k, keyframe));
             }
             let w = &mut self.walls[first];
             w.accumulate(&l.segment);
@@ -260,7 +326,7 @@ impl WallMap {
                     (keep, other)
                 };
                 let mut pts = vec![self.walls[older].segment.a, self.walls[older].segment.b];
-                pts.extend(self.absorb(older, younger));
+                pts.extend(self.absorb(older, younger, keyframe));
                 self.walls[older].refit(&pts);
                 keep = older;
                 id = self.walls[older].id;
@@ -285,6 +351,46 @@ mod tests {
             points: 20,
             rms: 0.005,
         }
+    }
+
+    #[test]
+    fn ids_stay_labels_however_many_walls_are_retired() {
+        // A wall grown piece by piece: each keyframe sees a new piece
+        // beyond its end (a new wall), then a segment bridging the two (the
+        // new wall is folded in and its id retired). 2000 retirements.
+        let mut m = WallMap::new(WallMapParams::default());
+        let n = (0.0, 1.0);
+        m.insert(&Se2::identity(), &[line((0.0, 2.0), (1.0, 2.0), n)], 0);
+        let mut end = 1.0;
+        let mut recent = Vec::new();
+        for k in 1..=2000usize {
+            let piece = m.insert(
+                &Se2::identity(),
+                &[line((end + 0.5, 2.0), (end + 1.0, 2.0), n)],
+                k,
+            );
+            let bridge = m.insert(
+                &Se2::identity(),
+                &[line((end - 0.1, 2.0), (end + 0.6, 2.0), n)],
+                k,
+            );
+            assert_eq!(bridge, vec![1], "keyframe {k}");
+            assert!(piece[0] >= 2 && piece[0] <= MAX_WALL_ID, "{piece:?}");
+            recent.push((k, piece[0]));
+            end += 1.0;
+            assert_eq!(m.walls().len(), 1);
+        }
+        assert!(
+            m.retired_ids() <= MAX_WALL_ID as usize,
+            "{}",
+            m.retired_ids()
+        );
+        // Ids retired within `alias_keyframes` still resolve to the wall.
+        let keep = WallMapParams::default().alias_keyframes;
+        for (k, id) in recent.iter().rev().take_while(|(k, _)| 2000 - k < keep / 2) {
+            assert_eq!(m.resolve(*id), Some(1), "id {id} of keyframe {k}");
+        }
+        assert!((m.walls()[0].segment.length() - 2001.0).abs() < 0.1);
     }
 
     #[test]
