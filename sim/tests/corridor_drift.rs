@@ -285,12 +285,24 @@ fn fused_poses_do_not_slide_along_the_corridor() {
     report(&c);
     let lidar = c.lidar.axis_error.abs() / c.lidar.travelled;
     let fused = c.fused.axis_error.abs() / c.fused.travelled;
+    // The scenario must defeat scan matching along the axis. LiDAR-only
+    // drifted 15.3 % here while the ICP residual was measured to the nearest
+    // local-map point, which made every step creep back towards its initial
+    // guess; measured to the fitted local line it drifts about 2.2 % (still
+    // a corridor a fifth short over the whole 50 m), so the precondition is
+    // 1.5 %, and the fused drift must be at most 1 % and a fifth of it.
     assert!(
-        lidar >= 0.05,
+        lidar >= 0.015,
         "LiDAR-only drift {:.2} % (the scenario is not degenerate enough)",
         100.0 * lidar
     );
     assert!(fused <= 0.01, "fused drift {:.2} %", 100.0 * fused);
+    assert!(
+        fused <= lidar / 5.0,
+        "fused drift {:.2} % against LiDAR-only {:.2} %",
+        100.0 * fused,
+        100.0 * lidar
+    );
     assert!(
         c.fused.visual_fused > c.keyframes / 2,
         "{}",

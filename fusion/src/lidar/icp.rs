@@ -10,8 +10,14 @@
 //! the scan's pose in the map.
 //!
 //! Each iteration pairs every transformed source point with its nearest target
-//! point and minimises the distance to the target's local line
-//! `r = n . (R p + t - q)` by one Gauss-Newton step. Robustness to clutter and
+//! point and minimises the distance to that point's local line, the line
+//! fitted to its neighbourhood: `r = n . (R p + t - c)` with `n` the normal
+//! and `c` the centroid of the neighbourhood, by one Gauss-Newton step. (The
+//! line through the nearest point `q` itself would do on clean data, but
+//! with a noisy target, a local map of several scans centimetres thick, the
+//! nearest `q` lies on the source point's side of the band: the residuals
+//! shrink, the steps with them, and the estimate stops short of a turn. On
+//! the simulator that was 2.4 % of every turn, issue 7.) Robustness to clutter and
 //! outliers comes from four layers: a correspondence gate shrinking
 //! coarse-to-fine, rejection of targets that are not on a line (normal
 //! flatness), trimming of the worst residuals, and an M-estimator kernel
@@ -99,6 +105,13 @@ pub struct IcpParams {
     /// Target normals per point from the neighbours within `normal_radius`
     /// (slower) instead of per grid cell from the 3 x 3 block of cells.
     pub per_point_normals: bool,
+    /// Residuals against the target's fitted local line (through the
+    /// neighbourhood's centroid) rather than through the nearest target
+    /// point. With noisy targets the nearest point of a thick band of returns
+    /// is biased towards the source point across the band, which shrinks the
+    /// residuals and the Gauss-Newton steps: the estimate creeps and stops
+    /// short of the optimum, towards the initial guess.
+    pub line_residual: bool,
     /// Radius of the neighbourhood for per-point target normals (m).
     pub normal_radius: f64,
     /// Minimum neighbours (including the point) for a target normal.
@@ -144,6 +157,7 @@ impl Default for IcpParams {
             kernel: RobustKernel::Cauchy { scale: 0.03 },
             trim_fraction: 0.95,
             per_point_normals: false,
+            line_residual: true,
             normal_radius: 0.15,
             min_normal_neighbours: 4,
             max_flatness: 0.1,
@@ -239,6 +253,10 @@ pub struct IcpTarget {
     grid: PointGrid,
     /// Unit normal per grid point; zero for points not on a line.
     normals: Vec<Vector2<f64>>,
+    /// Per grid point `k`, the offset `o_k` of its local line
+    /// `normal_k . x = o_k`: the residual of a source point `x` paired with
+    /// `k` is `normal_k . x - o_k`.
+    offsets: Vec<f64>,
     usable: usize,
 }
 
@@ -251,13 +269,18 @@ impl IcpTarget {
         } else {
             estimate_cell_normals(&grid, params.min_normal_neighbours)
         };
-        let normals: Vec<Vector2<f64>> = lines
+        let pts = grid.points();
+        let (normals, offsets): (Vec<Vector2<f64>>, Vec<f64>) = lines
             .iter()
-            .map(|l| match l {
-                Some(l) if l.flatness <= params.max_flatness => l.normal,
-                _ => Vector2::zeros(),
+            .zip(pts)
+            .map(|(l, q)| match l {
+                Some(l) if l.flatness <= params.max_flatness => {
+                    let through = if params.line_residual { l.centroid } else { *q };
+                    (l.normal, l.normal.dot(&through.coords))
+                }
+                _ => (Vector2::zeros(), 0.0),
             })
-            .collect();
+            .unzip();
         let usable = normals.iter().filter(|n| n.x != 0.0 || n.y != 0.0).count();
         if usable < params.min_points {
             return Err(IcpError::TooFewTargetPoints {
@@ -268,6 +291,7 @@ impl IcpTarget {
         Ok(Self {
             grid,
             normals,
+            offsets,
             usable,
         })
     }
@@ -472,7 +496,6 @@ fn associate(
     corrs: &mut Vec<Corr>,
 ) {
     let (s, c) = pose.theta.sin_cos();
-    let pts = target.grid.points();
     corrs.clear();
     for (i, p) in source.iter().enumerate().step_by(stride) {
         let rp = Vector2::new(c * p.x - s * p.y, s * p.x + c * p.y);
@@ -483,7 +506,7 @@ fn associate(
                 continue;
             }
             corrs.push(Corr {
-                r: n.dot(&(q - pts[k])),
+                r: n.dot(&q.coords) - target.offsets[k],
                 j: [n.x, n.y, n.y * rp.x - n.x * rp.y],
                 src: i as u32,
                 tgt: k as u32,
@@ -495,14 +518,13 @@ fn associate(
 /// Recomputes residuals and Jacobians of fixed pairs at `pose`.
 fn relinearise(source: &[Point2<f64>], target: &IcpTarget, pose: &Se2, corrs: &mut [Corr]) {
     let (s, c) = pose.theta.sin_cos();
-    let pts = target.grid.points();
     for corr in corrs.iter_mut() {
         let p = source[corr.src as usize];
         let k = corr.tgt as usize;
         let n = target.normals[k];
         let rp = Vector2::new(c * p.x - s * p.y, s * p.x + c * p.y);
         let q = Point2::new(rp.x + pose.x, rp.y + pose.y);
-        corr.r = n.dot(&(q - pts[k]));
+        corr.r = n.dot(&q.coords) - target.offsets[k];
         corr.j = [n.x, n.y, n.y * rp.x - n.x * rp.y];
     }
 }
@@ -663,6 +685,80 @@ mod tests {
         );
         assert!(r.degenerate.is_none());
         assert!(r.information.symmetric_eigenvalues().min() > 0.0);
+    }
+
+    /// A scan of the walls of an axis-aligned `w` x `h` box centred at the
+    /// origin from `pose`: `n` rays, Gaussian range noise of
+    /// `3 mm + 0.4 %` of the range (the simulator's RPLIDAR A3), in the
+    /// sensor frame.
+    fn noisy_box_scan(
+        pose: &Se2,
+        w: f64,
+        h: f64,
+        n: usize,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Vec<Point2<f64>> {
+        use rand::Rng;
+        (0..n)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / n as f64;
+                let (s, c) = (pose.theta + a).sin_cos();
+                // Distance to the box boundary along (c, s) from inside.
+                let tx = if c > 0.0 {
+                    (w / 2.0 - pose.x) / c
+                } else {
+                    (-w / 2.0 - pose.x) / c
+                };
+                let ty = if s > 0.0 {
+                    (h / 2.0 - pose.y) / s
+                } else {
+                    (-h / 2.0 - pose.y) / s
+                };
+                let r = tx.min(ty);
+                let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+                let g = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                let r = r + (0.003 + 0.004 * r) * g;
+                Point2::new(r * a.cos(), r * a.sin())
+            })
+            .collect()
+    }
+
+    /// Issue 7's turn bias: against a local map of several noisy scans (a
+    /// band of returns centimetres thick), residuals through the nearest map
+    /// point shrank the steps and ICP stopped about 2 % short of the turn.
+    /// Residuals to the fitted local lines recover it.
+    #[test]
+    fn recovers_a_turn_against_a_noisy_local_map() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (w, h) = (7.0, 4.5);
+        // The local map: four scans 10 cm apart at their true poses.
+        let map: Vec<Point2<f64>> = (0..4)
+            .flat_map(|k| {
+                let pose = Se2::new(-0.4 + 0.1 * k as f64, 0.2, 0.03 * k as f64);
+                noisy_box_scan(&pose, w, h, 1600, &mut rng)
+                    .into_iter()
+                    .map(move |p| pose.apply(p))
+            })
+            .collect();
+        let last = Se2::new(-0.1, 0.2, 0.09);
+        let truth = Se2::new(0.05, 0.28, 0.09 + 0.15);
+        let scan = noisy_box_scan(&truth, w, h, 1600, &mut rng);
+        let r = align(&scan, &map, &last, &IcpParams::default()).expect("converges");
+        println!(
+            "{:?} err {:.4} %",
+            r.motion,
+            100.0 * (r.motion.theta - 0.24) / 0.15
+        );
+        let turn = truth.theta - last.theta;
+        let err = r.motion.theta - truth.theta;
+        let dt = ((r.motion.x - truth.x).powi(2) + (r.motion.y - truth.y).powi(2)).sqrt();
+        assert!(
+            err.abs() < 0.003 * turn,
+            "rotation error {:.4} % of the turn",
+            100.0 * err / turn
+        );
+        assert!(dt < 0.002, "translation error {dt} m");
     }
 
     #[test]

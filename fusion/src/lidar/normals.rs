@@ -17,6 +17,9 @@ pub struct LocalLine {
     pub flatness: f64,
     /// Neighbours used (the point itself included).
     pub neighbours: usize,
+    /// Centroid of the neighbourhood: the fitted line is the set of `x` with
+    /// `normal . (x - centroid) = 0`.
+    pub centroid: Point2<f64>,
 }
 
 /// Eigen-analysis of a symmetric 2x2 matrix `[[a, b], [b, c]]`: returns
@@ -73,6 +76,7 @@ pub fn estimate_normals(
                 normal,
                 flatness: (l0.max(0.0) / l1).min(1.0),
                 neighbours: n,
+                centroid: Point2::new(q.x + mx, q.y + my),
             })
         })
         .collect()
@@ -116,6 +120,7 @@ pub fn estimate_cell_normals(grid: &PointGrid, min_neighbours: usize) -> Vec<Opt
             normal,
             flatness: (l0.max(0.0) / l1).min(1.0),
             neighbours: n,
+            centroid: Point2::new(q.x + mx, q.y + my),
         };
         for i in own {
             out[i] = Some(line);
@@ -148,6 +153,7 @@ pub fn fit_normal(points: &[Point2<f64>]) -> Option<LocalLine> {
         normal,
         flatness: (l0.max(0.0) / l1).min(1.0),
         neighbours: points.len(),
+        centroid: Point2::new(q.x + mx, q.y + my),
     })
 }
 
