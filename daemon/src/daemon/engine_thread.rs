@@ -35,6 +35,7 @@ use super::convert::{
     engine_params, fill_layout, labels_header, pose_from_output, pose_message, status_message,
     StatusExtras,
 };
+use super::frame_pool::FramePool;
 use super::ingest::Candidate;
 use super::lockstep::LockstepAcks;
 use super::shared::Shared;
@@ -62,6 +63,8 @@ pub struct EngineSetup {
     pub candidates: Receiver<Candidate>,
     /// Live config reloads.
     pub reloads: Receiver<Config>,
+    /// Where a processed keyframe's frame buffer goes back to the ingest.
+    pub frame_pool: FramePool,
 }
 
 struct Outputs {
@@ -156,7 +159,13 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), String>>) -> Result<(), 
     lp.publish_status(&out);
     let _ = ready.send(Ok(()));
 
-    let result = lp.run_loop(&mut out, &control, &setup.candidates, &setup.reloads);
+    let result = lp.run_loop(
+        &mut out,
+        &control,
+        &setup.candidates,
+        &setup.reloads,
+        &setup.frame_pool,
+    );
     let _ = lp.save("shutdown");
     tracing::debug!("engine thread stopped");
     result
@@ -169,6 +178,7 @@ impl EngineLoop {
         control: &ControlServer<IpcService>,
         candidates: &Receiver<Candidate>,
         reloads: &Receiver<Config>,
+        frame_pool: &FramePool,
     ) -> Result<(), DaemonError> {
         while !self.shared.stopping() {
             self.shared.engine_beat();
@@ -199,7 +209,10 @@ impl EngineLoop {
             match candidates.recv_timeout(TICK) {
                 Ok(c) => {
                     let sequence = c.sequence;
-                    self.keyframe(c, out);
+                    self.keyframe(&c, out);
+                    if let Some(frame) = c.frame {
+                        frame_pool.give(frame.pixels);
+                    }
                     // Published: a lockstep replay may send the next scan.
                     out.acks.ack(&out.ipc, sequence);
                 }
@@ -353,12 +366,12 @@ impl EngineLoop {
         }
     }
 
-    fn keyframe(&mut self, c: Candidate, out: &mut Outputs) {
+    fn keyframe(&mut self, c: &Candidate, out: &mut Outputs) {
         let id = self.next_keyframe_id;
         self.next_keyframe_id += 1;
         self.last_stamp_ns = c.stamp_ns;
         let Some(frame) = &c.frame else {
-            self.lidar_only(id, &c, out);
+            self.lidar_only(id, c, out);
             return;
         };
         let size = (frame.width, frame.height);
@@ -369,7 +382,7 @@ impl EngineLoop {
                     height = size.1,
                     "the frame size changed mid-run: keyframe without image"
                 );
-                self.lidar_only(id, &c, out);
+                self.lidar_only(id, c, out);
                 return;
             }
             // Scale the intrinsics to the frames actually received.
@@ -389,7 +402,7 @@ impl EngineLoop {
             Ok(v) => v,
             Err(e) => {
                 tracing::warn!("keyframe {id}: unusable frame: {e}");
-                self.lidar_only(id, &c, out);
+                self.lidar_only(id, c, out);
                 return;
             }
         };
@@ -412,7 +425,7 @@ impl EngineLoop {
                     errors = self.engine_errors,
                     "keyframe {id} not processed: {e}"
                 );
-                self.lidar_only(id, &c, out);
+                self.lidar_only(id, c, out);
                 return;
             }
         };

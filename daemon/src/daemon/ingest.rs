@@ -31,6 +31,7 @@ use layoutd_ipc::{FrameHeader, FOURCC_GREY, FOURCC_YUYV};
 use nalgebra::{Matrix3, Point2};
 
 use super::convert::{engine_params, returns_from_samples};
+use super::frame_pool::FramePool;
 use super::lockstep::LockstepAcks;
 use super::shared::Shared;
 use super::DaemonError;
@@ -86,6 +87,8 @@ pub struct IngestSetup {
     pub candidates_oldest: Receiver<Candidate>,
     /// Live config reloads.
     pub reloads: Receiver<Config>,
+    /// The keyframe frame buffers (the engine hands them back).
+    pub frame_pool: FramePool,
 }
 
 type FrameSample = Sample<layoutd_ipc::transport::IpcService, [u8], FrameHeader>;
@@ -109,6 +112,9 @@ struct Ingest {
     warned_format: bool,
     /// Lockstep replay: acks of the scans that are not keyframes.
     acks: LockstepAcks,
+    frame_pool: FramePool,
+    /// The frame size the pool was filled for (bytes).
+    pool_frame_len: usize,
 }
 
 /// Runs the ingest thread until a stop is requested. `ready` gets `Ok` once
@@ -167,6 +173,8 @@ pub fn run(setup: IngestSetup, ready: Sender<Result<(), String>>) -> Result<(), 
         odometry_failures: 0,
         warned_format: false,
         acks,
+        frame_pool: setup.frame_pool.clone(),
+        pool_frame_len: 0,
     };
 
     while !ing.shared.stopping() {
@@ -337,7 +345,17 @@ impl Ingest {
             );
             return None;
         }
-        let mut pixels = Vec::with_capacity(w * ht);
+        if self.pool_frame_len != w * ht {
+            // The first frame (or a new size): the pool's buffers now.
+            self.pool_frame_len = w * ht;
+            self.frame_pool.prefill(w * ht);
+            tracing::debug!(
+                buffers = self.frame_pool.capacity(),
+                bytes = w * ht,
+                "keyframe frame buffers allocated"
+            );
+        }
+        let mut pixels = self.frame_pool.take(w * ht);
         for row in data.chunks(stride).take(ht) {
             if bpp == 1 {
                 pixels.extend_from_slice(&row[..w]);
@@ -357,7 +375,13 @@ impl Ingest {
     /// Sends without blocking; when the engine is behind, the oldest waiting
     /// candidate is dropped and counted.
     fn send(&mut self, candidate: Candidate) {
-        if send_dropping_oldest(&self.tx, &self.oldest, candidate) {
+        let pool = &self.frame_pool;
+        let recycle = |c: Candidate| {
+            if let Some(f) = c.frame {
+                pool.give(f.pixels);
+            }
+        };
+        if send_dropping_oldest(&self.tx, &self.oldest, candidate, recycle) {
             let n = self
                 .shared
                 .dropped_keyframes
@@ -373,15 +397,24 @@ impl Ingest {
 
 /// Sends `item` on a bounded channel without blocking: when it is full, the
 /// oldest queued item (taken through `oldest`, a receiver of the same
-/// channel) makes room. Returns true when an item was dropped.
-pub fn send_dropping_oldest<T>(tx: &Sender<T>, oldest: &Receiver<T>, item: T) -> bool {
+/// channel) makes room and goes to `on_drop`. Returns true when an item was
+/// dropped.
+pub fn send_dropping_oldest<T>(
+    tx: &Sender<T>,
+    oldest: &Receiver<T>,
+    item: T,
+    mut on_drop: impl FnMut(T),
+) -> bool {
     let mut item = item;
     let mut dropped = false;
     loop {
         match tx.try_send(item) {
             Ok(()) | Err(TrySendError::Disconnected(_)) => return dropped,
             Err(TrySendError::Full(back)) => {
-                dropped |= oldest.try_recv().is_ok();
+                if let Ok(old) = oldest.try_recv() {
+                    on_drop(old);
+                    dropped = true;
+                }
                 item = back;
             }
         }
@@ -404,10 +437,13 @@ mod tests {
     #[test]
     fn a_full_queue_drops_its_oldest() {
         let (tx, rx) = crossbeam_channel::bounded(2);
-        assert!(!send_dropping_oldest(&tx, &rx, 1));
-        assert!(!send_dropping_oldest(&tx, &rx, 2));
-        assert!(send_dropping_oldest(&tx, &rx, 3));
-        assert!(send_dropping_oldest(&tx, &rx, 4));
+        let mut gone = Vec::new();
+        assert!(!send_dropping_oldest(&tx, &rx, 1, |x| gone.push(x)));
+        assert!(!send_dropping_oldest(&tx, &rx, 2, |x| gone.push(x)));
+        assert!(send_dropping_oldest(&tx, &rx, 3, |x| gone.push(x)));
+        assert!(send_dropping_oldest(&tx, &rx, 4, |x| gone.push(x)));
         assert_eq!(rx.try_iter().collect::<Vec<_>>(), vec![3, 4]);
+        // What made room was handed back (its frame buffer is recycled).
+        assert_eq!(gone, vec![1, 2]);
     }
 }

@@ -20,6 +20,7 @@
 
 pub mod convert;
 pub mod engine_thread;
+pub mod frame_pool;
 pub mod ingest;
 pub mod lockstep;
 pub mod logging;
@@ -188,6 +189,10 @@ pub fn run(
     let prior = restore_state(&state_path);
 
     let (cand_tx, cand_rx) = bounded(config.daemon.queues.keyframes);
+    // Frame buffers for every place a keyframe's frame can be at once: the
+    // queue, the candidate waiting for a nearer frame, the one being copied
+    // and the one the engine works on.
+    let frame_pool = frame_pool::FramePool::new(config.daemon.queues.keyframes + 3);
     let (ingest_reload_tx, ingest_reload_rx) = unbounded();
     let (engine_reload_tx, engine_reload_rx) = unbounded();
     let (ready_tx, ready_rx) = bounded::<Result<(), String>>(2);
@@ -201,6 +206,7 @@ pub fn run(
         shared: shared.clone(),
         candidates: cand_rx.clone(),
         reloads: engine_reload_rx,
+        frame_pool: frame_pool.clone(),
     };
     let ready = ready_tx.clone();
     let engine = spawn("engine", move || engine_thread::run(engine_setup, ready))?;
@@ -216,6 +222,7 @@ pub fn run(
             candidates: cand_tx,
             candidates_oldest: cand_rx,
             reloads: ingest_reload_rx,
+            frame_pool,
         };
         // Joined first at shutdown: it feeds the engine.
         threads.insert(
