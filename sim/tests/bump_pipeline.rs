@@ -15,10 +15,10 @@
 //! The path runs to keyframe 62 (12 keyframes after the bump): about 0.5 s a
 //! keyframe for rendering and the engine, so some 30 s in all.
 
+mod common;
+
+use common::engine_run::{alignment_error, run_engine, sim_params};
 use layoutd_fusion::align::AlignmentState;
-use layoutd_fusion::dataset::parse_scan;
-use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
-use layoutd_fusion::vision::GrayView;
 use layoutd_sim::scenario::Scenario;
 use layoutd_sim::simulator::Simulator;
 
@@ -62,59 +62,26 @@ fn run() -> Vec<Row> {
     scenario.spec.trajectory.max_keyframes = Some(KEYFRAMES);
     let sim = Simulator::new(scenario).expect("simulator");
     assert_eq!(sim.mount_epochs().len(), 2, "one bump");
-    let k = sim.intrinsics();
-    let mut params = EngineParams::new(k);
     // The odometry's own keyframe thresholds (0.1 m / 0.1 rad), as
-    // sim/tests/align_handedness.rs runs it: its local map then holds the
-    // scans 10 cm apart. (The offline runner's thresholds of 0, every scan in
-    // the local map, make the odometry's turn-coupled bias larger: the old
-    // alignment is lost at the first corner, before the bump; see the report.)
-    // Labels at a quarter size: whether they exist is what is checked.
-    params.segmentation_size = Some((k.width / 4, k.height / 4));
-    let mut tracker = ScanTracker::new(&params);
-    let mut engine = KeyframeEngine::new(params);
+    // sim/tests/align_handedness.rs runs it. (The offline runner's thresholds
+    // of 0, every scan in the local map, made the odometry's turn-coupled
+    // bias larger before issue 7's ICP fix.)
     let mut rows = Vec::new();
-    for (id, kf) in sim.keyframes().iter().enumerate() {
-        let text = sim.scan_at(kf.scan_start_ns).to_dataset_text();
-        let returns = parse_scan("bump", &text).expect("simulated scan parses");
-        let tracked = tracker.track(&returns).expect("scan registers");
-        let frame = sim.frame_at(kf.frame_ns);
-        let (w, h) = (frame.width as usize, frame.height as usize);
-        let image = GrayView::new(&frame.pixels, w, h, w).expect("gray frame");
-        let out = engine
-            .process(&KeyframeData {
-                id: id as u64,
-                stamp_ns: kf.frame_ns,
-                pose: tracked.update.pose,
-                pose_information: tracked.update.pose_information,
-                points: &tracked.points,
-                image,
-            })
-            .expect("keyframe");
-        let st = &out.status;
-        // Truth at this keyframe: T_lidar_cam in the physical LiDAR frame
-        // (the un-mirrored LiDAR frame ours is in) and the camera height.
-        let ext = sim.extrinsic_at(kf.frame_ns);
-        let err = st.best.as_ref().map(|h| {
-            let ours = h.camera_pose_in_lidar();
-            let t = &ext.t_lidar_cam;
-            [
-                (t.rotation.inverse() * ours.rotation).angle().to_degrees(),
-                (t.translation.vector.xy() - ours.translation.vector.xy()).norm(),
-                (h.d - ext.camera_height).abs(),
-            ]
-        });
+    run_engine(&sim, sim_params(&sim), false, |s| {
+        let st = &s.output.status;
         rows.push(Row {
-            number: kf.number,
+            number: s.keyframe.number,
             state: st.state,
             usable: st.usable,
             epoch: st.epoch,
             best_id: st.best_id,
-            camera_pose: out.camera_pose.is_some(),
-            labels: out.labels.is_some(),
-            err,
+            camera_pose: s.output.camera_pose.is_some(),
+            labels: s.output.labels.is_some(),
+            // Errors of the best against the truth at this keyframe
+            // (`T_lidar_cam` in the physical LiDAR frame, camera height).
+            err: st.best.as_ref().map(|h| alignment_error(h, s.truth)),
         });
-    }
+    });
     rows
 }
 
@@ -240,8 +207,12 @@ fn bump_realigns_through_the_engine() {
     );
 
     // The new alignment describes the new mount (the bump moved the camera by
-    // 5.6 deg and 2.2 cm): rotation and height within issue 7's tolerances;
-    // the position is held to 3 cm, not 2 (measured 2.6 cm: see the report).
+    // 5.6 deg and 2.2 cm): within issue 7's tolerances. (The position was
+    // held to 3 cm while the odometry fell 2 % short of every turn; the
+    // height ended 12.5 mm low while brick-course corners low on the
+    // corridor walls passed as floor tracks in the turns on the spot, see
+    // `align::motion_cue::fit_floor_motion_adaptive`; measured since: about
+    // 0.06 deg / 0.6 cm / 2 mm.)
     let end = rows.last().and_then(|r| r.err).expect("aligned at the end");
     println!(
         "after re-alignment (keyframe {KEYFRAMES}): {:.3} deg / {:.2} cm / {:.2} mm; \
@@ -264,6 +235,6 @@ fn bump_realigns_through_the_engine() {
         best_post[2] * 1000.0
     );
     assert!(end[0] <= TOLERANCE[0], "rotation {:.3} deg", end[0]);
-    assert!(end[1] < 0.03, "position {:.4} m", end[1]);
+    assert!(end[1] <= TOLERANCE[1], "position {:.4} m", end[1]);
     assert!(end[2] <= TOLERANCE[2], "height {:.4} m", end[2]);
 }

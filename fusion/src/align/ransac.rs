@@ -5,7 +5,7 @@
 
 use super::epipolar::{evaluate, EpipolarResult, NormalisedTracks};
 use super::extrinsic::{rot2, Hypothesis};
-use super::motion_cue::{bottom_weight, fit_floor_motion, FloorMotion, PairCue};
+use super::motion_cue::{bottom_weight, fit_floor_motion_adaptive, FloorMotion, PairCue};
 use super::params::AlignParams;
 use super::similarity::{MotionCueNormal, Similarity2};
 use super::topdown::TopDown;
@@ -91,7 +91,7 @@ pub fn assess(h: &Hypothesis, pair: &PairObs, k: &Intrinsics, params: &AlignPara
     let m_w = h.motion_to_world(&pair.motion);
     let w0 = h.predicted_w(&m_w);
     let g = params.floor_gate_px;
-    let floor = fit_floor_motion(
+    let floor = fit_floor_motion_adaptive(
         &td,
         &pair.tracks,
         m_w.theta,
@@ -401,7 +401,7 @@ fn refit_schedule(
         for p in pairs {
             let m_w = h.motion_to_world(&p.motion);
             let w0 = h.predicted_w(&m_w);
-            let f = fit_floor_motion(&td, &p.tracks, m_w.theta, w0, gates)?;
+            let f = fit_floor_motion_adaptive(&td, &p.tracks, m_w.theta, w0, gates)?;
             if f.inliers < params.min_floor_inliers.min(8) {
                 return None;
             }

@@ -1,6 +1,8 @@
 //! Shared scenario texts for the tests (small images, few keyframes).
 #![allow(dead_code)]
 
+pub mod engine_run;
+
 /// A rectangular room `[0, 6] x [0, 4]`, plain high-contrast surfaces, a
 /// level camera, small images; `extra` is appended (more keys or tables).
 pub fn box_room(lidar: &str, camera: &str, trajectory: &str) -> String {
