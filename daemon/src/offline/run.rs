@@ -3,12 +3,16 @@
 //! Every scan of a dataset is a keyframe (the robot stopped there), so the
 //! odometry's keyframe thresholds are set to zero. Offline the whole
 //! sequence is known, so each keyframe's segmentation is rendered with the
-//! final (most refined) hypothesis of the alignment epoch it belongs to: its
-//! own epoch when the alignment was usable there, else the epoch that won
-//! next (a keyframe while searching or re-aligning after a bump was taken
-//! with the camera where the next winner found it). A single-epoch run is
-//! rendered with the final alignment throughout. The per-keyframe history
-//! of the online state is kept in alignment.json.
+//! final (most refined) hypothesis of the camera mount it was taken with.
+//! A mount is a run of consecutive alignment epochs that each held for at
+//! least [`MIN_HELD_KEYFRAMES`] keyframes and describe the same camera pose
+//! on the robot (a support loss without a bump re-finds the same mount; a
+//! bump gives a new one). A keyframe belongs to its own epoch's mount when
+//! the alignment was usable there, else to the next mount (a keyframe while
+//! searching or re-aligning after a bump was taken with the camera where
+//! the next winner found it). A single-epoch run is rendered with the final
+//! alignment throughout. The per-keyframe history of the online state is
+//! kept in alignment.json.
 
 use super::outputs;
 use anyhow::{bail, Context, Result};
@@ -96,10 +100,52 @@ pub(super) enum Aligned {
     Stale,
 }
 
-/// The hypothesis keyframe `r` is rendered with (see the module doc): the
-/// final hypothesis of its epoch when that holds there (usable, or pending
-/// and confirmed later), else of the next epoch that became usable, else the
-/// run's final alignment.
+/// An epoch that was usable for fewer keyframes than this is not a mount
+/// to render with (a hypothesis that won and lost at once).
+const MIN_HELD_KEYFRAMES: usize = 3;
+
+/// Two epochs' hypotheses within these of each other (camera rotation in
+/// deg, camera position in m, both on the robot) describe the same mount.
+const SAME_MOUNT: (f64, f64) = (1.0, 0.05);
+
+/// Each epoch's latest usable hypothesis and for how many keyframes it was
+/// usable.
+type Epochs = BTreeMap<u64, (Hypothesis, usize)>;
+
+/// The hypothesis each held epoch is rendered with: the final one of its
+/// mount (see the module doc).
+fn mount_alignments(epochs: &Epochs, last_epoch: Option<u64>) -> BTreeMap<u64, Hypothesis> {
+    let held: Vec<(u64, &Hypothesis)> = epochs
+        .iter()
+        .filter(|(e, (_, n))| *n >= MIN_HELD_KEYFRAMES || Some(**e) == last_epoch)
+        .map(|(e, (h, _))| (*e, h))
+        .collect();
+    let same = |a: &Hypothesis, b: &Hypothesis| {
+        let (pa, pb) = (
+            a.camera_pose_in_map(&Se2::identity()),
+            b.camera_pose_in_map(&Se2::identity()),
+        );
+        a.mirrored == b.mirrored
+            && pa.rotation.angle_to(&pb.rotation).to_degrees() <= SAME_MOUNT.0
+            && (pa.translation.vector - pb.translation.vector).norm() <= SAME_MOUNT.1
+    };
+    let mut out = BTreeMap::new();
+    let mut group: Vec<u64> = Vec::new();
+    for (k, &(e, h)) in held.iter().enumerate() {
+        group.push(e);
+        let ends = held.get(k + 1).is_none_or(|(_, next)| !same(h, next));
+        if ends {
+            for g in group.drain(..) {
+                out.insert(g, h.clone());
+            }
+        }
+    }
+    out
+}
+
+/// The hypothesis keyframe `r` is rendered with (see the module doc): its
+/// epoch's mount when that holds there (usable, or pending and confirmed
+/// later), else the next mount, else the run's final alignment.
 fn alignment_for<'a>(
     r: &KeyframeRecord,
     epochs: &'a BTreeMap<u64, Hypothesis>,
@@ -131,7 +177,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     let mut history: Vec<HistoryEntry> = Vec::new();
     let mut skipped = Vec::new();
     // Each epoch's latest usable hypothesis (the most refined one).
-    let mut epochs: BTreeMap<u64, Hypothesis> = BTreeMap::new();
+    let mut epochs: Epochs = BTreeMap::new();
     let total = ds.keyframes.len();
     for (k, files) in ds.keyframes.iter().enumerate() {
         if opts.progress {
@@ -190,7 +236,8 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
         };
         if st.usable {
             if let Some(b) = &st.best {
-                epochs.insert(st.epoch, b.clone());
+                let held = epochs.get(&st.epoch).map_or(0, |(_, n)| *n);
+                epochs.insert(st.epoch, (b.clone(), held + 1));
             }
         }
         history.push(HistoryEntry {
@@ -233,11 +280,14 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
 
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let best = engine.alignment().cloned();
+    let last_epoch = engine.status().epoch;
     if let Some(b) = &best {
         // The last epoch's final hypothesis is the engine's: the most refined
         // (a single-epoch run is rendered with it throughout).
-        epochs.insert(engine.status().epoch, b.clone());
+        let held = epochs.get(&last_epoch).map_or(0, |(_, n)| *n);
+        epochs.insert(last_epoch, (b.clone(), held));
     }
+    let mounts = mount_alignments(&epochs, best.as_ref().map(|_| last_epoch));
     let mirrored = best.as_ref().is_some_and(|b| b.mirrored);
     let plan = engine.plan(mirrored);
     let poses: Vec<(u64, Se2)> = records
@@ -254,7 +304,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
                 if opts.progress {
                     outputs::progress(k + 1, records.len());
                 }
-                let Some(b) = alignment_for(r, &epochs, best.as_ref()) else {
+                let Some(b) = alignment_for(r, &mounts, best.as_ref()) else {
                     continue;
                 };
                 let t = b.camera_pose_in_map(&r.map_pose);
@@ -320,10 +370,11 @@ mod tests {
     /// 2 (never confirmed) and won epoch 3: each keyframe is rendered with
     /// the hypothesis the camera was at, never the stale one after the bump.
     #[test]
-    fn keyframes_are_rendered_with_their_epochs_alignment() {
-        let epochs: BTreeMap<u64, Hypothesis> = [(1, hyp(1.0)), (3, hyp(3.0))].into();
+    fn keyframes_are_rendered_with_their_mounts_alignment() {
+        let epochs: Epochs = [(1, (hyp(1.0), 10)), (3, (hyp(3.0), 10))].into();
         let last = hyp(3.0);
-        let d = |r: KeyframeRecord| alignment_for(&r, &epochs, Some(&last)).map(|h| h.d);
+        let mounts = mount_alignments(&epochs, Some(3));
+        let d = |r: KeyframeRecord| alignment_for(&r, &mounts, Some(&last)).map(|h| h.d);
         assert_eq!(d(rec(0, Aligned::Pending)), Some(1.0)); // searching at the start
         assert_eq!(d(rec(1, Aligned::Pending)), Some(1.0)); // selected, confirmed later
         assert_eq!(d(rec(1, Aligned::Usable)), Some(1.0));
@@ -336,5 +387,34 @@ mod tests {
             alignment_for(&rec(0, Aligned::Pending), &BTreeMap::new(), None),
             None
         );
+    }
+
+    /// A support loss without a bump: the same mount found again (epoch 3,
+    /// 1 cm off), with a wrong hypothesis that held for one keyframe in
+    /// between (epoch 2). Everything is rendered with the mount's final
+    /// hypothesis, and the short-lived one is never used.
+    #[test]
+    fn a_mount_found_again_is_one_mount() {
+        let epochs: Epochs = [
+            (1, (hyp(1.0), 20)),
+            (2, (hyp(2.0), 1)),
+            (3, (hyp(1.01), 15)),
+        ]
+        .into();
+        let mounts = mount_alignments(&epochs, Some(3));
+        assert!(!mounts.contains_key(&2));
+        let last = hyp(1.01);
+        for r in [
+            rec(1, Aligned::Usable),
+            rec(1, Aligned::Stale),
+            rec(2, Aligned::Usable),
+            rec(2, Aligned::Stale),
+            rec(3, Aligned::Usable),
+        ] {
+            assert_eq!(
+                alignment_for(&r, &mounts, Some(&last)).map(|h| h.d),
+                Some(1.01)
+            );
+        }
     }
 }
