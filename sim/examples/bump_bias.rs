@@ -10,8 +10,8 @@
 //!
 //! `cargo run --release -p layoutd-sim --example bump_bias -- [--keyframes N]
 //! [--true-poses] [--vertical-only] [--no-roll] [--raw-motion] [--no-planar]
-//! [--no-hold] [--daemon-keyframes] [--tracks [--gate PX] [--stride N] [--verbose]]
-//! [--quiet]`
+//! [--no-hold] [--daemon-keyframes] [--verdicts] [--tracks [--gate PX] [--stride N]
+//! [--verbose]] [--quiet]`
 //! - `--true-poses`: the simulator's LiDAR poses instead of the odometry's;
 //! - `--vertical-only`: each frame's vertical from the vertical segments
 //!   alone (`VpParams::joint = false`);
@@ -23,6 +23,9 @@
 //!   (`PlanarParams::hold_alignment_keyframes = 0`);
 //! - `--daemon-keyframes`: only the scans the daemon's odometry makes
 //!   keyframes (0.15 m / 0.2 rad), as `daemon/tests/bump_process.rs` runs;
+//! - `--verdicts`: per keyframe, the numbers the best hypothesis was
+//!   assessed on (floor inliers, floor turn and `w` against the prediction,
+//!   epipolar inlier ratio; `AlignmentStatus::best_pair`);
 //! - `--tracks`: no engine; per pair, the floor motion fitted as the aligner
 //!   fits it under the *true* alignment against the true above-view motion,
 //!   with the fixed gates alone and on the floor-labelled tracks alone
@@ -135,6 +138,8 @@ fn main() {
         return;
     }
     let quiet = flag("--quiet");
+    let verdicts = flag("--verdicts");
+    let mut prev_pose: Option<Se2> = None;
     if !quiet {
         println!(
             "kf     state   ep | vertical err deg (x, z): frame / accumulated / hypothesis R_g \
@@ -228,8 +233,53 @@ fn main() {
         );
         if !quiet {
             println!("{line}");
+            if verdicts {
+                let truth = prev_pose.map(|p| motion_between(&p, &s.keyframe.pose));
+                if let (Some(v), Some(t)) = (&st.best_pair, truth) {
+                    println!(
+                        "      lidar motion ({:+.4}, {:+.4}, {:+.3} deg), \
+                         true ({:+.4}, {:+.4}, {:+.3} deg)",
+                        v.motion[0],
+                        v.motion[1],
+                        v.motion[2].to_degrees(),
+                        t.x,
+                        t.y,
+                        t.theta.to_degrees()
+                    );
+                }
+                if let Some(v) = &st.best_pair {
+                    println!(
+                        "      best on pair {}: rot {:5.2} deg, trans {:5.3} m, {} tracks, \
+                         floor {}/{} usable (turn diff {:+.3} deg, w err {:.3} of |w| {:.4}), \
+                         floor {}, epipolar ratio {:.3}{}",
+                        v.index,
+                        v.rotation.to_degrees(),
+                        v.translation,
+                        v.tracks,
+                        v.floor_inliers,
+                        v.floor_usable,
+                        v.floor_turn_diff.to_degrees(),
+                        v.floor_w_error,
+                        v.predicted_w,
+                        if v.floor_ok { "ok" } else { "FAIL" },
+                        v.epipolar_ratio,
+                        if v.floor_retried {
+                            format!(
+                                ", floor refitted at the final gate (loose fit {} inliers, \
+                                 turn diff {:+.3} deg, w err {:.3})",
+                                v.loose_floor.0,
+                                v.loose_floor.1.to_degrees(),
+                                v.loose_floor.2
+                            )
+                        } else {
+                            String::new()
+                        }
+                    );
+                }
+            }
         }
         last = line;
+        prev_pose = Some(s.keyframe.pose);
     });
     if quiet {
         println!("{last}");

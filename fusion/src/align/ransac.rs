@@ -14,6 +14,7 @@ use crate::camera::Intrinsics;
 use crate::geometry::{wrap_angle, Se2};
 use nalgebra::{Matrix3, Vector2, Vector4};
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 /// One keyframe pair as the alignment sees it.
 #[derive(Debug, Clone)]
@@ -73,10 +74,52 @@ pub struct Assessment {
     pub floor: Option<FloorMotion>,
     /// Both tests passed.
     pub supported: bool,
+    /// The numbers the decision was made on.
+    pub verdict: PairVerdict,
+}
+
+/// Why a hypothesis was or was not supported by a pair (diagnostics: the
+/// numbers [`assess`] decided on).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct PairVerdict {
+    /// Keyframe counter of the pair's later keyframe.
+    pub index: u64,
+    /// |rotation| of the pair's LiDAR motion (rad).
+    pub rotation: f64,
+    /// Length of the pair's LiDAR translation (m).
+    pub translation: f64,
+    /// The pair's LiDAR motion `(x, y, theta)` as given (m, m, rad).
+    pub motion: [f64; 3],
+    /// KLT tracks of the pair.
+    pub tracks: usize,
+    /// Tracks with both ends below the horizon under the hypothesis.
+    pub floor_usable: usize,
+    /// Floor inliers of the floor-motion fit (0 without a fit).
+    pub floor_inliers: usize,
+    /// The floor's turn minus the LiDAR's under the hypothesis (rad).
+    pub floor_turn_diff: f64,
+    /// |w_floor - w_predicted| / max(|w_predicted|, 0.02).
+    pub floor_w_error: f64,
+    /// |w_predicted| (above-view units).
+    pub predicted_w: f64,
+    /// The floor test passed.
+    pub floor_ok: bool,
+    /// Epipolar inlier ratio (eq. 7-8).
+    pub epipolar_ratio: f64,
+    /// The floor was fitted again from the prediction at the final gate
+    /// (the loose-gate fit failed the floor test).
+    pub floor_retried: bool,
+    /// The loose-gate fit: inliers, turn difference (rad), relative `w` error.
+    pub loose_floor: (usize, f64, f64),
 }
 
 /// The floor must turn like the LiDAR (within this, rad) for support.
 const MAX_FLOOR_TURN_DIFF: f64 = 0.035;
+
+/// A loose-gate floor fit whose turn differs from the LiDAR's by more than
+/// this (rad; five times the LiDAR's noise per pair) was pulled by tracks
+/// off the floor: [`assess`] refits from the prediction at the final gate.
+const PULLED_TURN_DIFF: f64 = 0.25 * std::f64::consts::PI / 180.0;
 
 /// Evaluates a hypothesis on a pair: epipolar inliers and floor consistency.
 ///
@@ -91,20 +134,47 @@ pub fn assess(h: &Hypothesis, pair: &PairObs, k: &Intrinsics, params: &AlignPara
     let m_w = h.motion_to_world(&pair.motion);
     let w0 = h.predicted_w(&m_w);
     let g = params.floor_gate_px;
-    let floor = fit_floor_motion_adaptive(
-        &td,
-        &pair.tracks,
-        m_w.theta,
-        w0,
-        &[(8.0 * g).max(25.0), 3.0 * g, g],
-    );
+    let gates = [(8.0 * g).max(25.0), 3.0 * g, g];
     let turn_ok = |f: &FloorMotion| wrap_angle(f.theta - m_w.theta).abs() < MAX_FLOOR_TURN_DIFF;
-    let floor_ok = floor.is_some_and(|f| {
+    let floor_test = |f: &FloorMotion| {
         f.inliers >= params.min_floor_inliers
             && f.inliers as f64 >= params.min_floor_ratio * f.usable as f64
-            && turn_ok(&f)
+            && turn_ok(f)
             && (f.w - w0).norm() < 0.1 * w0.norm().max(0.02)
+    };
+    let mut floor = fit_floor_motion_adaptive(&td, &pair.tracks, m_w.theta, w0, &gates);
+    // The loose first gate (tens of pixels) admits, in a pair that turns
+    // far, mistracked features and points above the floor as well as the
+    // floor: their least-squares fit can be pulled a degree off the floor's
+    // motion, and the tighter gates then keep only what agrees with that
+    // wrong fit (the simulator's `bump` corridor at the daemon's keyframe
+    // spacing: 45 of 320 floor tracks, 1 deg off the LiDAR's turn, where the
+    // LiDAR's own motion is 0.04 deg from the truth). When that fit fails,
+    // the floor is fitted again from the prediction at the final gate
+    // alone: under a correct hypothesis the floor tracks are within it.
+    // Nothing that passed the floor test before changes.
+    let mut retried = false;
+    let loose_floor = floor.map_or((0, f64::NAN, f64::NAN), |f| {
+        (
+            f.inliers,
+            wrap_angle(f.theta - m_w.theta),
+            (f.w - w0).norm() / w0.norm().max(0.02),
+        )
     });
+    if !floor.is_some_and(|f| floor_test(&f)) {
+        let tight = fit_floor_motion_adaptive(&td, &pair.tracks, m_w.theta, w0, &[g]);
+        // Taken when it is the larger consensus, or when the loose fit
+        // turned visibly off the LiDAR's turn (a pulled fit; the LiDAR's
+        // own turn is good to about 0.05 deg a pair).
+        let pulled =
+            floor.is_some_and(|l| wrap_angle(l.theta - m_w.theta).abs() > PULLED_TURN_DIFF);
+        let better = |t: &FloorMotion| pulled || floor.is_none_or(|l| t.inliers > l.inliers);
+        if tight.is_some_and(|f| floor_test(&f) && better(&f)) {
+            floor = tight;
+            retried = true;
+        }
+    }
+    let floor_ok = floor.is_some_and(|f| floor_test(&f));
     let motion = match &floor {
         Some(f) if floor_ok => {
             // The pair's motion as the floor measured it under this hypothesis:
@@ -121,10 +191,27 @@ pub fn assess(h: &Hypothesis, pair: &PairObs, k: &Intrinsics, params: &AlignPara
     };
     let epipolar = evaluate(h, k, &motion, &pair.norm, &params.epipolar, None);
     let supported = floor_ok && epipolar.ratio() >= params.min_inlier_ratio;
+    let verdict = PairVerdict {
+        index: pair.index,
+        rotation: pair.rotation(),
+        translation: pair.motion.translation().norm(),
+        motion: [pair.motion.x, pair.motion.y, pair.motion.theta],
+        tracks: pair.tracks.len(),
+        floor_usable: floor.map_or(0, |f| f.usable),
+        floor_inliers: floor.map_or(0, |f| f.inliers),
+        floor_turn_diff: floor.map_or(f64::NAN, |f| wrap_angle(f.theta - m_w.theta)),
+        floor_w_error: floor.map_or(f64::NAN, |f| (f.w - w0).norm() / w0.norm().max(0.02)),
+        predicted_w: w0.norm(),
+        floor_ok,
+        epipolar_ratio: epipolar.ratio(),
+        floor_retried: retried,
+        loose_floor,
+    };
     Assessment {
         epipolar,
         floor,
         supported,
+        verdict,
     }
 }
 

@@ -10,6 +10,7 @@ use super::extrinsic::Hypothesis;
 use super::params::AlignParams;
 use super::ransac::{
     add_to_normal, assess, generate, hypothesis_distance, solve_normal, GenerateError, PairObs,
+    PairVerdict,
 };
 use super::refine::{refine, BoundaryObservation, RefineParams};
 use super::similarity::MotionCueNormal;
@@ -268,6 +269,10 @@ pub struct AlignmentStatus {
     pub ransac_iterations: usize,
     /// Why generation failed on this keyframe, if it was attempted and failed.
     pub generation_error: Option<String>,
+    /// How the hypothesis that was best before this keyframe fared on its
+    /// pair (diagnostics; `None` without a best or without tracks).
+    #[serde(default)]
+    pub best_pair: Option<PairVerdict>,
 }
 
 /// The recursive-RANSAC alignment tracker.
@@ -509,9 +514,13 @@ impl Aligner {
 
         // 2. Evaluate and update every hypothesis on the new pair.
         let mut any_supported = false;
+        let mut best_pair = None;
         if has_data {
             for t in &mut self.hyps {
                 let a = assess(&t.hypothesis, &pair, &self.k, &self.params);
+                if Some(t.id) == self.best_id {
+                    best_pair = Some(a.verdict);
+                }
                 t.last_ratio = a.epipolar.ratio();
                 t.support *= decay;
                 if a.supported {
@@ -637,6 +646,7 @@ impl Aligner {
             self.unsupported_run += 1;
         }
         self.status = self.make_status(iterations, generation_error);
+        self.status.best_pair = best_pair;
         self.status.clone()
     }
 
@@ -915,6 +925,7 @@ impl Aligner {
             keyframes_since_change: self.keyframe - self.epoch_keyframe,
             ransac_iterations: iterations,
             generation_error,
+            best_pair: None,
         }
     }
 }
