@@ -23,7 +23,6 @@
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -162,23 +161,11 @@ impl Env {
     }
 
     fn log(&self) -> String {
-        let mut s = String::new();
-        if let Ok(mut f) = fs::File::open(self.log_path()) {
-            let _ = f.read_to_string(&mut s);
-        }
-        s
+        support::read_log(&self.log_path())
     }
 
     fn wait_log(&self, needle: &str, limit: Duration) {
-        let t0 = Instant::now();
-        while !self.log().contains(needle) {
-            assert!(
-                t0.elapsed() < limit,
-                "no {needle:?} in the log within {limit:?}:\n{}",
-                self.log()
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        support::wait_log(&self.log_path(), needle, limit)
     }
 }
 

@@ -9,7 +9,6 @@
 //! log lines or process exits, each with a deadline.
 
 use std::fs;
-use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
@@ -227,24 +226,12 @@ impl Env {
     }
 
     fn log(&self, n: u32) -> String {
-        let mut s = String::new();
-        if let Ok(mut f) = fs::File::open(self.log_path(n)) {
-            let _ = f.read_to_string(&mut s);
-        }
-        s
+        support::read_log(&self.log_path(n))
     }
 
     /// Waits until the log of run `n` contains `needle`.
     fn wait_log(&self, n: u32, needle: &str, limit: Duration) {
-        let t0 = Instant::now();
-        while !self.log(n).contains(needle) {
-            assert!(
-                t0.elapsed() < limit,
-                "no {needle:?} in the log within {limit:?}:\n{}",
-                self.log(n)
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        support::wait_log(&self.log_path(n), needle, limit)
     }
 }
 

@@ -29,7 +29,6 @@
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -177,23 +176,11 @@ impl Env {
     }
 
     fn log(&self, n: u32) -> String {
-        let mut s = String::new();
-        if let Ok(mut f) = fs::File::open(self.log_path(n)) {
-            let _ = f.read_to_string(&mut s);
-        }
-        s
+        support::read_log(&self.log_path(n))
     }
 
     fn wait_log(&self, n: u32, needle: &str, limit: Duration) {
-        let t0 = Instant::now();
-        while !self.log(n).contains(needle) {
-            assert!(
-                t0.elapsed() < limit,
-                "no {needle:?} in the log within {limit:?}:\n{}",
-                self.log(n)
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        support::wait_log(&self.log_path(n), needle, limit)
     }
 }
 

@@ -111,6 +111,25 @@ impl Drop for Proc {
     }
 }
 
+/// A child's log file as it stands (empty while it does not exist yet).
+pub fn read_log(path: &Path) -> String {
+    fs::read_to_string(path).unwrap_or_default()
+}
+
+/// Waits until the log at `path` contains `needle`. A log file has no
+/// change notification to wait on, so this polls it against a deadline.
+pub fn wait_log(path: &Path, needle: &str, limit: Duration) {
+    let t0 = Instant::now();
+    while !read_log(path).contains(needle) {
+        assert!(
+            t0.elapsed() < limit,
+            "no {needle:?} in the log within {limit:?}:\n{}",
+            read_log(path)
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// The hypothesis a status carries.
 pub fn hypothesis(s: &AlignmentStatus) -> Option<Hypothesis> {
     (s.has_hypothesis == 1).then(|| Hypothesis {
