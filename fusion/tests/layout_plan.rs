@@ -96,8 +96,11 @@ fn clutter_is_not_walls_and_room_corners_are_found() {
     // The region is the room (the boxes are not holes).
     let room: Vec<Point2<f64>> = outline.iter().map(|s| s.a).collect();
     let (area, room_area) = (polygon_area(&plan.region), polygon_area(&room));
+    println!("region {area:.3} m^2, room {room_area:.3} m^2");
     assert!(
-        area > 0.93 * room_area && area < 1.03 * room_area,
+        // The outline lies on the walls, not a cell inside them (93.05 of
+        // 93.15 m^2 when written).
+        area > 0.99 * room_area && area < 1.01 * room_area,
         "region {area} m^2, room {room_area} m^2"
     );
 

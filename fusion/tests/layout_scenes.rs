@@ -148,9 +148,11 @@ fn cluttered_scene_floor_plan() {
         return;
     };
     assert!(s.walls >= 8);
-    assert!(s.rmse < 1.0, "RMSE {}", s.rmse);
+    // Regression guards a little below what this plan scores (RMSE 0.054 m,
+    // F 97.0 %; the paper: 0.21 m and 96.2 %).
+    assert!(s.rmse < 0.08, "RMSE {}", s.rmse);
     assert!(
-        s.f > 0.5 && s.f_unclipped > 0.4,
+        s.f > 0.95 && s.f_unclipped > 0.9,
         "F {} / {}",
         s.f,
         s.f_unclipped
@@ -163,9 +165,12 @@ fn noncluttered_scene_floor_plan() {
         return;
     };
     assert!(s.walls >= 8);
-    assert!(s.rmse < 1.0, "RMSE {}", s.rmse);
+    // Regression guards a little below what this plan scores (RMSE 0.123 m,
+    // F 91.7 %: the explored floor beyond the ground truth's diagonal
+    // closure counts against it).
+    assert!(s.rmse < 0.15, "RMSE {}", s.rmse);
     assert!(
-        s.f > 0.5 && s.f_unclipped > 0.4,
+        s.f > 0.89 && s.f_unclipped > 0.55,
         "F {} / {}",
         s.f,
         s.f_unclipped

@@ -6,7 +6,17 @@
 //! angular order around the robot, is a star-shaped polygon of free floor;
 //! they are counted into a free-space grid and the outer boundary of the
 //! component holding the first keyframe is traced and simplified. Walls bound
-//! it because the scans end on them.
+//! it because the scans end on them. Three rules make it the floor of the
+//! rooms driven through rather than of every beam's reach:
+//! - openings the robot did not pass through are closed, between two walls'
+//!   ends or, at the mouth of a side corridor whose walls end staggered,
+//!   straight across where the shorter one ends; slots under 0.2 m (two
+//!   pieces of a wall offset by a recess) always;
+//! - the floor hidden behind a convex corner of the room, which the free
+//!   space seen beyond it encloses, is filled ([`PlanBuilder`]'s shadow
+//!   fill, assuming the hidden wall turns at a right angle);
+//! - the outline is moved onto the walls and closing edges it runs along
+//!   (it is traced through the centres of the free cells next to them).
 //!
 //! Walls are long, straight and at the boundary of the free space. From the
 //! wall map's confirmed walls the plan keeps those that
@@ -32,7 +42,7 @@ use crate::align::extrinsic::unmirror_point;
 use crate::geometry::{Se2, Segment2};
 use crate::lidar::corners::{find_corners, find_steps, CornerParams, Step};
 use crate::lidar::wall_map::{Wall, WallMap};
-use nalgebra::Point2;
+use nalgebra::{Point2, Vector2};
 use serde::Serialize;
 use std::collections::HashSet;
 
@@ -56,6 +66,9 @@ pub struct PlanParams {
     /// Openings between wall ends up to this width (m) that the robot did not
     /// pass through close the region (a doorway into a room it only looked into).
     pub max_opening: f64,
+    /// Fill the floor hidden behind convex corners of the room where seen
+    /// floor encloses it (a room seen only past a corridor's corner).
+    pub fill_shadows: bool,
     /// How far behind a wall (m, along its normal, away from the free space
     /// it was seen from) the space is probed: a wall is at the boundary of
     /// the free space, clutter stands inside it and is seen around.
@@ -88,6 +101,7 @@ impl Default for PlanParams {
             simplify: 0.05,
             max_region_vertices: 1024,
             max_opening: 2.5,
+            fill_shadows: true,
             see_through_depth: 0.2,
             see_through_scans: 2,
             max_see_through: 0.5,
@@ -607,41 +621,87 @@ fn is_twin(a: &Wall, b: &Wall, max_distance: f64) -> bool {
     a0.max(a1).min(b0.max(b1)) - a0.min(a1).max(b0.min(b1)) > 0.0
 }
 
-/// Openings to close: pairs of ends of different walls, nearest first, each
-/// end used once, no wider than `max_width`, that the robot's path does not
-/// cross.
+/// Wall ends closer than this (m) are a slot no one passes through (two
+/// pieces of a wall offset by a recess, a door frame): closed without the
+/// opening tests, so beams through the slot do not leak the region.
+const SLOT_WIDTH: f64 = 0.2;
+
+/// The foot on wall `b` of the perpendicular from the end `p` of wall `a`,
+/// when the two walls are parallel and face each other and the foot lies
+/// within `b`: `b` reaches further than `a` there, and the opening between
+/// them (the mouth of a side corridor, one wall longer than the other) is
+/// where `a` ends, straight across. An edge from `p` to an end of `b`
+/// instead would leave the triangle between them in the region.
+fn jamb_foot(a: &Wall, p: Point2<f64>, b: &Wall) -> Option<Point2<f64>> {
+    if a.normal.dot(&b.normal) > -(10f64.to_radians().cos()) {
+        return None;
+    }
+    let d = b.segment.direction();
+    let t = d.dot(&(p - b.segment.a));
+    (t > 0.05 && t < b.segment.length() - 0.05).then(|| b.segment.a + d * t)
+}
+
+/// Openings to close, narrowest first, no wider than `max_width`, that the
+/// robot's path does not cross: edges between the ends of two different
+/// walls (each end used once), and edges from a wall's end straight across
+/// onto a facing parallel wall that reaches further ([`jamb_foot`]; only the
+/// end is used). Slots narrower than [`SLOT_WIDTH`] are always closed.
 fn closed_openings(walls: &[Wall], path: &PathCells, max_width: f64) -> Vec<Segment2> {
     let ends: Vec<(usize, Point2<f64>)> = walls
         .iter()
         .enumerate()
         .flat_map(|(i, w)| [(i, w.segment.a), (i, w.segment.b)])
         .collect();
-    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    // (width, end, other end if any, edge)
+    let mut pairs: Vec<(f64, usize, Option<usize>, Segment2)> = Vec::new();
     for (x, (wi, p)) in ends.iter().enumerate() {
         for (y, (wj, q)) in ends.iter().enumerate().skip(x + 1) {
             let d = (p - q).norm();
-            if wi != wj && d > 0.2 && d <= max_width {
-                pairs.push((d, x, y));
+            if wi != wj && d <= max_width {
+                pairs.push((d, x, Some(y), Segment2::new(*p, *q)));
+            }
+        }
+        for (j, b) in walls.iter().enumerate() {
+            if j == *wi {
+                continue;
+            }
+            if let Some(f) = jamb_foot(&walls[*wi], *p, b) {
+                let d = (f - p).norm();
+                if d <= max_width {
+                    pairs.push((d, x, None, Segment2::new(*p, f)));
+                }
             }
         }
     }
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut used = vec![false; ends.len()];
     let mut out = Vec::new();
-    for (_, x, y) in pairs {
-        if used[x] || used[y] {
+    for (d, x, y, gap) in pairs {
+        if used[x] || y.is_some_and(|y| used[y]) {
             continue;
         }
-        let gap = Segment2::new(ends[x].1, ends[y].1);
+        let take = |used: &mut [bool]| {
+            used[x] = true;
+            if let Some(y) = y {
+                used[y] = true;
+            }
+        };
+        if d < SLOT_WIDTH {
+            take(&mut used);
+            out.push(gap);
+            continue;
+        }
         let crossed = path.crosses(&gap);
         // A wall across the back of the gap, close behind it, makes it an
         // alcove or a recess of the room, not an opening.
-        let behind = walls[ends[x].0].normal + walls[ends[y].0].normal;
+        // (A jamb edge is between facing walls: no back.)
+        let behind = walls[ends[x].0].normal
+            + y.map_or(-walls[ends[x].0].normal, |y| walls[ends[y].0].normal);
         let gd = gap.direction();
         let alcove = behind.norm() > 1e-6
             && walls.iter().enumerate().any(|(k, w)| {
                 if k == ends[x].0
-                    || k == ends[y].0
+                    || y.is_some_and(|y| k == ends[y].0)
                     || w.segment.direction().dot(&gd).abs() < 15f64.to_radians().cos()
                 {
                     return false;
@@ -652,12 +712,92 @@ fn closed_openings(walls: &[Wall], path: &PathCells, max_width: f64) -> Vec<Segm
                 t > 0.0 && t < gap.length() && depth > 0.1 && depth < MAX_ALCOVE_DEPTH
             });
         if !crossed && !alcove {
-            used[x] = true;
-            used[y] = true;
+            take(&mut used);
             out.push(gap);
         }
     }
     out
+}
+
+/// A wall end the free space wraps around (a convex corner of the room).
+#[derive(Debug, Clone, Copy)]
+struct ConvexEnd {
+    point: Point2<f64>,
+    /// Unit direction along the wall, towards and past the end.
+    along: Vector2<f64>,
+    /// The wall's normal: from its free side into and behind it.
+    behind: Vector2<f64>,
+}
+
+/// How far from a convex corner (m, across the wall's line) its shadow is
+/// filled ...
+const SHADOW_WIDTH: f64 = 5.0;
+/// ... and how far past the corner (m, along it) seen floor must bound it.
+/// The first `SHADOW_BODY` (m) across are the wall's own body.
+const SHADOW_BODY: f64 = 0.15;
+const SHADOW_DEPTH: f64 = 3.0;
+
+/// Outline vertices within this distance (m) of a wall or a closing edge are
+/// moved onto it.
+const SNAP_REACH: f64 = 0.09;
+
+/// Moves the outline's vertices onto the wall lines and closing edges they
+/// lie along. The outline runs through the centres of the free cells next to
+/// a wall, half to one and a half cells inside it; on the wall itself the
+/// region's area is unbiased. Only vertices on a wall's free side (its
+/// `normal` points away from them) move onto it, so the free space seen
+/// behind a thin wall is not folded onto its front; a vertex near two edges
+/// that cross moves to their crossing (a corner).
+fn snap_to_edges(
+    outline: &[Point2<f64>],
+    edges: &[(Segment2, Option<Vector2<f64>>)],
+) -> Vec<Point2<f64>> {
+    outline
+        .iter()
+        .map(|v| {
+            let near: Vec<&Segment2> = edges
+                .iter()
+                .filter(|(s, normal)| {
+                    let d = s.direction();
+                    let len = s.length();
+                    if len < 1e-6 {
+                        return false;
+                    }
+                    let t = d.dot(&(v - s.a));
+                    let across = Vector2::new(-d.y, d.x).dot(&(v - s.a));
+                    let front = normal.is_none_or(|n| n.dot(&(v - s.a)) <= 0.0);
+                    t > -SNAP_REACH && t < len + SNAP_REACH && across.abs() <= SNAP_REACH && front
+                })
+                .map(|(s, _)| s)
+                .collect();
+            let project = |s: &Segment2| {
+                let d = s.direction();
+                s.a + d * d.dot(&(v - s.a))
+            };
+            match near.as_slice() {
+                [] => *v,
+                [s] => project(s),
+                [s, rest @ ..] => rest
+                    .iter()
+                    .find_map(|o| {
+                        line_crossing(s, o).filter(|x| (x - v).norm() <= 2.0 * SNAP_REACH)
+                    })
+                    .unwrap_or_else(|| project(s)),
+            }
+        })
+        .collect()
+}
+
+/// Where the lines through two segments cross, `None` when near parallel.
+fn line_crossing(a: &Segment2, b: &Segment2) -> Option<Point2<f64>> {
+    let (da, db) = (a.direction(), b.direction());
+    let den = da.x * db.y - da.y * db.x;
+    if den.abs() < 0.2 {
+        return None;
+    }
+    let w = b.a - a.a;
+    let t = (w.x * db.y - w.y * db.x) / den;
+    Some(a.a + da * t)
 }
 
 /// Douglas-Peucker simplification of a closed polygon.
@@ -888,16 +1028,16 @@ impl PlanBuilder {
     /// (seen only edge-on), but the turn is. A wall end with another wall
     /// continuing on its line within `max_opening` is a doorway's jamb, not a
     /// corner; ends near a corner already found are skipped.
-    fn convex_ends(&self, walls: &[Wall], corners: &[Point2<f64>]) -> Vec<Point2<f64>> {
+    fn convex_ends(&self, walls: &[Wall], corners: &[Point2<f64>]) -> Vec<ConvexEnd> {
         let d = self.params.see_through_depth;
         let free = |p: Point2<f64>| self.grid.count_at(&p) >= self.params.see_through_scans;
-        let mut out: Vec<Point2<f64>> = Vec::new();
+        let mut out: Vec<ConvexEnd> = Vec::new();
         for w in walls.iter().filter(|w| w.segment.length() >= 0.5) {
             let u_ab = w.segment.direction();
             for (e, u) in [(w.segment.a, -u_ab), (w.segment.b, u_ab)] {
                 if corners
                     .iter()
-                    .chain(out.iter())
+                    .chain(out.iter().map(|c| &c.point))
                     .any(|c| (c - e).norm() < 0.3)
                 {
                     continue;
@@ -920,7 +1060,11 @@ impl PlanBuilder {
                         })
                 });
                 if !jamb {
-                    out.push(e);
+                    out.push(ConvexEnd {
+                        point: e,
+                        along: u,
+                        behind: n,
+                    });
                 }
             }
         }
@@ -929,17 +1073,36 @@ impl PlanBuilder {
 
     /// The outer boundary (cell centres, unsimplified) of the free space
     /// connected to the first keyframe, bounded by `walls` (and the openings
-    /// between them closed, with `close_openings`).
-    fn outline(&self, walls: &[Wall], close_openings: bool) -> Option<Vec<Point2<f64>>> {
+    /// between them closed, with `close_openings`), with the floor hidden
+    /// behind each of `shadows` added ([`Self::fill_shadow`]). Also returns
+    /// the closing edges of the openings.
+    fn outline(
+        &self,
+        walls: &[Wall],
+        close_openings: bool,
+        shadows: &[ConvexEnd],
+    ) -> Option<(Vec<Point2<f64>>, Vec<Segment2>)> {
         let f = self.first?;
         let mut grid = self.grid.clone();
-        for w in walls {
-            grid.block_line(&w.segment.a, &w.segment.b);
+        let closures = if close_openings {
+            closed_openings(walls, &self.path, self.params.max_opening)
+        } else {
+            Vec::new()
+        };
+        // The walls and closing edges alone, as 0 cells on a grid of 1s: the
+        // shadow fill must not run through them.
+        let mut barrier = grid.clone();
+        barrier.data.iter_mut().for_each(|c| *c = 1);
+        for s in walls.iter().map(|w| &w.segment).chain(closures.iter()) {
+            barrier.block_line(&s.a, &s.b);
         }
-        if close_openings {
-            for g in closed_openings(walls, &self.path, self.params.max_opening) {
-                grid.block_line(&g.a, &g.b);
+        if self.params.fill_shadows {
+            for end in shadows {
+                self.fill_shadow(&mut grid, &barrier, end);
             }
+        }
+        for s in walls.iter().map(|w| &w.segment).chain(closures.iter()) {
+            grid.block_line(&s.a, &s.b);
         }
         // Where the robot drove is free, whatever a (possibly misplaced)
         // wall says: this also keeps every visited part connected to the start.
@@ -948,7 +1111,78 @@ impl PlanBuilder {
         }
         let (cx, cy) = grid.cell_of(&f);
         grid.set(cx - grid.x0, cy - grid.y0);
-        Some(grid.outline((cx - grid.x0, cy - grid.y0)))
+        Some((grid.outline((cx - grid.x0, cy - grid.y0)), closures))
+    }
+
+    /// Adds to `grid` the floor hidden behind a convex wall end: the corner
+    /// of the room the wall turns at occludes the floor just past it, so the
+    /// scans leave a shadow there that the free space seen further away
+    /// encloses (a room beside a corridor, seen only past the corridor's
+    /// corner). Assuming the hidden wall runs on from the corner at a right
+    /// angle (indoor walls mostly do), the cells between that line and the
+    /// free space seen beyond it are floor. Column by column away from the
+    /// corner (up to `SHADOW_WIDTH`), cells are walked from the hidden line
+    /// along the wall's direction until seen free floor (at most
+    /// `SHADOW_DEPTH`); a column that meets a wall or a closed opening (a
+    /// cell of `barrier` at 0) first, or that finds no free floor, ends the
+    /// fill: the shadow is filled only where observed floor bounds it, never
+    /// out into space nothing was seen in.
+    fn fill_shadow(&self, grid: &mut FreeGrid, barrier: &FreeGrid, end: &ConvexEnd) {
+        let c = grid.cell;
+        let step = 0.5 * c;
+        // Seen floor, by more than a stray beam.
+        let seen = |g: &FreeGrid, p: &Point2<f64>| g.count_at(p) >= self.params.see_through_scans;
+        let open = |p: &Point2<f64>| {
+            let (x, y) = barrier.cell_of(p);
+            let (gx, gy) = (x - barrier.x0, y - barrier.y0);
+            gx < 0
+                || gy < 0
+                || gx as usize >= barrier.w
+                || gy as usize >= barrier.h
+                || barrier.data[gy as usize * barrier.w + gx as usize] != 0
+        };
+        let columns = (SHADOW_WIDTH / step).ceil() as usize;
+        let depth = (SHADOW_DEPTH / step).ceil() as usize;
+        let mut walked: Vec<Point2<f64>> = Vec::new();
+        for k in 1..=columns {
+            let across = k as f64 * step;
+            // The first columns run along the wall's body, where the scans'
+            // noise about its fitted line and its own raster leave stray
+            // cells: they are filled where they can be but end nothing.
+            let body = across < SHADOW_BODY;
+            let base = end.point + end.behind * across + end.along * step;
+            // Floor seen before the hidden line (beyond the noise of the
+            // wall's fit): no wall runs there.
+            if seen(grid, &(base - end.along * (SHADOW_BODY + step))) {
+                if body {
+                    continue;
+                }
+                break;
+            }
+            walked.clear();
+            let mut bounded = false;
+            for t in 0..depth {
+                let p = base + end.along * (t as f64 * step);
+                if !open(&p) {
+                    break;
+                }
+                if seen(grid, &p) {
+                    bounded = true;
+                    break;
+                }
+                walked.push(p);
+            }
+            if !bounded {
+                if body {
+                    continue;
+                }
+                break;
+            }
+            for p in &walked {
+                let (x, y) = grid.cell_of(p);
+                grid.mark(x, y, true);
+            }
+        }
     }
 
     /// Cells of the free grid within `BOUNDARY_REACH` of an outline point.
@@ -998,7 +1232,7 @@ impl PlanBuilder {
         chosen.retain(|w| !self.path.crosses(&w.segment));
         // Walls away from the outer boundary of the free space are islands
         // inside it (the faces of furniture and boxes), not walls of the room.
-        if let Some(outline) = self.outline(&chosen, false) {
+        if let Some((outline, _)) = self.outline(&chosen, false, &[]) {
             let near = self.near_outline(&outline);
             chosen.retain(|w| self.on_boundary(w, &near));
         }
@@ -1015,7 +1249,7 @@ impl PlanBuilder {
             }
         }
         let ends = self.convex_ends(&chosen, &corner_points);
-        corner_points.extend(ends);
+        corner_points.extend(ends.iter().map(|e| e.point));
         let corners = corner_points
             .into_iter()
             .map(|c| unmirror_point(c, mirrored))
@@ -1031,8 +1265,14 @@ impl PlanBuilder {
                 support: w.support,
             })
             .collect();
-        let region = match self.outline(&chosen, true) {
-            Some(outline) => {
+        let region = match self.outline(&chosen, true, &ends) {
+            Some((outline, closures)) => {
+                let edges: Vec<(Segment2, Option<Vector2<f64>>)> = chosen
+                    .iter()
+                    .map(|w| (w.segment, Some(w.normal)))
+                    .chain(closures.into_iter().map(|c| (c, None)))
+                    .collect();
+                let outline = snap_to_edges(&outline, &edges);
                 let mut tol = self.params.simplify;
                 let mut r = simplify_closed(&outline, tol);
                 while r.len() > self.params.max_region_vertices {
