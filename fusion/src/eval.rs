@@ -8,6 +8,16 @@
 //!   the share of pixels whose plane agrees after each predicted wall id is
 //!   matched to the ground-truth level it overlaps most (one-to-one, greedily by
 //!   overlap). Unknown predictions (255) count as wrong.
+//!   The ground truth reuses its five wall levels: in one image two different
+//!   walls may share a level (non-cluttered frame 106: the corridor's left
+//!   wall and the far wall on the right are both 250), and a one-to-one
+//!   match of ids to levels then scores one of them wrong however it is
+//!   labelled. *Plane accuracy by region* ([`region_plane_accuracy`]) takes
+//!   each 4-connected region of one level as a plane instead, and matches
+//!   each predicted id to regions of a single level (one id may take several
+//!   regions of its level: a wall cut in two by an occluder) and each region
+//!   to one id, greedily by overlap. A plane split between two ids still
+//!   loses the smaller part.
 //! - Floor plan: the generated plan is registered to the ground-truth plan (a
 //!   rigid 2D motion; the ground truth is in a frame of its own) by hypotheses
 //!   from wall-to-wall matches scored by the truncated point-to-wall distance,
@@ -83,6 +93,76 @@ pub fn score_segmentation(pred: &[u8], gt_gray: &[u8]) -> SegmentationScore {
         plane_accuracy: plane as f64 / n as f64,
         pixels: n,
     }
+}
+
+/// Plane accuracy against the ground truth's wall regions (the module's
+/// notes): `pred` holds labels (0 floor, 1..=254 wall id, 255 unknown) and
+/// `gt_gray` the ground-truth gray image, both `width` pixels wide, row-major.
+pub fn region_plane_accuracy(pred: &[u8], gt_gray: &[u8], width: usize) -> f64 {
+    let n = pred.len().min(gt_gray.len());
+    if n == 0 || width == 0 {
+        return 0.0;
+    }
+    let level: Vec<u8> = gt_gray[..n].iter().map(|g| snap_gt_level(*g)).collect();
+    // 4-connected regions of one wall level.
+    const NONE: u32 = u32::MAX;
+    let mut region = vec![NONE; n];
+    let mut region_level: Vec<u8> = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..n {
+        if level[start] == 0 || region[start] != NONE {
+            continue;
+        }
+        let id = region_level.len() as u32;
+        let l = level[start];
+        region_level.push(l);
+        region[start] = id;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % width, i / width);
+            let mut visit = |j: usize| {
+                if j < n && region[j] == NONE && level[j] == l {
+                    region[j] = id;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < width {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - width);
+            }
+            visit(i + width);
+        }
+    }
+    let mut overlap: std::collections::HashMap<(u8, u32), usize> = Default::default();
+    let mut correct = 0usize;
+    for i in 0..n {
+        let p = pred[i];
+        if level[i] == 0 {
+            correct += usize::from(p == 0);
+        } else if p != 0 && p != 255 {
+            *overlap.entry((p, region[i])).or_default() += 1;
+        }
+    }
+    let mut pairs: Vec<((u8, u32), usize)> = overlap.into_iter().collect();
+    // Largest overlap first; ties in a fixed order.
+    pairs.sort_unstable_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut region_used = vec![false; region_level.len()];
+    let mut id_level: [Option<u8>; 256] = [None; 256];
+    for ((id, r), c) in pairs {
+        let l = region_level[r as usize];
+        if region_used[r as usize] || id_level[id as usize].is_some_and(|x| x != l) {
+            continue;
+        }
+        region_used[r as usize] = true;
+        id_level[id as usize] = Some(l);
+        correct += c;
+    }
+    correct as f64 / n as f64
 }
 
 /// Least-squares rigid motion mapping `src[i]` onto `dst[i]` (2D Kabsch).
@@ -447,6 +527,34 @@ mod tests {
         ];
         let f = f_score(&a, &b, &Se2::identity(), 0.01, false).expect("f");
         assert!((f - 0.5).abs() < 0.01, "{f}");
+    }
+
+    #[test]
+    fn regions_of_one_level_are_separate_planes() {
+        // 4 x 2 image. GT: two walls both at level 250 (left and right
+        // columns) with a wall at 100 between them; floor on the bottom row.
+        #[rustfmt::skip]
+        let gt = [
+            250u8, 100, 100, 250,
+            0, 0, 0, 0,
+        ];
+        // Three ids for the three walls: all right by region, one lost by
+        // level (250 cannot take both ids 4 and 9).
+        #[rustfmt::skip]
+        let pred = [
+            4u8, 6, 6, 9,
+            0, 0, 0, 255,
+        ];
+        let by_region = region_plane_accuracy(&pred, &gt, 4);
+        assert!((by_region - 7.0 / 8.0).abs() < 1e-12, "{by_region}");
+        let by_level = score_segmentation(&pred, &gt).plane_accuracy;
+        assert!((by_level - 6.0 / 8.0).abs() < 1e-12, "{by_level}");
+        // One id across both 250 regions (a wall cut by an occluder) takes
+        // both; an id split over one region loses its smaller part.
+        let pred = [4u8, 6, 6, 4, 0, 0, 0, 0];
+        assert!((region_plane_accuracy(&pred, &gt, 4) - 1.0).abs() < 1e-12);
+        let pred = [4u8, 6, 7, 4, 0, 0, 0, 0];
+        assert!((region_plane_accuracy(&pred, &gt, 4) - 7.0 / 8.0).abs() < 1e-12);
     }
 
     #[test]

@@ -120,6 +120,12 @@ pub fn eval(a: &EvalArgs) -> Result<ExitCode> {
         r.segmentation_frames,
         pct(r.segmentation_planes)
     );
+    if r.segmentation_plane_regions.is_some() {
+        println!(
+            "segmentation, planes by GT region        {}",
+            pct(r.segmentation_plane_regions)
+        );
+    }
     println!(
         "segmentation, floor/wall                 {}",
         pct(r.segmentation_floor_wall)

@@ -7,8 +7,8 @@ use anyhow::{bail, Context, Result};
 use layoutd_fusion::align::Hypothesis;
 use layoutd_fusion::dataset::parse_floorplan;
 use layoutd_fusion::eval::{
-    corner_rmse, f_score, register_plans, score_segmentation, truth_corners, truth_region,
-    SegmentationScore,
+    corner_rmse, f_score, region_plane_accuracy, register_plans, score_segmentation, truth_corners,
+    truth_region, SegmentationScore,
 };
 use layoutd_fusion::geometry::Segment2;
 use nalgebra::{Point2, Rotation3, Vector2, Vector3};
@@ -23,8 +23,13 @@ pub struct EvalReport {
     pub segmentation_frames: usize,
     /// Mean floor/wall pixel accuracy over them.
     pub segmentation_floor_wall: Option<f64>,
-    /// Mean per-plane pixel accuracy over them (the paper's "segmentation").
+    /// Mean per-plane pixel accuracy over them (the paper's "segmentation"),
+    /// wall ids matched one-to-one to the ground truth's gray levels.
     pub segmentation_planes: Option<f64>,
+    /// The same with each connected region of a gray level as its own plane
+    /// (the ground truth reuses levels for different walls in one image;
+    /// `layoutd_fusion::eval::region_plane_accuracy`). Paper scenes only.
+    pub segmentation_plane_regions: Option<f64>,
     /// RMSE of wall intersections after rigid registration (m).
     pub corner_rmse_m: Option<f64>,
     /// F-score of the floor area within the ground truth's bounding box.
@@ -292,6 +297,7 @@ pub fn evaluate(dataset: &Path, out: &Path) -> Result<EvalReport> {
     if let Ok(entries) = std::fs::read_dir(&gt_dir) {
         let mut fw = Vec::new();
         let mut planes = Vec::new();
+        let mut regions = Vec::new();
         let mut gts: Vec<_> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
         gts.sort();
         for gt_path in gts {
@@ -319,6 +325,7 @@ pub fn evaluate(dataset: &Path, out: &Path) -> Result<EvalReport> {
                     // A missing prediction scores as all wrong.
                     fw.push(0.0);
                     planes.push(0.0);
+                    regions.push(0.0);
                     continue;
                 }
             };
@@ -340,11 +347,16 @@ pub fn evaluate(dataset: &Path, out: &Path) -> Result<EvalReport> {
             };
             fw.push(s.floor_wall_accuracy);
             planes.push(s.plane_accuracy);
+            if !simulated {
+                regions.push(region_plane_accuracy(&resized, gt.as_raw(), gw as usize));
+            }
         }
         if !fw.is_empty() {
             report.segmentation_frames = fw.len();
             report.segmentation_floor_wall = Some(fw.iter().sum::<f64>() / fw.len() as f64);
             report.segmentation_planes = Some(planes.iter().sum::<f64>() / planes.len() as f64);
+            report.segmentation_plane_regions =
+                (!regions.is_empty()).then(|| regions.iter().sum::<f64>() / regions.len() as f64);
         }
     }
 

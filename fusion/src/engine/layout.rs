@@ -739,7 +739,7 @@ const SHADOW_DEPTH: f64 = 3.0;
 
 /// Outline vertices within this distance (m) of a wall or a closing edge are
 /// moved onto it.
-const SNAP_REACH: f64 = 0.09;
+const SNAP_REACH: f64 = 0.125;
 
 /// Moves the outline's vertices onto the wall lines and closing edges they
 /// lie along. The outline runs through the centres of the free cells next to
