@@ -8,6 +8,8 @@
 //! - A side corridor the robot only looked into is cut where its shorter
 //!   wall ends, straight across, not diagonally between the two walls' ends.
 //! - Along the walls the region lies on them, not a cell inside.
+//! - A corner hidden behind furniture is still a corner of the plan, where
+//!   its two walls' lines meet.
 
 mod lidar_common;
 
@@ -136,4 +138,40 @@ fn a_side_corridor_is_cut_where_its_shorter_wall_ends() {
         "the region leaks past the mouth to x {beyond}"
     );
     assert!(f > 0.985, "F {f}");
+}
+
+#[test]
+fn a_corner_hidden_behind_a_box_is_found() {
+    // A 6 m x 4 m room with a box (x 4..5, y 0.3..1.3) a metre in front of
+    // its corner (6, 0). Driving along y = 2 the LiDAR sees the bottom wall
+    // only up to about x 4.5 and the right wall only down to about y 0.6:
+    // neither the corner nor the walls next to it.
+    let world = World::room(
+        &[(0.0, 0.0), (6.0, 0.0), (6.0, 4.0), (0.0, 4.0)],
+        &[((4.5, 0.8), (0.5, 0.5))],
+    );
+    let plan = drive(&world, (1.0, 2.0), (4.0, 2.0), PlanParams::default());
+    for w in &plan.walls {
+        println!("wall {:3} {:?}", w.id, w.segment);
+    }
+    let nearest = |q: Point2<f64>| {
+        plan.corners
+            .iter()
+            .map(|c| (c - q).norm())
+            .fold(f64::INFINITY, f64::min)
+    };
+    for (x, y) in [(0.0, 0.0), (6.0, 4.0), (0.0, 4.0), (6.0, 0.0)] {
+        println!(
+            "corner ({x}, {y}): nearest {:.3} m",
+            nearest(Point2::new(x, y))
+        );
+    }
+    assert!(nearest(Point2::new(6.0, 0.0)) < 0.05, "the hidden corner");
+    // No corner is claimed outside the room.
+    for c in &plan.corners {
+        assert!(
+            (-0.05..=6.05).contains(&c.x) && (-0.05..=4.05).contains(&c.y),
+            "corner {c:?} outside the room"
+        );
+    }
 }

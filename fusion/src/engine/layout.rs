@@ -33,8 +33,9 @@
 //! Corners are the intersections of walls that meet ([`find_corners`]), the
 //! two ends of a step between parallel walls whose connecting wall the LiDAR
 //! saw too little of to fit ([`find_steps`], kept when the connector lies on
-//! the boundary of the free space), and convex corners at wall ends the free
-//! space wraps around.
+//! the boundary of the free space), convex corners at wall ends the free
+//! space wraps around, and corners hidden from the LiDAR (furniture standing
+//! in them) where two walls' lines meet behind unseen extensions.
 
 pub use super::segmentation::render_plan;
 pub use super::segmentation::render_plan_per_pixel;
@@ -737,6 +738,12 @@ const SHADOW_WIDTH: f64 = 5.0;
 const SHADOW_BODY: f64 = 0.15;
 const SHADOW_DEPTH: f64 = 3.0;
 
+/// Walls are extended at most this far (m) to a corner hidden from the
+/// LiDAR ([`PlanBuilder::hidden_corners`]).
+const HIDDEN_CORNER_REACH: f64 = 3.0;
+/// A wall running past the crossing by up to this much (m) still ends there.
+const HIDDEN_CORNER_OVERLAP: f64 = 0.05;
+
 /// Outline vertices within this distance (m) of a wall or a closing edge are
 /// moved onto it.
 const SNAP_REACH: f64 = 0.125;
@@ -1021,6 +1028,92 @@ impl PlanBuilder {
         }
     }
 
+    /// Corners of the room hidden from the LiDAR (furniture standing in
+    /// them): two walls at an angle whose lines meet beyond both their ends,
+    /// within `HIDDEN_CORNER_REACH`, with each wall on the other's free side
+    /// (a corner seen from inside the room), where nothing was seen free
+    /// along either extension and the robot did not drive across it. Were the
+    /// walls not there, the scans would have seen through the extensions
+    /// from the room.
+    fn hidden_corners(&self, walls: &[Wall], corners: &[Point2<f64>]) -> Vec<Point2<f64>> {
+        let free = |p: Point2<f64>| self.grid.count_at(&p) >= self.params.see_through_scans;
+        // Nothing seen free behind the extension (at the see-through depth,
+        // as for `see_through`: the cells on a wall's own line hold the
+        // scans' noise), its last 0.1 m before the crossing aside.
+        let depth = self.params.see_through_depth;
+        let clear = |from: Point2<f64>, to: Point2<f64>, behind: Vector2<f64>| {
+            let len = (to - from).norm();
+            let n = (len / 0.05).ceil() as usize;
+            let seg = Segment2::new(from, to);
+            (0..=n)
+                .map(|k| k as f64 * len / n.max(1) as f64)
+                .filter(|t| *t < len - 0.1)
+                .all(|t| !free(from + (to - from) * (t / len.max(1e-9)) + behind * depth))
+                && !self.path.crosses(&seg)
+        };
+        let mut found = Vec::new();
+        for (i, a) in walls.iter().enumerate() {
+            for b in walls.iter().skip(i + 1) {
+                if a.normal.dot(&b.normal).abs() > 60f64.to_radians().cos() {
+                    continue;
+                }
+                let Some(c) = line_crossing(&a.segment, &b.segment) else {
+                    continue;
+                };
+                // Each wall on the other's free side (behind its normal's tail).
+                let mid = |w: &Wall| Point2::from((w.segment.a.coords + w.segment.b.coords) * 0.5);
+                if a.normal.dot(&mid(b).coords) - a.offset > 0.0
+                    || b.normal.dot(&mid(a).coords) - b.offset > 0.0
+                {
+                    continue;
+                }
+                // The end of each wall towards the crossing, which lies beyond it.
+                // (A wall may already reach it, up to `HIDDEN_CORNER_OVERLAP`.)
+                let toward = |w: &Wall| -> Option<Point2<f64>> {
+                    let d = w.segment.direction();
+                    let t = d.dot(&(c - w.segment.a));
+                    let len = w.segment.length();
+                    if t > len - HIDDEN_CORNER_OVERLAP {
+                        Some(w.segment.b)
+                    } else if t < HIDDEN_CORNER_OVERLAP {
+                        Some(w.segment.a)
+                    } else {
+                        None
+                    }
+                };
+                let (Some(ea), Some(eb)) = (toward(a), toward(b)) else {
+                    continue;
+                };
+                let (la, lb) = ((c - ea).norm(), (c - eb).norm());
+                if la > HIDDEN_CORNER_REACH || lb > HIDDEN_CORNER_REACH {
+                    continue;
+                }
+                if clear(ea, c, a.normal) && clear(eb, c, b.normal) {
+                    found.push((la + lb, c, ea, eb));
+                }
+            }
+        }
+        // Shortest completions first; a wall end already at a corner (found,
+        // or completed here) is not extended past it: beyond that corner the
+        // wall's line runs outside the room, unseen for that reason alone.
+        found.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let mut out: Vec<Point2<f64>> = Vec::new();
+        for (len, c, ea, eb) in found {
+            let cornered = |e: &Point2<f64>| {
+                (c - e).norm() > 0.15
+                    && corners
+                        .iter()
+                        .chain(out.iter())
+                        .any(|k| (k - e).norm() < 0.15)
+            };
+            if len > 0.0 && (cornered(&ea) || cornered(&eb)) {
+                continue;
+            }
+            out.push(c);
+        }
+        out
+    }
+
     /// Convex corners at wall ends the boundary turns around: where the free
     /// space continues beyond a wall's end along its line and wraps behind
     /// it, while behind the wall just before its end is not free (the wall
@@ -1246,6 +1339,11 @@ impl PlanBuilder {
                 if !corner_points.iter().any(|c| (c - p).norm() < 0.1) {
                     corner_points.push(p);
                 }
+            }
+        }
+        for c in self.hidden_corners(&chosen, &corner_points) {
+            if !corner_points.iter().any(|p| (p - c).norm() < 0.3) {
+                corner_points.push(c);
             }
         }
         let ends = self.convex_ends(&chosen, &corner_points);
