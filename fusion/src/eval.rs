@@ -108,7 +108,6 @@ pub fn region_plane_accuracy(pred: &[u8], gt_gray: &[u8], width: usize) -> f64 {
     const NONE: u32 = u32::MAX;
     let mut region = vec![NONE; n];
     let mut region_level: Vec<u8> = Vec::new();
-    let mut stack = Vec::new();
     for start in 0..n {
         if level[start] == 0 || region[start] != NONE {
             continue;
@@ -116,27 +115,14 @@ pub fn region_plane_accuracy(pred: &[u8], gt_gray: &[u8], width: usize) -> f64 {
         let id = region_level.len() as u32;
         let l = level[start];
         region_level.push(l);
-        region[start] = id;
-        stack.push(start);
-        while let Some(i) = stack.pop() {
-            let (x, y) = (i % width, i / width);
-            let mut visit = |j: usize| {
-                if j < n && region[j] == NONE && level[j] == l {
-                    region[j] = id;
-                    stack.push(j);
-                }
-            };
-            if x > 0 {
-                visit(i - 1);
+        let height = n.div_ceil(width);
+        crate::flood::flood_fill_4(width, height, start, |j| {
+            let take = j < n && region[j] == NONE && level[j] == l;
+            if take {
+                region[j] = id;
             }
-            if x + 1 < width {
-                visit(i + 1);
-            }
-            if y > 0 {
-                visit(i - width);
-            }
-            visit(i + width);
-        }
+            take
+        });
     }
     let mut overlap: std::collections::HashMap<(u8, u32), usize> = Default::default();
     let mut correct = 0usize;

@@ -16,6 +16,7 @@ pub mod camera;
 pub mod dataset;
 pub mod engine;
 pub mod eval;
+pub mod flood;
 pub mod geometry;
 pub mod lidar;
 pub mod planar;

@@ -40,6 +40,7 @@
 pub use super::segmentation::render_plan;
 pub use super::segmentation::render_plan_per_pixel;
 use crate::align::extrinsic::unmirror_point;
+use crate::flood::flood_fill_4;
 use crate::geometry::{Se2, Segment2};
 use crate::lidar::corners::{find_corners, find_steps, CornerParams, Step};
 use crate::lidar::wall_map::{Wall, WallMap};
@@ -426,26 +427,20 @@ impl FreeGrid {
         if !self.get(seed.0, seed.1) {
             return Vec::new();
         }
-        // Flood fill the component.
+        // Flood fill the component; the trace starts at its first cell in
+        // row-major order (lowest row, leftmost).
         let mut comp = vec![false; self.w * self.h];
-        let mut stack = vec![seed];
-        comp[seed.1 as usize * self.w + seed.0 as usize] = true;
-        let mut start = seed;
-        while let Some((x, y)) = stack.pop() {
-            if (y, x) < (start.1, start.0) {
-                start = (x, y);
+        let seed_index = seed.1 as usize * self.w + seed.0 as usize;
+        let mut first = seed_index;
+        flood_fill_4(self.w, self.h, seed_index, |i| {
+            let take = self.data[i] != 0 && !comp[i];
+            if take {
+                comp[i] = true;
+                first = first.min(i);
             }
-            for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
-                let (nx, ny) = (x + dx, y + dy);
-                if self.get(nx, ny) {
-                    let k = ny as usize * self.w + nx as usize;
-                    if !comp[k] {
-                        comp[k] = true;
-                        stack.push((nx, ny));
-                    }
-                }
-            }
-        }
+            take
+        });
+        let start = ((first % self.w) as i64, (first / self.w) as i64);
         let inside = |x: i64, y: i64| {
             x >= 0
                 && y >= 0
@@ -734,9 +729,9 @@ struct ConvexEnd {
 /// filled ...
 const SHADOW_WIDTH: f64 = 5.0;
 /// ... and how far past the corner (m, along it) seen floor must bound it.
-/// The first `SHADOW_BODY` (m) across are the wall's own body.
-const SHADOW_BODY: f64 = 0.15;
 const SHADOW_DEPTH: f64 = 3.0;
+/// The first this many metres across are the wall's own body.
+const SHADOW_BODY: f64 = 0.15;
 
 /// Walls are extended at most this far (m) to a corner hidden from the
 /// LiDAR ([`PlanBuilder::hidden_corners`]).

@@ -10,9 +10,10 @@
 //! simplified by Douglas-Peucker. Islands inside (clutter) are not holes of
 //! the region: the floor plan's region is the room's outline.
 
+use crate::flood::flood_fill_4;
 use crate::geometry::Se2;
 use nalgebra::Point2;
-use std::collections::{HashMap, VecDeque};
+use std::collections::HashMap;
 
 /// Parameters of [`OccupancyGrid`].
 #[derive(Debug, Clone, PartialEq)]
@@ -301,31 +302,12 @@ impl OccupancyGrid {
                 })
         })?;
         let mut comp = vec![false; nx * ny];
-        let mut queue = VecDeque::new();
         let s = seed_cell.1 as usize * nx + seed_cell.0 as usize;
-        comp[s] = true;
-        queue.push_back(s);
-        while let Some(c) = queue.pop_front() {
-            let (x, y) = (c % nx, c / nx);
-            let mut push = |n: usize| {
-                if free[n] && !comp[n] {
-                    comp[n] = true;
-                    queue.push_back(n);
-                }
-            };
-            if x > 0 {
-                push(c - 1);
-            }
-            if x + 1 < nx {
-                push(c + 1);
-            }
-            if y > 0 {
-                push(c - nx);
-            }
-            if y + 1 < ny {
-                push(c + nx);
-            }
-        }
+        flood_fill_4(nx, ny, s, |i| {
+            let take = free[i] && !comp[i];
+            comp[i] |= take;
+            take
+        });
         let outline = outer_boundary(&comp, nx, ny)?;
         let r = self.params.resolution;
         let pts: Vec<Point2<f64>> = outline
