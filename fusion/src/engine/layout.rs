@@ -1027,8 +1027,8 @@ impl PlanBuilder {
     /// them): two walls at an angle whose lines meet beyond both their ends,
     /// within `HIDDEN_CORNER_REACH`, with each wall on the other's free side
     /// (a corner seen from inside the room), where nothing was seen free
-    /// along either extension and the robot did not drive across it. Were the
-    /// walls not there, the scans would have seen through the extensions
+    /// behind either extension and the robot did not drive across it. Were
+    /// the walls not there, the scans would have seen through the extensions
     /// from the room.
     fn hidden_corners(&self, walls: &[Wall], corners: &[Point2<f64>]) -> Vec<Point2<f64>> {
         let free = |p: Point2<f64>| self.grid.count_at(&p) >= self.params.see_through_scans;
