@@ -325,7 +325,9 @@ pub fn evaluate(dataset: &Path, out: &Path) -> Result<EvalReport> {
                     // A missing prediction scores as all wrong.
                     fw.push(0.0);
                     planes.push(0.0);
-                    regions.push(0.0);
+                    if !simulated {
+                        regions.push(0.0);
+                    }
                     continue;
                 }
             };
