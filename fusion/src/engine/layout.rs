@@ -1216,8 +1216,8 @@ impl PlanBuilder {
     /// fill: the shadow is filled only where observed floor bounds it, never
     /// out into space nothing was seen in.
     fn fill_shadow(&self, grid: &mut FreeGrid, barrier: &FreeGrid, end: &ConvexEnd) {
-        let c = grid.cell;
-        let step = 0.5 * c;
+        // Half-cell steps, so no cell is skipped.
+        let step = 0.5 * grid.cell;
         // Seen floor, by more than a stray beam.
         let seen = |g: &FreeGrid, p: &Point2<f64>| g.count_at(p) >= self.params.see_through_scans;
         let open = |p: &Point2<f64>| {
