@@ -7,17 +7,15 @@
 //!
 //! `taskset -c 1 cargo bench -p layoutd-fusion --bench render`
 
+#[path = "../tests/scene_plan/mod.rs"]
+mod scene_plan;
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::parse_scan;
-use layoutd_fusion::engine::layout::{
-    render_plan, render_plan_per_pixel, FloorPlan, PlanBuilder, PlanWall,
-};
-use layoutd_fusion::engine::{EngineParams, ScanTracker};
+use layoutd_fusion::engine::layout::{render_plan, render_plan_per_pixel, FloorPlan, PlanWall};
 use layoutd_fusion::geometry::{Se2, Segment2};
-use layoutd_fusion::lidar::lines::extract_lines;
-use layoutd_fusion::lidar::wall_map::WallMap;
 use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, UnitQuaternion, Vector3};
+use scene_plan::scene_plan;
 use std::hint::black_box;
 use std::path::PathBuf;
 
@@ -79,25 +77,9 @@ fn cluttered_scene() -> Option<(FloorPlan, Se2)> {
         env!("CARGO_MANIFEST_DIR"),
         "/../../shared/data/lidar-camera-dataset/cluttered-scene"
     ));
-    let mut params = EngineParams::new(Intrinsics::paper_dataset());
-    params.odometry.keyframe_distance = 0.0;
-    params.odometry.keyframe_angle = 0.0;
-    let mut tracker = ScanTracker::new(&params);
-    let mut walls = WallMap::new(params.wall_map.clone());
-    let mut builder = PlanBuilder::new(params.plan.clone());
-    let mut poses = Vec::new();
-    while let Ok(text) =
-        std::fs::read_to_string(root.join("lidar").join(format!("{}.txt", poses.len() + 1)))
-    {
-        let returns = parse_scan("cluttered-scene", &text).ok()?;
-        let tracked = tracker.track(&returns).ok()?;
-        let lines = extract_lines(&tracked.points, &params.lidar_lines);
-        walls.insert(&tracked.update.pose, &lines, poses.len());
-        builder.add_scan(&tracked.update.pose, &tracked.points);
-        poses.push(tracked.update.pose);
-    }
-    let mid = *poses.get(poses.len() / 2)?;
-    Some((builder.plan(&walls, false), mid))
+    let scene = scene_plan(&root, "cluttered-scene").ok()?;
+    let (mid, _) = scene.scans.get(scene.scans.len() / 2)?;
+    Some((scene.plan, *mid))
 }
 
 fn bench(c: &mut Criterion) {

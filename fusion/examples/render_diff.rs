@@ -10,40 +10,22 @@
 //! (a SCENE of the paper's dataset, or a DIR in its format, e.g. one the
 //! simulator wrote with `layoutd-sim`'s `write_dataset` example).
 
+#[path = "../tests/scene_plan/mod.rs"]
+mod scene_plan;
+
 use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::parse_scan;
-use layoutd_fusion::engine::layout::{
-    render_plan, render_plan_per_pixel, FloorPlan, PlanBuilder, BEYOND_LABEL,
-};
-use layoutd_fusion::engine::{EngineParams, ScanTracker};
+use layoutd_fusion::engine::layout::{render_plan, render_plan_per_pixel, FloorPlan, BEYOND_LABEL};
 use layoutd_fusion::geometry::Se2;
-use layoutd_fusion::lidar::lines::extract_lines;
-use layoutd_fusion::lidar::wall_map::WallMap;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use scene_plan::scene_plan;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// The LiDAR-only plan of a scene and the LiDAR pose of every scan.
 fn plan_of(root: &std::path::Path, name: &str) -> Option<(FloorPlan, Vec<Se2>)> {
-    let mut params = EngineParams::new(Intrinsics::paper_dataset());
-    params.odometry.keyframe_distance = 0.0;
-    params.odometry.keyframe_angle = 0.0;
-    let mut tracker = ScanTracker::new(&params);
-    let mut walls = WallMap::new(params.wall_map.clone());
-    let mut builder = PlanBuilder::new(params.plan.clone());
-    let mut poses = Vec::new();
-    while let Ok(text) =
-        std::fs::read_to_string(root.join("lidar").join(format!("{}.txt", poses.len() + 1)))
-    {
-        let returns = parse_scan(name, &text).ok()?;
-        let tracked = tracker.track(&returns).ok()?;
-        let pose = tracked.update.pose;
-        let lines = extract_lines(&tracked.points, &params.lidar_lines);
-        walls.insert(&pose, &lines, poses.len());
-        builder.add_scan(&pose, &tracked.points);
-        poses.push(pose);
-    }
-    (!poses.is_empty()).then(|| (builder.plan(&walls, false), poses))
+    let scene = scene_plan(root, name).ok()?;
+    let poses = scene.scans.iter().map(|(p, _)| *p).collect();
+    Some((scene.plan, poses))
 }
 
 /// A camera on the robot at `pose`, `yaw` from the LiDAR's x axis.

@@ -9,13 +9,11 @@
 //! `LAYOUTD_PLAN_DUMP=<dir>` to write the plan, the truth, the path and the
 //! points in the ground truth's frame as `<dir>/<scene>.json`.
 
-use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::{parse_floorplan, parse_scan};
-use layoutd_fusion::engine::layout::PlanBuilder;
-use layoutd_fusion::engine::{EngineParams, ScanTracker};
+mod scene_plan;
+
+use layoutd_fusion::dataset::parse_floorplan;
 use layoutd_fusion::eval::{corner_rmse, f_score, register_plans, truth_corners, truth_region};
-use layoutd_fusion::lidar::lines::extract_lines;
-use layoutd_fusion::lidar::wall_map::WallMap;
+use scene_plan::{scene_plan, ScenePlan};
 use std::path::PathBuf;
 
 struct Scores {
@@ -37,31 +35,13 @@ fn scene(name: &str) -> Option<Scores> {
         return None;
     };
     let truth = parse_floorplan(name, &fp_text).expect("floor plan parses");
-    let mut params = EngineParams::new(Intrinsics::paper_dataset());
-    params.odometry.keyframe_distance = 0.0;
-    params.odometry.keyframe_angle = 0.0;
-    let mut tracker = ScanTracker::new(&params);
-    let mut walls = WallMap::new(params.wall_map.clone());
-    let mut builder = PlanBuilder::new(params.plan.clone());
-    let mut n = 0usize;
-    let mut inserted = Vec::new();
-    let mut scans = Vec::new();
-    while let Ok(text) = std::fs::read_to_string(root.join("lidar").join(format!("{}.txt", n + 1)))
-    {
-        let returns = parse_scan(name, &text).expect("scan parses");
-        let tracked = tracker.track(&returns).expect("registers");
-        let pose = tracked.update.pose;
-        let lines = extract_lines(&tracked.points, &params.lidar_lines);
-        let ids = walls.insert(&pose, &lines, n);
-        for (l, id) in lines.iter().zip(ids) {
-            inserted.push((n, id, l.transformed(&pose)));
-        }
-        builder.add_scan(&pose, &tracked.points);
-        scans.push((pose, tracked.points.clone()));
-        n += 1;
-    }
-    assert!(n > 0, "{name}: no scans");
-    let plan = builder.plan(&walls, false);
+    let ScenePlan {
+        plan,
+        walls,
+        scans,
+        inserted,
+    } = scene_plan(&root, name).expect("the scene's plan");
+    let n = scans.len();
     let segs: Vec<_> = plan.walls.iter().map(|w| w.segment).collect();
     let t = register_plans(&segs, &truth).expect("registers to the ground truth");
     let tc = truth_corners(&truth);
