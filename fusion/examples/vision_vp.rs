@@ -38,8 +38,8 @@ use layoutd_fusion::camera::Intrinsics;
 use layoutd_fusion::vision::corners::CornerParams;
 use layoutd_fusion::vision::lines::{split_vertical, LineParams, LineSegment};
 use layoutd_fusion::vision::vanishing::{
-    angle_deg, estimate_vertical_joint, estimate_vertical_vp, VerticalEstimate, VpAccumulator,
-    VpError, VpParams,
+    angle_deg, estimate_vertical_joint, estimate_vertical_vp, tangent_basis, VerticalEstimate,
+    VpAccumulator, VpError, VpParams,
 };
 use layoutd_fusion::vision::{FrontEnd, FrontEndParams, GrayImage};
 use nalgebra::Vector3;
@@ -734,15 +734,7 @@ fn ml_refine(
     };
     let mut v = e.direction;
     for _ in 0..5 {
-        let (e1, e2) = {
-            let a = if v.x.abs() < 0.9 {
-                Vector3::x()
-            } else {
-                Vector3::y()
-            };
-            let e1 = (a - v * v.dot(&a)).normalize();
-            (e1, v.cross(&e1))
-        };
+        let (e1, e2) = tangent_basis(&v);
         let h = 1e-6;
         let mut hm = nalgebra::Matrix2::zeros();
         let mut g = nalgebra::Vector2::zeros();

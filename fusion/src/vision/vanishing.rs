@@ -322,7 +322,7 @@ fn plane_normal(kinv: &Matrix3<f64>, s: &LineSegment) -> Vector3<f64> {
 }
 
 /// Two unit vectors completing `v` to an orthonormal frame.
-fn tangent_basis(v: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+pub fn tangent_basis(v: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let a = if v.x.abs() < 0.9 {
         Vector3::x()
     } else {
