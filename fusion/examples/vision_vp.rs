@@ -241,9 +241,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             match &f.vertical_estimate {
-                Some(e) => {
-                    rows.push((k, e.direction, e.inliers.len(), f.vertical.len(), e.rms_deg))
-                }
+                Some(e) => rows.push((
+                    k,
+                    e.direction,
+                    e.inliers.len(),
+                    f.vertical.len(),
+                    e.rms_deg,
+                    e.sd_deg,
+                )),
                 None => println!("{scene} frame {k}: {:?}", f.vertical_error),
             }
             k += step;
@@ -261,9 +266,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let roll = |d: &Vector3<f64>| d.x.atan2(d.y).to_degrees();
         let (pm, rm) = (pitch(&mean), roll(&mean));
         if verbose {
-            for (k, d, inl, nv, rms) in &rows {
+            for (k, d, inl, nv, rms, sdd) in &rows {
                 println!(
-                    "{scene} {k:4}: dpitch {:+.3} droll {:+.3} dev {:.3} deg, {inl:3} inliers of {nv:3}, rms {rms:.3} deg",
+                    "{scene} {k:4}: dpitch {:+.3} droll {:+.3} dev {:.3} deg, {inl:3} inliers of {nv:3}, rms {rms:.3} deg, own sd {sdd:.3} deg",
                     pitch(d) - pm,
                     roll(d) - rm,
                     angle_deg(d, &mean)
@@ -421,6 +426,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "{scene}: {} frames, sd {sd:.3} deg (pitch {sdp:.3}, roll {sdr:.3}), consecutive rms diff {rms_diff:.3} deg, mean pitch {pm:.2} roll {rm:.2}",
             dirs.len()
         );
+        // Each estimate's own standard deviation (from its residuals and the
+        // layout of its segments) against the spread between frames: if the
+        // frames disagreed by estimation noise, the two would be alike.
+        let mut own: Vec<f64> = rows.iter().map(|r| r.5).collect();
+        own.sort_by(f64::total_cmp);
+        if !own.is_empty() {
+            println!(
+                "{scene}: the estimates' own sd: median {:.3} deg, 90th percentile {:.3} deg, against the spread {sd:.3} deg",
+                own[own.len() / 2],
+                own[own.len() * 9 / 10]
+            );
+        }
         variants(scene, &all_segments, &intr, &params.lines, &params.vp);
     }
     Ok(())

@@ -422,3 +422,65 @@ fn dataset_frames_agree() {
         );
     }
 }
+
+/// Each estimate's own standard deviation (`VerticalEstimate::sd_deg`)
+/// against the actual error over many noise draws: vertical segments with
+/// 0.5 px endpoint noise, spread over the image or bunched in one corner of
+/// it. The predicted and the actual rms error agree within 35 %, and both
+/// grow when the segments are bunched (a poorly conditioned direction that
+/// the inlier count alone does not show).
+#[test]
+fn own_sd_matches_the_error_over_noise_draws() {
+    let intr = Intrinsics::paper_dataset();
+    let r = camera_rotation(25.0, 1.0);
+    let c = Vector3::new(0.0, 0.0, 1.0);
+    let truth = true_down(&r);
+    let mut results = Vec::new();
+    for (name, y_range) in [("spread", -3.0..3.0), ("bunched", 0.6..1.2)] {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let (mut err2, mut own) = (0.0, Vec::new());
+        let draws = 150;
+        for _ in 0..draws {
+            let mut segs = Vec::new();
+            while segs.len() < 25 {
+                let x = rng.random_range(2.0..6.0);
+                let y = rng.random_range(y_range.clone());
+                let z0 = rng.random_range(0.0..0.8);
+                let z1 = z0 + rng.random_range(0.4..1.4);
+                if let Some(s) = project_segment(
+                    &intr,
+                    &r,
+                    &c,
+                    Vector3::new(x, y, z0),
+                    Vector3::new(x, y, z1),
+                    40.0,
+                    &mut rng,
+                ) {
+                    segs.push(s);
+                }
+            }
+            let est =
+                estimate_vertical_vp(&segs, &intr, None, &VpParams::default()).expect("estimate");
+            err2 += angle_deg(&est.direction, &truth).powi(2);
+            own.push(est.sd_deg);
+        }
+        own.sort_by(f64::total_cmp);
+        let actual = (err2 / draws as f64).sqrt();
+        let predicted = own[own.len() / 2];
+        println!("{name}: actual rms error {actual:.4} deg, own sd (median) {predicted:.4} deg");
+        let ratio = predicted / actual;
+        assert!(
+            (0.65..1.35).contains(&ratio),
+            "{name}: own sd {predicted:.4} against the actual {actual:.4} deg"
+        );
+        results.push((actual, predicted));
+    }
+    assert!(
+        results[1].0 > 1.5 * results[0].0,
+        "bunching hurts: {results:?}"
+    );
+    assert!(
+        results[1].1 > 1.5 * results[0].1,
+        "and the own sd sees it: {results:?}"
+    );
+}

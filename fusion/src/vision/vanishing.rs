@@ -20,7 +20,12 @@
 //! constrain v as well. On the paper's scenes this lowers the per-frame
 //! spread from 0.40 / 0.41 to 0.33 / 0.35 degrees; what remains is mostly
 //! shared by the vertical-only and the horizontal-only evidence, i.e. the
-//! camera (or the scene's structure) really tilting between frames.
+//! camera (or the scene's structure) really tilting between frames. It is
+//! not the segments' measurement noise either: each estimate's own
+//! standard deviation ([`VerticalEstimate::sd_deg`]) has a median of 0.046
+//! / 0.066 degrees on those scenes, five to seven times below the spread
+//! between frames, so the frames disagree by something all of a frame's
+//! segments share.
 
 use std::collections::VecDeque;
 
@@ -161,6 +166,38 @@ pub struct VerticalEstimate {
     pub support: f64,
     /// RMS angular residual of the inliers, degrees.
     pub rms_deg: f64,
+    /// The direction's own standard deviation, degrees: the root of the
+    /// trace of its 2x2 tangent-plane covariance, the inverse of the
+    /// inliers' Gauss-Newton information with each segment's noise taken
+    /// from the residuals (`var(r_i) = s / length_i^2`). It grows with
+    /// fewer segments and with segments bunched in one part of the image,
+    /// which the inlier count alone does not see.
+    pub sd_deg: f64,
+}
+
+/// Tangent-plane standard deviation (degrees) of a direction `v` fitted to
+/// plane normals `n_i` with weights `w_i = length_i^2`: information
+/// `sum (w_i / s) J_i J_i^T`, `J_i = ((v x n_i) . e1, (v x n_i) . e2)`,
+/// with `s` the weighted residual variance (ML for `var(r_i) = s / w_i`).
+fn direction_sd_deg(v: &Vector3<f64>, normals: &[(Vector3<f64>, f64)]) -> f64 {
+    let (e1, e2) = tangent_basis(v);
+    let n = normals.len() as f64;
+    let s = (normals
+        .iter()
+        .map(|(nv, w)| w * nv.dot(v).powi(2))
+        .sum::<f64>()
+        / (n - 2.0).max(1.0))
+    .max(1e-12);
+    let mut info = nalgebra::Matrix2::zeros();
+    for (nv, w) in normals {
+        let c = v.cross(nv);
+        let j = nalgebra::Vector2::new(e1.dot(&c), e2.dot(&c));
+        info += j * j.transpose() * (w / s);
+    }
+    match info.try_inverse() {
+        Some(cov) => cov.trace().max(0.0).sqrt().to_degrees(),
+        None => f64::INFINITY,
+    }
 }
 
 /// Orients a vertical direction towards the floor: image y points down in
@@ -282,6 +319,13 @@ pub fn estimate_vertical_vp(
         / inliers.len() as f64)
         .sqrt()
         .to_degrees();
+    let sd_deg = direction_sd_deg(
+        &v,
+        &inliers
+            .iter()
+            .map(|&i| (normals[i], lens[i] * lens[i]))
+            .collect::<Vec<_>>(),
+    );
     let direction = towards_floor(v);
     Ok(VerticalEstimate {
         direction,
@@ -289,6 +333,7 @@ pub fn estimate_vertical_vp(
         inliers,
         support,
         rms_deg: rms,
+        sd_deg,
     })
 }
 
@@ -443,6 +488,10 @@ pub fn estimate_vertical_joint(
     }
     let needed = needed_inliers(params, prior);
     let mut members: Vec<Vec<usize>> = Vec::new();
+    // The tangent-plane covariance of v from the last Gauss-Newton step's
+    // information (each group normalised by its own residual variance, the
+    // horizontals at `horizontal_weight`).
+    let mut joint_cov: Option<nalgebra::Matrix2<f64>> = None;
     for _ in 0..params.joint_rounds {
         let (e1, e2) = tangent_basis(&v);
         let vin: Vec<usize> = (0..vn.len())
@@ -527,6 +576,7 @@ pub fn estimate_vertical_joint(
         let Some(ch) = hmat.cholesky() else {
             break;
         };
+        joint_cov = Some(ch.inverse().fixed_view::<2, 2>(0, 0).into_owned());
         let delta = ch.solve(&(-g));
         let omega = e1 * delta[0] + e2 * delta[1];
         let rot = nalgebra::Rotation3::new(omega);
@@ -570,6 +620,9 @@ pub fn estimate_vertical_joint(
             support: m.iter().map(|&k| hs[k].2.sqrt()).sum(),
         })
         .collect();
+    let sd_deg = joint_cov
+        .map(|c| c.trace().max(0.0).sqrt().to_degrees())
+        .unwrap_or(base.sd_deg);
     Ok(JointEstimate {
         vertical: VerticalEstimate {
             direction,
@@ -577,6 +630,7 @@ pub fn estimate_vertical_joint(
             inliers,
             support,
             rms_deg: rms,
+            sd_deg,
         },
         horizontals,
         vertical_only: base,
@@ -738,6 +792,7 @@ mod tests {
             inliers: vec![],
             support: 100.0,
             rms_deg: 0.0,
+            sd_deg: 0.1,
         }
     }
 
