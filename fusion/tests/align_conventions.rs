@@ -177,3 +177,65 @@ fn eq2_recovers_a_similarity_and_rejects_degenerate_samples() {
         Err(MotionCueError::Degenerate { .. })
     ));
 }
+
+/// The tilt allowance of the epipolar test (`evaluate_with_tilt`): exact
+/// tracks of a robot rocking by 0.5 deg rms fail the plain test under the
+/// true alignment on most pairs (mean inlier ratio 0.16), and every pair
+/// whose relative tilt is within the 1 deg bound passes it again once the
+/// later camera's tilt is estimated from the tracks (0.92 over all pairs,
+/// the rest tilting beyond the bound); without rocking the allowance finds
+/// no tilt and changes nothing. The tilt is never about the vertical (the
+/// yaw is the floor's and the LiDAR's).
+#[test]
+fn tilt_allowance_explains_a_rocking_camera() {
+    use layoutd_fusion::align::epipolar::evaluate_with_tilt;
+    let test = EpipolarTest::Sampson { max_px: 1.5 };
+    let max_tilt = 1f64.to_radians();
+    for rocking in [0.0, 0.5] {
+        let (mut plain_sum, mut tilted_sum, mut pairs, mut within) = (0.0, 0.0, 0, 0);
+        for seed in 0..4u64 {
+            let mut cfg = exact(seed, seed % 2 == 1, false);
+            cfg.rocking_deg = rocking;
+            cfg.keyframes = 10;
+            let scene = generate(&cfg);
+            let k = scene.k;
+            for kf in scene.keyframes.iter().skip(1) {
+                let h = kf.extrinsic.hypothesis(kf.input.r_g, cfg.mirrored);
+                let motion = kf.input.lidar_motion_from_prev;
+                let norm = NormalisedTracks::new(&k, &kf.input.tracks);
+                let plain = evaluate(&h, &k, &motion, &norm, &test, None).ratio();
+                let (with, w) = evaluate_with_tilt(&h, &k, &motion, &norm, &test, max_tilt);
+                let up = h.camera_rotation_in_world().transpose() * Vector3::z();
+                assert!(w.dot(&up).abs() < 1e-9, "tilt {w} has a yaw component");
+                assert!(w.norm() <= max_tilt + 1e-12);
+                assert!(with.ratio() >= plain, "the allowance never loses inliers");
+                if rocking == 0.0 {
+                    assert!(plain > 0.999, "exact tracks: {plain}");
+                    assert!(w.norm() < 1e-6, "no rocking, no tilt: {w}");
+                }
+                // Within the bound the estimated tilt is exact: every
+                // (exact) track is an inlier again. Pairs whose camera
+                // tilted by more than the bound stay partly explained.
+                if w.norm() < max_tilt - 1e-9 {
+                    assert!(with.ratio() > 0.99, "tilt {w}: ratio {}", with.ratio());
+                    within += 1;
+                }
+                plain_sum += plain;
+                tilted_sum += with.ratio();
+                pairs += 1;
+            }
+        }
+        let (plain, tilted) = (plain_sum / pairs as f64, tilted_sum / pairs as f64);
+        println!(
+            "rocking {rocking} deg: mean inlier ratio {plain:.3} plain, {tilted:.3} with the allowance; {within} of {pairs} pairs within the bound"
+        );
+        if rocking > 0.0 {
+            assert!(plain < 0.6, "rocking breaks the plain test: {plain}");
+            assert!(tilted > 0.85, "the allowance explains most of it: {tilted}");
+            assert!(
+                within * 3 >= pairs * 2,
+                "{within} of {pairs} within the bound"
+            );
+        }
+    }
+}

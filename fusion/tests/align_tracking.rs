@@ -198,3 +198,70 @@ fn status_and_hypothesis_serialise() {
     assert_eq!(last.state, AlignmentState::Tracking);
     assert_eq!(last.epoch, 1);
 }
+
+/// A robot that rocks on the floor (the camera tilted by 0.15 deg rms about
+/// a random horizontal axis at every keyframe, which the planar motion does
+/// not model): with the per-pair tilt allowance
+/// (`AlignParams::epipolar_max_tilt`, default 1 deg) an established
+/// alignment stays `Tracking` on at least 75 % of the keyframes after it was
+/// first found, at least 15 points more than without it (measured: 82.6 %
+/// against 57.0 %). At 0.3 deg rms it is 52 % against 18 %: rocking that
+/// strong still costs support (candidates are generated without the
+/// allowance, and a hypothesis that failed its last pair has none).
+#[test]
+fn a_rocking_robot_keeps_its_alignment() {
+    let mut tracked = [0usize; 2];
+    let mut total = 0usize;
+    for seed in 0..6u64 {
+        let mut cfg = GenConfig::new(900 + seed);
+        cfg.keyframes = 30;
+        cfg.mirrored = seed % 2 == 1;
+        cfg.rocking_deg = 0.15;
+        let scene = generate(&cfg);
+        for (v, max_tilt) in [1f64.to_radians(), 0.0].into_iter().enumerate() {
+            let params = AlignParams {
+                epipolar_max_tilt: max_tilt,
+                ..AlignParams::default()
+            };
+            let (al, st) = run(&scene, params, true);
+            let first = st
+                .iter()
+                .position(|s| s.state == AlignmentState::Tracking)
+                .expect("aligned at some point");
+            let after = &st[first..];
+            let n = after
+                .iter()
+                .filter(|s| s.state == AlignmentState::Tracking)
+                .count();
+            tracked[v] += n;
+            if v == 0 {
+                total += after.len();
+                let e = errors(&al, &scene).expect("best");
+                println!(
+                    "seed {seed}: aligned at keyframe {first}, tracking {n}/{} keyframes after, epoch {}, error {:.3} deg {:.4} m {:.4} m",
+                    after.len(),
+                    st.last().map_or(0, |s| s.epoch),
+                    e.0,
+                    e.1,
+                    e.2
+                );
+            } else {
+                println!(
+                    "seed {seed}, no tilt allowance: tracking {n}/{}",
+                    after.len()
+                );
+            }
+        }
+    }
+    let share = |n: usize| n as f64 / total as f64;
+    println!(
+        "tracking after alignment: {:.1} % with the tilt allowance, {:.1} % without",
+        100.0 * share(tracked[0]),
+        100.0 * share(tracked[1])
+    );
+    assert!(share(tracked[0]) >= 0.75, "{tracked:?} of {total}");
+    assert!(
+        share(tracked[0]) >= share(tracked[1]) + 0.15,
+        "{tracked:?} of {total}"
+    );
+}

@@ -157,12 +157,18 @@ pub struct AlignmentConfig {
     /// RANSAC iterations per hypothesis generation; the paper's budget is
     /// 25 (its section II-C). Allowed 1..=10000.
     pub ransac_iterations: u32,
-    /// The paper's tau, m^2: a KLT pair (p, p' in homogeneous pixels) is an
-    /// inlier when d^2 (p'^T F p)^2 < tau, with F from eq. 7 and the camera
-    /// motion from eq. 8. Since t^c carries 1/d, d (p'^T F p) is metric:
-    /// about |t^l| * e / f for a pixel error e, so 1e-7 m^2 is about 2 px at
-    /// f = 1064 px and 15 cm between keyframes. Greater than 0, at most 0.01.
-    pub epipolar_tau: f64,
+    /// Epipolar inlier gate, pixels: a KLT pair is an inlier of a hypothesis
+    /// when its first-order (Sampson) distance to the epipolar geometry of
+    /// eq. 7-8 is below this. The paper's algebraic test `d^2 (p'^T F p)^2
+    /// < tau` is the same constraint, but its scale grows with the baseline
+    /// and the image position; the Sampson distance is in pixels whatever
+    /// the keyframe spacing. 0.3..=10.
+    pub epipolar_max_px: f64,
+    /// Tilt of the camera between two keyframes that the planar motion
+    /// does not model (the robot rocking on the floor), rad, allowed when a
+    /// pair is tested against a live hypothesis; 0 disables it, at most
+    /// 0.035 (2 degrees), kept below a knock of the mount.
+    pub max_tilt_rad: f64,
     /// Hypotheses kept by the recursive RANSAC, 1..=64.
     pub max_hypotheses: u32,
     /// Keyframe pairs that rotate less than this are ill-conditioned for the
@@ -176,7 +182,8 @@ impl Default for AlignmentConfig {
     fn default() -> Self {
         AlignmentConfig {
             ransac_iterations: 25,
-            epipolar_tau: 1.0e-7,
+            epipolar_max_px: 1.5,
+            max_tilt_rad: 0.0175,
             max_hypotheses: 6,
             min_pair_rotation_rad: 0.0524,
             handedness: Handedness::Auto,
@@ -343,7 +350,8 @@ impl DaemonConfig {
             let a = &self.alignment;
             let mut k = c.table("alignment");
             k.int_in("ransac_iterations", a.ransac_iterations, 1, 10_000, "");
-            k.f64_positive("epipolar_tau", a.epipolar_tau, 0.01, "m^2");
+            k.f64_in("epipolar_max_px", a.epipolar_max_px, 0.3, 10.0, "px");
+            k.f64_in("max_tilt_rad", a.max_tilt_rad, 0.0, 0.035, "rad");
             k.int_in("max_hypotheses", a.max_hypotheses, 1, 64, "");
             k.f64_in(
                 "min_pair_rotation_rad",

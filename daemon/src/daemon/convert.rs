@@ -2,8 +2,8 @@
 //! Pure functions, so they are unit-tested without any IPC.
 
 use layoutd_config::{Config, Handedness as ConfigHandedness};
-use layoutd_fusion::align::HandednessMode;
 use layoutd_fusion::align::{AlignmentState as EngineState, AlignmentStatus as EngineStatus};
+use layoutd_fusion::align::{EpipolarTest, HandednessMode};
 use layoutd_fusion::camera::Intrinsics;
 use layoutd_fusion::dataset::Return;
 use layoutd_fusion::engine::{EngineParams, FloorPlan, PoseOutput};
@@ -43,6 +43,10 @@ pub fn engine_params(config: &Config, frame_size: Option<(u32, u32)>) -> EngineP
     p.align.ransac_iterations = d.alignment.ransac_iterations as usize;
     p.align.max_hypotheses = d.alignment.max_hypotheses as usize;
     p.align.min_pair_rotation = d.alignment.min_pair_rotation_rad;
+    p.align.epipolar = EpipolarTest::Sampson {
+        max_px: d.alignment.epipolar_max_px,
+    };
+    p.align.epipolar_max_tilt = d.alignment.max_tilt_rad;
     p.align.handedness = match d.alignment.handedness {
         ConfigHandedness::Auto => HandednessMode::Auto,
         ConfigHandedness::Upright => HandednessMode::Upright,
@@ -282,7 +286,11 @@ mod tests {
         c.daemon.keyframe.rotation_rad = 0.3;
         c.daemon.alignment.ransac_iterations = 40;
         c.daemon.alignment.handedness = ConfigHandedness::Mirrored;
+        c.daemon.alignment.epipolar_max_px = 2.5;
+        c.daemon.alignment.max_tilt_rad = 0.01;
         let p = engine_params(&c, Some((960, 540)));
+        assert_eq!(p.align.epipolar, EpipolarTest::Sampson { max_px: 2.5 });
+        assert_eq!(p.align.epipolar_max_tilt, 0.01);
         assert_eq!(p.odometry.keyframe_distance, 0.12);
         assert_eq!(p.odometry.keyframe_angle, 0.3);
         assert_eq!(p.align.ransac_iterations, 40);

@@ -345,6 +345,7 @@ mod tests {
             confidence: 0.5,
             best: None,
             tracks: 500,
+            verdict: None,
         }
     }
 

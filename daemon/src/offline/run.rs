@@ -64,6 +64,10 @@ pub struct HistoryEntry {
     pub best: Option<(f64, f64, [f64; 2], bool)>,
     /// KLT tracks that passed the forward-backward check.
     pub tracks: usize,
+    /// What the best hypothesis was assessed on at this pair (floor
+    /// inliers, floor turn and `w` against the prediction, epipolar inlier
+    /// ratio): why a pair did or did not support it.
+    pub verdict: Option<layoutd_fusion::align::ransac::PairVerdict>,
 }
 
 /// What a run produced.
@@ -255,6 +259,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
                 .as_ref()
                 .map(|b| (b.d, b.phi, [b.o.x, b.o.y], b.mirrored)),
             tracks: outk.tracks,
+            verdict: st.best_pair,
         });
         let stem = files
             .image

@@ -93,9 +93,108 @@ pub fn evaluate(
     lidar_motion: &Se2,
     tracks: &NormalisedTracks,
     test: &EpipolarTest,
-    mut mask: Option<&mut Vec<bool>>,
+    mask: Option<&mut Vec<bool>>,
 ) -> EpipolarResult {
     let (r_c, t_c) = h.relative_camera_motion(lidar_motion);
+    evaluate_motion(&r_c, &t_c, k, tracks, test, mask)
+}
+
+/// [`evaluate`] with the later camera allowed a small tilt (a rotation
+/// about an axis perpendicular to the vertical, at most `max_tilt` rad)
+/// that the planar motion does not model.
+///
+/// A ground robot rocks on its wheels and casters: on the paper's long
+/// corridor the vertical vanishing point moves by 0.58 deg rms between
+/// consecutive keyframes. The mount stays rigid, but the camera's attitude
+/// relative to the floor changes, and a 0.5 deg tilt moves the image by
+/// about 9 px at f = 1065 px, far past a 1.5 px Sampson gate: a correct
+/// hypothesis then loses a pair for the rocking, not for being wrong. The
+/// tilt is estimated per pair from the tracks themselves (Gauss-Newton on
+/// their Sampson distances, Cauchy-weighted at the gate) and bounded well
+/// below what a knocked mount produces, so it cannot rescue a stale
+/// alignment after a bump. The yaw is left to the floor and the LiDAR.
+pub fn evaluate_with_tilt(
+    h: &Hypothesis,
+    k: &Intrinsics,
+    lidar_motion: &Se2,
+    tracks: &NormalisedTracks,
+    test: &EpipolarTest,
+    max_tilt: f64,
+) -> (EpipolarResult, Vector3<f64>) {
+    let (r_c, t_c) = h.relative_camera_motion(lidar_motion);
+    let plain = evaluate_motion(&r_c, &t_c, k, tracks, test, None);
+    if max_tilt <= 0.0 || t_c.norm() < MIN_BASELINE || tracks.len() < 8 {
+        return (plain, Vector3::zeros());
+    }
+    let EpipolarTest::Sampson { max_px } = *test else {
+        return (plain, Vector3::zeros());
+    };
+    let f_px = 0.5 * (k.fx + k.fy);
+    // The vertical in the later camera's frame and the two tilt axes.
+    let up = h.camera_rotation_in_world().transpose() * Vector3::z();
+    let (a1, a2) = crate::vision::vanishing::tangent_basis(&up);
+    let e = skew(&t_c) * r_c;
+    // Signed Sampson distance (px) of every track with the later camera
+    // turned by `w`: E' = Exp(w) E, i.e. x_j turned back by Exp(-w).
+    let residuals = |w: &Vector3<f64>, out: &mut Vec<f64>| {
+        let back = nalgebra::Rotation3::new(-w);
+        out.clear();
+        for (xi, xj) in tracks.xi.iter().zip(&tracks.xj) {
+            let xj = back * xj;
+            let l = e * xi;
+            let lt = e.transpose() * xj;
+            let den = (l.x * l.x + l.y * l.y + lt.x * lt.x + lt.y * lt.y).max(1e-18);
+            out.push(xj.dot(&l) / den.sqrt() * f_px);
+        }
+    };
+    let (mut w, mut r0, mut r1, mut r2) = (Vector3::zeros(), Vec::new(), Vec::new(), Vec::new());
+    const STEP: f64 = 1e-5;
+    // Cauchy weights, wide at first (a tilt of a degree leaves residuals of
+    // tens of pixels, which a gate-sized scale would all but ignore), then
+    // at the gate.
+    for scale in [10.0 * max_px, 3.0 * max_px, max_px, max_px, max_px, max_px] {
+        residuals(&w, &mut r0);
+        residuals(&(w + a1 * STEP), &mut r1);
+        residuals(&(w + a2 * STEP), &mut r2);
+        let (mut hm, mut g) = (nalgebra::Matrix2::zeros(), nalgebra::Vector2::zeros());
+        for i in 0..r0.len() {
+            let j = nalgebra::Vector2::new((r1[i] - r0[i]) / STEP, (r2[i] - r0[i]) / STEP);
+            let c = r0[i] / scale;
+            let wt = 1.0 / (1.0 + c * c);
+            hm += j * j.transpose() * wt;
+            g += j * (wt * r0[i]);
+        }
+        let Some(d) = hm.try_inverse().map(|m| -(m * g)) else {
+            break;
+        };
+        w += a1 * d.x + a2 * d.y;
+        if w.norm() > max_tilt {
+            w *= max_tilt / w.norm();
+        }
+        if d.norm() < 1e-7 {
+            break;
+        }
+    }
+    let r_t = *nalgebra::Rotation3::new(w).matrix();
+    let tilted = evaluate_motion(&(r_t * r_c), &(r_t * t_c), k, tracks, test, None);
+    if tilted.inliers > plain.inliers {
+        (tilted, w)
+    } else {
+        (plain, Vector3::zeros())
+    }
+}
+
+/// The epipolar test for a given relative camera motion
+/// `X_cj = r_c X_ci + t_c`.
+pub fn evaluate_motion(
+    r_c: &Matrix3<f64>,
+    t_c: &Vector3<f64>,
+    k: &Intrinsics,
+    tracks: &NormalisedTracks,
+    test: &EpipolarTest,
+    mut mask: Option<&mut Vec<bool>>,
+) -> EpipolarResult {
+    let (r_c, t_c) = (*r_c, *t_c);
     let f_px = 0.5 * (k.fx + k.fy);
     if let Some(m) = mask.as_deref_mut() {
         m.clear();

@@ -65,6 +65,13 @@ pub struct AlignParams {
     pub min_cue_snr: f64,
     /// Epipolar inlier test.
     pub epipolar: EpipolarTest,
+    /// When a keyframe pair is assessed against a live hypothesis, the later
+    /// camera may tilt by up to this much (rad) that the planar motion does
+    /// not model: the robot rocking on the floor
+    /// ([`super::epipolar::evaluate_with_tilt`]). 0 disables it. Kept well
+    /// below a knock of the mount, which the vanishing point reports as a
+    /// change beyond `VpParams::gate_deg` (1 deg).
+    pub epipolar_max_tilt: f64,
     /// Gate on the floor-plane transfer error (pixels) for floor inliers.
     pub floor_gate_px: f64,
     /// Sampling weight of a track: `(v / height)^bottom_weight_power`
@@ -137,6 +144,7 @@ impl Default for AlignParams {
             min_center_separation: 0.05,
             min_cue_snr: 12.0,
             epipolar: EpipolarTest::Sampson { max_px: 1.5 },
+            epipolar_max_tilt: 1f64.to_radians(),
             floor_gate_px: 3.0,
             bottom_weight_power: 3.0,
             window: 10,

@@ -3,7 +3,7 @@
 //! evaluation by the epipolar constraint (eq. 7-8), then a local refit on the
 //! floor tracks of the sampled pairs.
 
-use super::epipolar::{evaluate, EpipolarResult, NormalisedTracks};
+use super::epipolar::{evaluate, evaluate_with_tilt, EpipolarResult, NormalisedTracks};
 use super::extrinsic::{rot2, Hypothesis};
 use super::motion_cue::{bottom_weight, fit_floor_motion_adaptive, FloorMotion, PairCue};
 use super::params::AlignParams;
@@ -12,7 +12,7 @@ use super::topdown::TopDown;
 use super::Track;
 use crate::camera::Intrinsics;
 use crate::geometry::{wrap_angle, Se2};
-use nalgebra::{Matrix3, Vector2, Vector4};
+use nalgebra::{Matrix3, Vector2, Vector3, Vector4};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -129,7 +129,67 @@ const PULLED_TURN_DIFF: f64 = 0.25 * std::f64::consts::PI / 180.0;
 /// the LiDAR motion in eq. 8, because ICP noise of 0.05 degrees or 2 mm
 /// already moves predicted epipolar lines by a pixel or more at f = 1000 px.
 /// (`motion_to_world` is its own inverse, so it also maps back to the LiDAR.)
+///
+/// Candidates scored while generating are assessed this way, without a tilt
+/// allowance; live hypotheses are assessed by [`assess_tracking`].
 pub fn assess(h: &Hypothesis, pair: &PairObs, k: &Intrinsics, params: &AlignParams) -> Assessment {
+    assess_with_tilt(h, pair, k, params, 0.0)
+}
+
+/// [`assess`] for a live hypothesis: the pair may also be explained with
+/// the later camera tilted by up to `AlignParams::epipolar_max_tilt` (the
+/// robot rocking on the floor, see [`evaluate_with_tilt`]).
+///
+/// Only for hypotheses already alive: a tilt allowance also absorbs part of
+/// a wrong vertical (turning by theta about an axis that is off by e looks
+/// like a tilt of about theta sin e), so scoring candidates with it lets
+/// wrong candidates win more often; in the synthetic bump streams it
+/// delayed the new alignment from at most 5 to 8 keyframes.
+pub fn assess_tracking(
+    h: &Hypothesis,
+    pair: &PairObs,
+    k: &Intrinsics,
+    params: &AlignParams,
+) -> Assessment {
+    assess_with_tilt(h, pair, k, params, params.epipolar_max_tilt)
+}
+
+fn assess_with_tilt(
+    h: &Hypothesis,
+    pair: &PairObs,
+    k: &Intrinsics,
+    params: &AlignParams,
+    max_tilt: f64,
+) -> Assessment {
+    // The later camera's tilt that the planar motion does not model (the
+    // robot rocking), estimated from all tracks under the LiDAR's motion;
+    // the later image's points are turned back by it before the floor fit
+    // and the epipolar test, both of which a fraction of a degree of tilt
+    // would otherwise fail (`evaluate_with_tilt`).
+    let (_, tilt) = evaluate_with_tilt(h, k, &pair.motion, &pair.norm, &params.epipolar, max_tilt);
+    let untilted;
+    let tilted = tilt != Vector3::zeros();
+    let (tracks, norm) = if !tilted {
+        (&pair.tracks, &pair.norm)
+    } else {
+        let back = *nalgebra::Rotation3::new(-tilt).matrix();
+        let (kk, k_inv) = (k.k(), k.k_inv());
+        let turned: Vec<Track> = pair
+            .tracks
+            .iter()
+            .map(|(a, b)| {
+                let p = kk * back * k_inv * Vector3::new(b.x, b.y, 1.0);
+                let b = if p.z.abs() > 1e-12 {
+                    nalgebra::Point2::new(p.x / p.z, p.y / p.z)
+                } else {
+                    *b
+                };
+                (*a, b)
+            })
+            .collect();
+        untilted = (NormalisedTracks::new(k, &turned), turned);
+        (&untilted.1, &untilted.0)
+    };
     let td = h.topdown(k);
     let m_w = h.motion_to_world(&pair.motion);
     let w0 = h.predicted_w(&m_w);
@@ -142,39 +202,61 @@ pub fn assess(h: &Hypothesis, pair: &PairObs, k: &Intrinsics, params: &AlignPara
             && turn_ok(f)
             && (f.w - w0).norm() < 0.1 * w0.norm().max(0.02)
     };
-    let mut floor = fit_floor_motion_adaptive(&td, &pair.tracks, m_w.theta, w0, &gates);
-    // The loose first gate (tens of pixels) admits, in a pair that turns
-    // far, mistracked features and points above the floor as well as the
-    // floor: their least-squares fit can be pulled a degree off the floor's
-    // motion, and the tighter gates then keep only what agrees with that
-    // wrong fit (the simulator's `bump` corridor at the daemon's keyframe
-    // spacing: 45 of 320 floor tracks, 1 deg off the LiDAR's turn, where the
-    // LiDAR's own motion is 0.04 deg from the truth). When that fit fails,
-    // the floor is fitted again from the prediction at the final gate
-    // alone: under a correct hypothesis the floor tracks are within it.
-    // Nothing that passed the floor test before changes.
-    let mut retried = false;
-    let loose_floor = floor.map_or((0, f64::NAN, f64::NAN), |f| {
-        (
-            f.inliers,
-            wrap_angle(f.theta - m_w.theta),
-            (f.w - w0).norm() / w0.norm().max(0.02),
-        )
-    });
-    if !floor.is_some_and(|f| floor_test(&f)) {
-        let tight = fit_floor_motion_adaptive(&td, &pair.tracks, m_w.theta, w0, &[g]);
-        // Taken when it is the larger consensus, or when the loose fit
-        // turned visibly off the LiDAR's turn (a pulled fit; the LiDAR's
-        // own turn is good to about 0.05 deg a pair).
-        let pulled =
-            floor.is_some_and(|l| wrap_angle(l.theta - m_w.theta).abs() > PULLED_TURN_DIFF);
-        let better = |t: &FloorMotion| pulled || floor.is_none_or(|l| t.inliers > l.inliers);
-        if tight.is_some_and(|f| floor_test(&f) && better(&f)) {
-            floor = tight;
-            retried = true;
+    let fit = |tracks: &[Track]| {
+        let mut floor = fit_floor_motion_adaptive(&td, tracks, m_w.theta, w0, &gates);
+        // The loose first gate (tens of pixels) admits, in a pair that turns
+        // far, mistracked features and points above the floor as well as the
+        // floor: their least-squares fit can be pulled a degree off the floor's
+        // motion, and the tighter gates then keep only what agrees with that
+        // wrong fit (the simulator's `bump` corridor at the daemon's keyframe
+        // spacing: 45 of 320 floor tracks, 1 deg off the LiDAR's turn, where the
+        // LiDAR's own motion is 0.04 deg from the truth). When that fit fails,
+        // the floor is fitted again from the prediction at the final gate
+        // alone: under a correct hypothesis the floor tracks are within it.
+        // Nothing that passed the floor test before changes.
+        let mut retried = false;
+        let loose_floor = floor.map_or((0, f64::NAN, f64::NAN), |f| {
+            (
+                f.inliers,
+                wrap_angle(f.theta - m_w.theta),
+                (f.w - w0).norm() / w0.norm().max(0.02),
+            )
+        });
+        if !floor.is_some_and(|f| floor_test(&f)) {
+            let tight = fit_floor_motion_adaptive(&td, tracks, m_w.theta, w0, &[g]);
+            // Taken when it is the larger consensus, or when the loose fit
+            // turned visibly off the LiDAR's turn (a pulled fit; the LiDAR's
+            // own turn is good to about 0.05 deg a pair).
+            let pulled =
+                floor.is_some_and(|l| wrap_angle(l.theta - m_w.theta).abs() > PULLED_TURN_DIFF);
+            let better = |t: &FloorMotion| pulled || floor.is_none_or(|l| t.inliers > l.inliers);
+            if tight.is_some_and(|f| floor_test(&f) && better(&f)) {
+                floor = tight;
+                retried = true;
+            }
         }
-    }
-    let floor_ok = floor.is_some_and(|f| floor_test(&f));
+        (floor, retried, loose_floor)
+    };
+    // The cue (the pair's floor motion, added to the hypothesis' normal
+    // equations) comes from the images as they are, as before; the tilt
+    // only decides whether the pair still supports the hypothesis when the
+    // floor test fails on them. A tilt estimated under a slightly wrong
+    // hypothesis can absorb part of its error, so feeding the un-tilted
+    // floor into the refit would let the hypothesis confirm itself (on
+    // the paper's scenes it moved the heading by 1.4 deg and cost 1-2 %
+    // of segmentation).
+    let (plain, plain_retried, plain_loose) = fit(&pair.tracks);
+    let plain_ok = plain.is_some_and(|f| floor_test(&f));
+    let (floor, retried, loose_floor, floor_ok) = if plain_ok || !tilted {
+        (plain, plain_retried, plain_loose, plain_ok)
+    } else {
+        let (f, r, l) = fit(tracks);
+        if f.is_some_and(|f| floor_test(&f)) {
+            (f, r, l, true)
+        } else {
+            (plain, plain_retried, plain_loose, false)
+        }
+    };
     let motion = match &floor {
         Some(f) if floor_ok => {
             // The pair's motion as the floor measured it under this hypothesis:
@@ -189,7 +271,15 @@ pub fn assess(h: &Hypothesis, pair: &PairObs, k: &Intrinsics, params: &AlignPara
         }
         _ => pair.motion,
     };
-    let epipolar = evaluate(h, k, &motion, &pair.norm, &params.epipolar, None);
+    // The tilt was found under the LiDAR's motion; under the floor's it
+    // may help less, and it never counts against the pair.
+    let mut epipolar = evaluate(h, k, &motion, &pair.norm, &params.epipolar, None);
+    if tilted {
+        let e = evaluate(h, k, &motion, norm, &params.epipolar, None);
+        if e.inliers > epipolar.inliers {
+            epipolar = e;
+        }
+    }
     let supported = floor_ok && epipolar.ratio() >= params.min_inlier_ratio;
     let verdict = PairVerdict {
         index: pair.index,
@@ -209,7 +299,7 @@ pub fn assess(h: &Hypothesis, pair: &PairObs, k: &Intrinsics, params: &AlignPara
     };
     Assessment {
         epipolar,
-        floor,
+        floor: floor.filter(|_| plain_ok),
         supported,
         verdict,
     }

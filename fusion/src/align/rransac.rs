@@ -9,8 +9,8 @@
 use super::extrinsic::Hypothesis;
 use super::params::AlignParams;
 use super::ransac::{
-    add_to_normal, assess, generate, hypothesis_distance, solve_normal, GenerateError, PairObs,
-    PairVerdict,
+    add_to_normal, assess, assess_tracking, generate, hypothesis_distance, solve_normal,
+    GenerateError, PairObs, PairVerdict,
 };
 use super::refine::{refine, BoundaryObservation, RefineParams};
 use super::similarity::MotionCueNormal;
@@ -517,7 +517,16 @@ impl Aligner {
         let mut best_pair = None;
         if has_data {
             for t in &mut self.hyps {
-                let a = assess(&t.hypothesis, &pair, &self.k, &self.params);
+                // A hypothesis that failed its last pair gets no tilt
+                // allowance until a pair supports it plainly again: after a
+                // bump the stale alignment fails the pair that straddles the
+                // knock, and the allowance must not keep it alive on later
+                // pairs (it would absorb part of its wrong vertical).
+                let a = if t.failures == 0 {
+                    assess_tracking(&t.hypothesis, &pair, &self.k, &self.params)
+                } else {
+                    assess(&t.hypothesis, &pair, &self.k, &self.params)
+                };
                 if Some(t.id) == self.best_id {
                     best_pair = Some(a.verdict);
                 }

@@ -39,6 +39,12 @@ pub struct GenConfig {
     pub lidar_range_noise: f64,
     pub segment_noise_px: f64,
     pub clutter_segments: usize,
+    /// The robot rocks on the floor: at each keyframe the camera (rigid on
+    /// the robot) is tilted about a random horizontal axis through its
+    /// centre by a Gaussian angle of this sd (degrees), which the planar
+    /// motion does not model. Drawn from a stream of its own, so 0 leaves
+    /// every other draw as it was.
+    pub rocking_deg: f64,
 }
 
 impl GenConfig {
@@ -61,6 +67,7 @@ impl GenConfig {
             lidar_range_noise: 0.01,
             segment_noise_px: 0.5,
             clutter_segments: 60,
+            rocking_deg: 0.0,
         }
     }
 }
@@ -242,6 +249,8 @@ pub fn generate(cfg: &GenConfig) -> Scene {
     );
     let mut keyframes: Vec<Keyframe> = Vec::new();
     let mut reported = Se2::identity();
+    let mut rock_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x0000_7007_0c4e);
+    let mut rocks: Vec<Matrix3<f64>> = Vec::new();
     let first_pose = pose;
     for kf in 0..cfg.keyframes {
         let prev = keyframes.last().map(|k| (k.pose, k.extrinsic));
@@ -279,12 +288,22 @@ pub fn generate(cfg: &GenConfig) -> Scene {
             }
         }
         let r_g = small_rotation(&mut rng, cfg.r_g_noise_deg) * ext.r_g(cfg.r_g_negative_det);
+        let rock = if cfg.rocking_deg > 0.0 {
+            let a = rock_rng.random_range(0.0..std::f64::consts::TAU);
+            let angle = gauss(&mut rock_rng) * cfg.rocking_deg.to_radians();
+            *Rotation3::new(Vector3::new(a.cos(), a.sin(), 0.0) * angle).matrix()
+        } else {
+            Matrix3::identity()
+        };
+        rocks.push(rock);
         let (r_wc_j, c_j) = ext.camera_in_world(&pose);
+        let r_wc_j = rock * r_wc_j;
         let mut tracks: Vec<Track> = Vec::new();
         let mut kinds = Vec::new();
         let mut motion = Se2::identity();
         if let Some((ppose, pext)) = prev {
             let (r_wc_i, c_i) = pext.camera_in_world(&ppose);
+            let r_wc_i = rocks[kf - 1] * r_wc_i;
             let n_in = ((1.0 - cfg.outlier_ratio) * cfg.tracks as f64).round() as usize;
             let mut tries = 0;
             while tracks.len() < n_in && tries < cfg.tracks * 40 {
