@@ -31,6 +31,15 @@
 //! `VpParams` (hw, hinl, hmin, hfam, hmem, hx, rounds, inl);
 //! `VP_FSCALE` / `VP_DCY` perturb the calibration; `VP_SERIES=1` prints the
 //! per-frame pitch and roll of both independent estimates).
+//!
+//! `--tilts OUT` compares the per-frame vertical with a measurement that
+//! shares nothing with the line segments: the tilt of the later camera that
+//! the aligner estimates from each keyframe pair's KLT tracks
+//! (`PairVerdict::tilt` in `OUT/SCENE/alignment.json`, written by
+//! `layoutctl run --dataset .../SCENE --out OUT/SCENE`). If the camera really
+//! tilts between keyframes, the change of the per-frame vertical between the
+//! pair's frames follows the tracks' tilt; if the per-frame spread were
+//! estimation error, the two would not correlate.
 
 use std::path::PathBuf;
 
@@ -60,6 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut scenes = Vec::new();
     let mut step = 1usize;
     let mut verbose = false;
+    let mut tilts: Option<PathBuf> = None;
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < args.len() {
@@ -69,6 +79,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 i += 1;
             }
             "--verbose" => verbose = true,
+            "--tilts" => {
+                tilts = Some(PathBuf::from(args.get(i + 1).ok_or("--tilts needs OUT")?));
+                i += 1;
+            }
             s => scenes.push(s.to_string()),
         }
         i += 1;
@@ -265,6 +279,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let pitch = |d: &Vector3<f64>| d.z.atan2(d.y).to_degrees();
         let roll = |d: &Vector3<f64>| d.x.atan2(d.y).to_degrees();
         let (pm, rm) = (pitch(&mean), roll(&mean));
+        if let Some(out) = &tilts {
+            let by_frame: std::collections::HashMap<usize, Vector3<f64>> =
+                rows.iter().map(|r| (r.0, r.1)).collect();
+            compare_tilts(scene, &out.join(scene), &mean, &by_frame)?;
+        }
         if verbose {
             for (k, d, inl, nv, rms, sdd) in &rows {
                 println!(
@@ -439,6 +458,79 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
         variants(scene, &all_segments, &intr, &params.lines, &params.vp);
+    }
+    Ok(())
+}
+
+/// Correlates the aligner's per-pair track tilts (alignment.json history,
+/// `verdict.tilt`: rotation of the later camera, rad) with the change of the
+/// per-frame vertical between the pair's two frames, per pitch and roll.
+fn compare_tilts(
+    scene: &str,
+    out: &std::path::Path,
+    mean: &Vector3<f64>,
+    by_frame: &std::collections::HashMap<usize, Vector3<f64>>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let path = out.join("alignment.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let json: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let history = json["history"]
+        .as_array()
+        .ok_or_else(|| format!("{}: no history", path.display()))?;
+    let pitch = |d: &Vector3<f64>| d.z.atan2(d.y).to_degrees();
+    let roll = |d: &Vector3<f64>| d.x.atan2(d.y).to_degrees();
+    // (track tilt's pitch, roll change; vertical's pitch, roll change), deg
+    let mut pairs: Vec<[f64; 4]> = Vec::new();
+    for w in history.windows(2) {
+        let scan = |e: &serde_json::Value| e["scan"].as_u64().map(|s| s as usize);
+        let (Some(i), Some(j)) = (scan(&w[0]), scan(&w[1])) else {
+            continue;
+        };
+        let Some(t) = w[1]["verdict"]["tilt"].as_array() else {
+            continue;
+        };
+        let t: Vec<f64> = t.iter().filter_map(|x| x.as_f64()).collect();
+        let [x, y, z] = t[..] else {
+            continue;
+        };
+        let tilt = Vector3::new(x, y, z);
+        if tilt.norm() == 0.0 {
+            continue;
+        }
+        let (Some(vi), Some(vj)) = (by_frame.get(&i), by_frame.get(&j)) else {
+            continue;
+        };
+        let moved = nalgebra::Rotation3::new(tilt) * mean;
+        pairs.push([
+            pitch(&moved) - pitch(mean),
+            roll(&moved) - roll(mean),
+            pitch(vj) - pitch(vi),
+            roll(vj) - roll(vi),
+        ]);
+    }
+    if pairs.len() < 3 {
+        println!(
+            "{scene}: {} pairs with a track tilt and both verticals: too few",
+            pairs.len()
+        );
+        return Ok(());
+    }
+    let n = pairs.len() as f64;
+    for (axis, name) in ["pitch", "roll"].iter().enumerate() {
+        let x: Vec<f64> = pairs.iter().map(|p| p[axis]).collect();
+        let y: Vec<f64> = pairs.iter().map(|p| p[axis + 2]).collect();
+        let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+        let sxy: f64 = x.iter().zip(&y).map(|(a, b)| (a - mx) * (b - my)).sum();
+        let sxx: f64 = x.iter().map(|a| (a - mx).powi(2)).sum();
+        let syy: f64 = y.iter().map(|b| (b - my).powi(2)).sum();
+        println!(
+            "{scene}: {name}: {} pairs, the tracks' tilt sd {:.3} deg, the vertical's change sd {:.3} deg, correlation {:+.2}",
+            pairs.len(),
+            (sxx / n).sqrt(),
+            (syy / n).sqrt(),
+            sxy / (sxx * syy).sqrt().max(1e-12)
+        );
     }
     Ok(())
 }

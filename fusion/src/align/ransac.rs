@@ -111,6 +111,11 @@ pub struct PairVerdict {
     pub floor_retried: bool,
     /// The loose-gate fit: inliers, turn difference (rad), relative `w` error.
     pub loose_floor: (usize, f64, f64),
+    /// The later camera's tilt estimated from the tracks (rotation vector,
+    /// rad, in the later camera's frame; zero when none was allowed or
+    /// found; `evaluate_with_tilt`).
+    #[serde(default)]
+    pub tilt: [f64; 3],
 }
 
 /// The floor must turn like the LiDAR (within this, rad) for support.
@@ -296,6 +301,7 @@ fn assess_with_tilt(
         epipolar_ratio: epipolar.ratio(),
         floor_retried: retried,
         loose_floor,
+        tilt: [tilt.x, tilt.y, tilt.z],
     };
     Assessment {
         epipolar,
