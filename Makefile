@@ -10,13 +10,10 @@ OUT ?= out
 
 all: build
 
-# v4l's bindgen needs libclang; a C compiler builds the clients' layout check.
+# System packages the build needs (libclang for v4l's bindgen, a C compiler);
+# scripts/deps.sh checks what bindgen actually loads and says what it installs.
 deps:
-	@if ! ls /usr/lib/llvm-*/lib/libclang.so* >/dev/null 2>&1 && ! ls /usr/lib/*/libclang*.so* >/dev/null 2>&1; then \
-		echo "installing libclang-dev (needed by v4l's bindgen)"; \
-		$(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq libclang-dev; \
-	fi
-	@command -v cc >/dev/null || { $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq gcc; }
+	@scripts/deps.sh
 
 build: deps
 	$(CARGO) build --workspace --all-targets
