@@ -49,4 +49,9 @@ trap - EXIT
 echo "== offline run and evaluation (floor plan SVG, overlays, alignment)"
 "$BIN/layoutctl" run --dataset "$DATASET" --out "$OUT/run"
 "$BIN/layoutctl" eval --dataset "$DATASET" --out "$OUT/run" || true
-echo "pictures: $OUT/run/floorplan.svg, $OUT/run/overlays/"
+overlays=$(find "$OUT/run/overlays" -name '*.jpg' 2>/dev/null | wc -l)
+echo "pictures: $OUT/run/floorplan.svg, $OUT/run/overlays/ ($overlays overlays)"
+if [ "$overlays" -eq 0 ]; then
+    echo "demo: no overlay was written (see the run's log above)" >&2
+    exit 1
+fi

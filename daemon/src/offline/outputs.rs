@@ -12,24 +12,42 @@ use serde_json::json;
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// A one-line progress bar on stderr, redrawn only when it changes.
-pub fn progress(done: usize, total: usize) {
-    let width = 40;
-    let filled = (done * width)
-        .checked_div(total)
-        .unwrap_or(width)
-        .min(width);
-    let prev = (done.saturating_sub(1) * width)
-        .checked_div(total)
-        .unwrap_or(width);
-    if done > 1 && done < total && filled == prev {
-        return;
+/// The offline runner's progress on stderr: a bar with the rate and the time
+/// left, drawn only when stderr is a terminal (indicatif hides it otherwise,
+/// so a log file gets no `\r` frames).
+pub struct Progress(Option<indicatif::ProgressBar>);
+
+impl Progress {
+    /// A bar over `total` items labelled `what`, or nothing when `enabled`
+    /// is false.
+    pub fn new(enabled: bool, total: usize, what: &'static str) -> Self {
+        Progress(enabled.then(|| {
+            let bar = indicatif::ProgressBar::new(total as u64);
+            let style = indicatif::ProgressStyle::with_template(
+                "{msg} [{bar:40}] {pos}/{len} {per_sec} eta {eta}",
+            )
+            .map(|s| s.progress_chars("#> "))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+            bar.set_style(style);
+            bar.set_message(what);
+            bar
+        }))
     }
-    eprint!(
-        "\r[{}{}] {done}/{total}",
-        "#".repeat(filled),
-        " ".repeat(width - filled)
-    );
+
+    /// One more item done.
+    pub fn inc(&self) {
+        if let Some(b) = &self.0 {
+            b.inc(1);
+        }
+    }
+}
+
+impl Drop for Progress {
+    fn drop(&mut self) {
+        if let Some(b) = &self.0 {
+            b.finish_and_clear();
+        }
+    }
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<()> {

@@ -182,11 +182,9 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     let mut skipped = Vec::new();
     // Each epoch's latest usable hypothesis (the most refined one).
     let mut epochs: Epochs = BTreeMap::new();
-    let total = ds.keyframes.len();
-    for (k, files) in ds.keyframes.iter().enumerate() {
-        if opts.progress {
-            outputs::progress(k + 1, total);
-        }
+    let progress = outputs::Progress::new(opts.progress, ds.keyframes.len(), "keyframes");
+    for files in &ds.keyframes {
+        progress.inc();
         let kf = match load_keyframe(files) {
             Ok(kf) => kf,
             Err(e) => {
@@ -276,9 +274,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
             aligned,
         });
     }
-    if opts.progress {
-        eprintln!();
-    }
+    drop(progress);
     if records.is_empty() {
         bail!("no keyframe of {} could be used", dataset.display());
     }
@@ -305,10 +301,9 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     outputs::write_floorplan_svg(out, &plan, &poses)?;
     if best.is_some() {
         if opts.segmentation || opts.overlays {
-            for (k, r) in records.iter().enumerate() {
-                if opts.progress {
-                    outputs::progress(k + 1, records.len());
-                }
+            let progress = outputs::Progress::new(opts.progress, records.len(), "pictures");
+            for r in &records {
+                progress.inc();
                 let Some(b) = alignment_for(r, &mounts, best.as_ref()) else {
                     continue;
                 };
@@ -331,9 +326,6 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
                         )?;
                     }
                 }
-            }
-            if opts.progress {
-                eprintln!();
             }
         }
     } else {
