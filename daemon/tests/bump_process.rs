@@ -1,5 +1,5 @@
-//! Hot re-alignment across processes (issue 8: "a bump scenario re-aligns
-//! within 5 keyframes"): the simulator's `bump` dataset (the camera knocked on
+//! Hot re-alignment across processes (docs/design.md §10.3: a bump re-aligns
+//! within 5 keyframes, §9.3): the simulator's `bump` dataset (the camera knocked on
 //! its mount just before keyframe 50) is replayed in lockstep by a replay
 //! process (the `replay-driver` code, `layoutd_drivers::replay::Replayer`) into
 //! layoutd (its own process); this test subscribes to the poses and the
@@ -12,7 +12,7 @@
 //!   keyframes by their LiDAR pose against the truth);
 //! - the new epoch's camera pose (the hypothesis in the status) against the
 //!   post-bump truth of `truth.json`: rotation within 0.3 deg, position and
-//!   height printed and held to 3 cm / 2 cm (issue 7 asks 2 cm / 1 cm).
+//!   height printed and held to 3 cm / 2 cm (the tolerances are 2 cm / 1 cm).
 //!
 //! This binary has its own `main` (`harness = false`) so that it can also be
 //! the replay process: `bump_process --replay ROOT DATASET`. The dataset is
@@ -42,7 +42,7 @@ const BUMP: usize = 50;
 const KEYFRAMES: usize = 62;
 /// "Within 5 keyframes of the bump": the first post-bump keyframe counts as 1.
 const MAX_LATENCY: usize = 5;
-/// Rotation (deg), camera position (m), height (m) (issue 7).
+/// Rotation (deg), camera position (m), height (m) (docs/design.md §9.3).
 const TOLERANCE: [f64; 3] = [0.3, 0.02, 0.01];
 
 // ------------------------------------------------------------------ replay child
@@ -424,7 +424,7 @@ fn bump_realigns_across_processes() {
     );
 
     // The new epoch's camera pose matches the post-bump truth: position and
-    // height within issue 7's 2 cm and 1 cm; the rotation is held to 0.4 deg,
+    // height within the tolerances' 2 cm and 1 cm; the rotation is held to 0.4 deg,
     // not 0.3. The daemon's keyframes skip every other dataset scan, so by the
     // end of this replay the new alignment has about 4 pairs, mostly turns
     // with ~5 cm of travel: the motion cues then leave the yaw with a nominal

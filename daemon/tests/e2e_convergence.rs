@@ -5,7 +5,7 @@
 //!
 //! - `converges_across_processes`: a pose, a layout and a status arrive for
 //!   every replayed keyframe, and the published alignment ends within the
-//!   alignment issue's tolerances of the simulator's truth (rotation 0.3 deg,
+//!   extrinsic tolerances (docs/design.md §9.3) of the simulator's truth (rotation 0.3 deg,
 //!   camera position 2 cm, height 1 cm).
 //! - `sigkill_then_restore`: layoutd is SIGKILLed mid-run (no shutdown save);
 //!   the restarted daemon restores state.json as a prior and publishes it as
@@ -47,7 +47,7 @@ use nalgebra::{Isometry3, Vector2};
 mod support;
 use support::{hypothesis, state_name, within, Proc};
 
-/// The alignment issue's tolerances: rotation (deg), camera position (m), height (m).
+/// The extrinsic tolerances (docs/design.md §9.3): rotation (deg), camera position (m), height (m).
 const TOLERANCE: [f64; 3] = [0.3, 0.02, 0.01];
 /// Keyframes of the convergence run (the room's first straight leg: the
 /// offline run of the whole room is within tolerance from keyframe 3 to

@@ -1,4 +1,4 @@
-//! One keyframe through the alignment (DESIGN.md steps 3-6) at realistic
+//! One keyframe through the alignment (docs/design.md §6) at realistic
 //! sizes: 1000 (and 300) KLT tracks, 400 LiDAR points, about 200 segments.
 //! - `generate`: RANSAC (25 iterations, both handednesses) + local refit.
 //! - `push_searching`: the tracker's keyframe with generation, evaluation,

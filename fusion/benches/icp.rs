@@ -1,4 +1,4 @@
-//! ICP of two 1600-point scans (issue 6: at most 1 ms on one core).
+//! ICP of two 1600-point scans (target: at most 1 ms on one core, docs/design.md §13).
 //!
 //! Scans are ray-cast in a 12 x 8 m room with clutter boxes, 1.5 cm range
 //! noise, 10 cm and 3 degrees apart: the keyframe spacing of the daemon.

@@ -1,4 +1,4 @@
-//! The segmentation of a floor plan at 1920x1080 (DESIGN step 7, issue 7:
+//! The segmentation of a floor plan at 1920x1080 (docs/design.md §7.4; target, §13:
 //! steps 3-7 in 20 ms, of which this render should take at most 4 ms):
 //! the scanline renderer (`render_plan`) and the per-pixel reference
 //! (`render_plan_per_pixel`), on a synthetic room seen through its door and,

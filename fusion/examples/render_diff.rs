@@ -1,5 +1,5 @@
 //! The scanline segmentation renderer against the per-pixel reference on the
-//! paper's scenes (issue 7): the LiDAR-only floor plan of each scene (the
+//! paper's scenes (docs/design.md §7.4): the LiDAR-only floor plan of each scene (the
 //! engine's wall map and plan builder, as `tests/layout_scenes.rs`), a camera
 //! on the robot at every scan (0.73 m up, pitched down 25 degrees, looking
 //! forward, left, back and right of the LiDAR), both renderers at 1920x1080;
@@ -8,7 +8,7 @@
 //!
 //! `cargo run -p layoutd-fusion --release --example render_diff -- [SCENE|DIR...]`
 //! (a SCENE of the paper's dataset, or a DIR in its format, e.g. one the
-//! simulator wrote with `layoutd-sim`'s `write_dataset` example).
+//! simulator wrote with `layoutctl sim`).
 
 #[path = "../tests/scene_plan/mod.rs"]
 mod scene_plan;

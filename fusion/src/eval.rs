@@ -1,6 +1,6 @@
 //! The paper's evaluation metrics (section III), as pure functions.
 //!
-//! How each is computed (also in the README):
+//! How each is computed (also in docs/design.md §9.2):
 //! - Segmentation pixel accuracy: the ground truth (`segmentGT/gtN.png`, gray
 //!   levels in steps of 50: 0 = floor, each wall plane its own level; edges
 //!   anti-aliased) is snapped to the nearest level. *Floor/wall accuracy* is

@@ -1,5 +1,5 @@
 //! The frame conventions of the alignment, checked on exact synthetic data
-//! (DESIGN.md "Frames", steps 3-4; eq. 2-8).
+//! (docs/design.md §4, §6.2-§6.4; eq. 2-7).
 
 mod align_common;
 

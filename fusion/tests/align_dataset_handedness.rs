@@ -1,4 +1,4 @@
-//! Handedness on the paper's own data (issue 7): the first 15 keyframes of
+//! Handedness on the paper's own data (docs/design.md §4.4): the first 15 keyframes of
 //! the non-cluttered scene through the engine, fed as the offline runner and
 //! the daemon feed it.
 //!

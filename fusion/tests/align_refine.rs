@@ -1,4 +1,4 @@
-//! Refinement (DESIGN.md step 6): point-to-line against ground-wall
+//! Refinement (docs/design.md §6.6): point-to-line against ground-wall
 //! boundaries over several keyframes, and the floor geometry from floor
 //! tracks alone.
 

@@ -1,4 +1,4 @@
-//! The floor plan of a known room with clutter (issue 7, DESIGN step 7):
+//! The floor plan of a known room with clutter (docs/design.md §7.2):
 //! ray-cast scans along a loop, the engine's wall map and plan builder, and
 //! the plan checked against the room: clutter boxes inside the room are not
 //! walls, the corners of the room (including a recess whose side walls the

@@ -1,4 +1,4 @@
-//! The floor region of the plan against known rooms (issue 7, DESIGN step 7):
+//! The floor region of the plan against known rooms (docs/design.md §7.3):
 //! ray-cast scans along a straight drive, the engine's wall map and plan
 //! builder, and the region scored by the F-score of its area against the
 //! room's polygon.

@@ -1,4 +1,4 @@
-//! The floor plan of the paper's scenes from the LiDAR alone (issue 7): the
+//! The floor plan of the paper's scenes from the LiDAR alone (docs/design.md §7.2): the
 //! same wall map and plan builder the engine runs, scored with the paper's
 //! floor-plan metrics (RMSE of wall intersections, F-score of the floor area)
 //! against `floorPlan.txt`. The plan is compared in the recording's LiDAR

@@ -1,5 +1,5 @@
 //! LiDAR odometry on the paper's three scenes against the authors' pose.txt
-//! (their own ICP): per-step relative motion, median and p90 (issue 6).
+//! (their own ICP): per-step relative motion, median and p90 (docs/design.md §5.1).
 //! Skips with a message when the dataset is absent.
 
 use layoutd_fusion::dataset::{parse_poses, parse_scan};

@@ -1,5 +1,5 @@
 //! ICP and odometry on ray-cast scans: accuracy, the motion convention,
-//! robustness, and corridor degeneracy (issue 6, "Must show").
+//! robustness, and corridor degeneracy (docs/design.md §5.1).
 
 mod lidar_common;
 

@@ -1,5 +1,5 @@
 //! Wall lines, the wall map, corners and the floor region on ray-cast scans
-//! of a known room (issue 6), plus a summary on the paper's scenes.
+//! of a known room (docs/design.md §5.1, §7.1, §7.2), plus a summary on the paper's scenes.
 
 mod lidar_common;
 

@@ -1,4 +1,4 @@
-//! The sliding-window pose graph (issue 9 step 3): bounded memory, the
+//! The sliding-window pose graph (docs/design.md §8.3): bounded memory, the
 //! oldest node fixed, ICP edges to older keyframes and visual edges pulling
 //! a drifting chain back, degenerate ICP edges filled by visual ones.
 

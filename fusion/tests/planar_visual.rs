@@ -1,4 +1,4 @@
-//! Visual planar odometry and its fusion with ICP (issue 9, steps 1-2 and 4)
+//! Visual planar odometry and its fusion with ICP (docs/design.md §8.1, §8.2)
 //! on synthetic floor tracks with a known motion: a camera on a robot at a
 //! known extrinsic, floor features seen in two keyframes with pixel noise,
 //! mistracks and static features on a wall (not on the floor).

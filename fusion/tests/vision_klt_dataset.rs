@@ -1,6 +1,5 @@
 //! Forward-backward KLT track counts on the paper's consecutive keyframes
-//! (every 10th / 5th pair here; all pairs: `cargo run --release -p layoutd-fusion
-//! --example klt_dataset`). Reference: OpenCV goodFeaturesToTrack (1000
+//! (every 10th / 5th pair here). Reference: OpenCV goodFeaturesToTrack (1000
 //! corners) + calcOpticalFlowPyrLK (21x21, 3 levels), over all pairs a median
 //! of 318 tracks (10th percentile 103) on the non-cluttered scene and 117
 //! (46) on the cluttered one.

@@ -1,9 +1,9 @@
 //! What one keyframe costs in the engine, stage by stage, at 1920x1080 on
-//! the simulator's `room` (issue 7: steps 3-7 after the front end in at most
-//! 20 ms; issue 8: the pose's share of the end-to-end latency).
+//! the simulator's `room` (docs/design.md §13: the steps after the front end in at most
+//! 20 ms; the pose's share of the end-to-end latency).
 //!
 //! - `front_end`: pyramid, corners, lines, vanishing point of the new frame
-//!   and the KLT against the previous keyframe (DESIGN.md steps 1-2, vision).
+//!   and the KLT against the previous keyframe (docs/design.md §5.2).
 //! - `pose_one_core` and `pose`: [`KeyframeEngine::process_pose`], i.e. the
 //!   front end with the KLT's floor prior, the fused localisation (step 8)
 //!   and the recursive-RANSAC alignment (steps 3-6); on one core, and with

@@ -1,5 +1,5 @@
 //! One LiDAR revolution (1600 samples, 3 rays each for mixed pixels), at rest
-//! at a keyframe and while driving, one core (issue 5: <= 1 ms).
+//! at a keyframe and while driving, one core (target <= 1 ms, docs/design.md §13).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use layoutd_sim::{Scenario, Simulator};

@@ -1,5 +1,5 @@
 //! 1920x1080 camera frame and label renders of the `room` and `cluttered`
-//! scenarios at a mid-path keyframe, one core (issue 5: frame <= 100 ms).
+//! scenarios at a mid-path keyframe, one core (target: frame <= 100 ms, docs/design.md §13).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use layoutd_fusion::render::{render_labels_into, RenderOptions, Scene};

@@ -1,4 +1,4 @@
-//! Issue 9's corridor measurement over the whole 50 m at full resolution:
+//! The fused localisation's corridor measurement (docs/design.md §8) over the whole 50 m at full resolution:
 //! LiDAR-only against fused drift along the axis and the reconstructed
 //! corridor length (the span of the walls across the axis: end wall to end
 //! wall). `cargo run --release -p layoutd-sim --example corridor_drift

@@ -1,5 +1,5 @@
 //! Measures the LiDAR odometry's relative-motion error against the
-//! simulator's truth, keyframe to keyframe (issue 7: "the odometry
+//! simulator's truth, keyframe to keyframe (the turn bias of docs/design.md §5.1: "the odometry
 //! underestimates simulated turns by about 2 %").
 //!
 //! The keyframe scans are fed as the offline runner and the daemon feed them
@@ -20,7 +20,7 @@
 //! turn, the translation error in the earlier keyframe's robot frame
 //! (forward / lateral), the end-to-end drift, and the median ICP RMSE and
 //! pose information the engine receives. The variants change one odometry
-//! setting each; `nearest-pt residual` is the ICP as it was before issue 7's
+//! setting each; `nearest-pt residual` is the ICP as it was before the turn bias's
 //! fix (residuals through the nearest map point: 2.4 % short of every turn
 //! on `room`).
 //!

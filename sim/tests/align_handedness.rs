@@ -1,9 +1,9 @@
-//! The alignment decides the LiDAR's handedness from the data (issue 7):
+//! The alignment decides the LiDAR's handedness from the data (docs/design.md §6.7):
 //! on simulated data whose truth is known — the `room` scenario (upright
 //! LiDAR) and `mirrored` (the same rig with the LiDAR upside down) — the
 //! engine, fed exactly as the offline runner and the daemon feed it, finds
 //! the true handedness and an extrinsic near the truth within the first
-//! keyframes (issue 7: 0.3 deg, 2 cm, 1 cm). The simulator was written independently of the alignment, so
+//! keyframes (docs/design.md §9.3: 0.3 deg, 2 cm, 1 cm). The simulator was written independently of the alignment, so
 //! this checks the alignment's frame conventions against a second model of
 //! the physics, not against its own synthetic generator.
 

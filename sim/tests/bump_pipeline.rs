@@ -1,4 +1,4 @@
-//! Hot re-alignment through the whole engine (issue 7): the simulator's
+//! Hot re-alignment through the whole engine (docs/design.md §10.3): the simulator's
 //! `bump` scenario knocks the camera on its mount just before keyframe 50
 //! (tilt +4 deg, yaw -3 deg, roll +1.5 deg, offset (+1, -2) cm, height -1 cm).
 //! Fed exactly as the offline runner and the daemon feed it (`ScanTracker`
@@ -26,13 +26,13 @@ use layoutd_sim::simulator::Simulator;
 const BUMP: usize = 50;
 /// Keyframes simulated.
 const KEYFRAMES: usize = 62;
-/// "Within 5 keyframes of the bump" (issue 7): the first post-bump keyframe
+/// "Within 5 keyframes of the bump" (docs/design.md §9.3): the first post-bump keyframe
 /// counts as 1.
 const MAX_LATENCY: usize = 5;
-/// Rotation (deg), camera position (m), height (m) (issue 7).
+/// Rotation (deg), camera position (m), height (m) (docs/design.md §9.3).
 const TOLERANCE: [f64; 3] = [0.3, 0.02, 0.01];
-/// The first alignment must be within the tolerances by this keyframe (issue
-/// 7: "from at most 10 keyframes after start").
+/// The first alignment must be within the tolerances by this keyframe (docs/design.md
+/// §9.3: within 10 keyframes of the start).
 const FIRST_WITHIN: usize = 10;
 
 /// What one keyframe produced.
@@ -65,7 +65,7 @@ fn run() -> Vec<Row> {
     // The odometry's own keyframe thresholds (0.1 m / 0.1 rad), as
     // sim/tests/align_handedness.rs runs it. (The offline runner's thresholds
     // of 0, every scan in the local map, made the odometry's turn-coupled
-    // bias larger before issue 7's ICP fix.)
+    // bias larger before the ICP's turn-bias fix.)
     let mut rows = Vec::new();
     run_engine(&sim, sim_params(&sim), false, |s| {
         let st = &s.output.status;
@@ -207,7 +207,7 @@ fn bump_realigns_through_the_engine() {
     );
 
     // The new alignment describes the new mount (the bump moved the camera by
-    // 5.6 deg and 2.2 cm): within issue 7's tolerances. (The position was
+    // 5.6 deg and 2.2 cm): within the tolerances (docs/design.md §9.3). (The position was
     // held to 3 cm while the odometry fell 2 % short of every turn; the
     // height ended 12.5 mm low while brick-course corners low on the
     // corridor walls passed as floor tracks in the turns on the spot, see

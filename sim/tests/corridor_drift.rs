@@ -1,4 +1,4 @@
-//! Issue 9: fused localisation in the simulated 50 m corridor with
+//! Fused localisation (docs/design.md §8) in the simulated 50 m corridor with
 //! featureless parallel walls (`sim/scenarios/corridor.toml`).
 //!
 //! Two engines are fed the same simulated keyframes exactly as the offline

@@ -10,7 +10,7 @@ use crate::check::{quote, Checker};
 use crate::error::ErrorKind;
 use crate::strenum::string_enum;
 
-/// Baud rates the RPLIDAR family uses (protocol reference §3.1). 256000 and
+/// Baud rates the RPLIDAR family uses (docs/design.md §3.5). 256000 and
 /// 1000000 are non-standard rates that `serialport` sets through termios2.
 pub const ALLOWED_BAUDS: [u32; 4] = [115_200, 256_000, 460_800, 1_000_000];
 
@@ -42,7 +42,7 @@ string_enum! {
 }
 
 impl LidarModel {
-    /// The baud rates this model talks at (protocol reference §3.1).
+    /// The baud rates this model talks at (docs/design.md §3.5).
     pub fn bauds(self) -> &'static [u32] {
         match self {
             LidarModel::Auto => &ALLOWED_BAUDS,
@@ -125,7 +125,7 @@ pub struct RplidarTimeouts {
     /// The SDK uses 2 s, 0.5 s for the probes at connect.
     pub response_s: f64,
     /// Wait for the first measurement after starting a scan: the device holds
-    /// data until the motor is stable (allow 3 s, protocol reference §3.3).
+    /// data until the motor is stable (allow 3 s, docs/design.md §3.5).
     pub first_scan_s: f64,
     /// While scanning, no bytes for this long means the device is gone or
     /// stuck: reconnect.

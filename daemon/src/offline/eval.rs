@@ -54,7 +54,7 @@ pub struct EvalReport {
     /// hypothesis was compared with that keyframe's true extrinsic.
     pub extrinsic_keyframes: usize,
     /// Simulated data: first keyframe (0-based) whose best hypothesis is
-    /// within issue 7's tolerances (0.3 deg, 2 cm, 1 cm height).
+    /// within the extrinsic tolerances (0.3 deg, 2 cm, 1 cm height; docs/design.md §9.3).
     pub extrinsic_first_within_tolerance: Option<u64>,
     /// Simulated data: share of the compared keyframes within tolerance.
     pub extrinsic_within_tolerance_ratio: Option<f64>,
@@ -62,7 +62,7 @@ pub struct EvalReport {
     pub extrinsic_at_keyframe_10: Option<[f64; 3]>,
 }
 
-/// Issue 7's extrinsic tolerances: rotation (deg), position (m), height (m).
+/// The extrinsic tolerances (docs/design.md §9.3): rotation (deg), position (m), height (m).
 const TOLERANCE: [f64; 3] = [0.3, 0.02, 0.01];
 
 /// Rotation (deg), horizontal position (m) and height (m) errors of a camera
@@ -174,8 +174,9 @@ fn score_label_segmentation(pred: &[u8], gt: &[u8]) -> SegmentationScore {
 /// (alignment.json `history[].best` = `[d, phi, [o_x, o_y], mirrored]`, with
 /// the final `R_g`, which is constant up to vanishing-point noise) against
 /// that keyframe's own true extrinsic (truth.json `keyframes[].extrinsic`: a
-/// bump changes it mid-run). Issue 7 asks for the tolerances to be met within
-/// 10 keyframes of the start, which the final alignment alone cannot show.
+/// bump changes it mid-run). The tolerances must be met within
+/// 10 keyframes of the start (docs/design.md §9.3), which the final
+/// alignment alone cannot show.
 fn per_keyframe_extrinsic(truth: &Value, align: &Value, report: &mut EvalReport) {
     let Some(r_g) = matrix3(align.pointer("/alignment/R_g")) else {
         return;

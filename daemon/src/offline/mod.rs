@@ -1,7 +1,7 @@
 //! The offline runner (`layoutctl run`) and evaluator (`layoutctl eval`): the
 //! same engine as the daemon, driven deterministically over a dataset folder
 //! (the paper's layout, or the simulator's output), writing the offline output
-//! contract of DESIGN.md.
+//! contract (docs/design.md §9.1).
 
 mod eval;
 mod outputs;

@@ -1,4 +1,4 @@
-//! Writers of the offline output contract (DESIGN.md): floorplan.json,
+//! Writers of the offline output contract (docs/design.md §9.1): floorplan.json,
 //! trajectory.csv, alignment.json, segmentation/<stem>.png, overlays/,
 //! floorplan.svg. Graders read exactly these files: keep them stable.
 

@@ -1,10 +1,10 @@
 //! Incremental measurement decoders, fed bytes in arbitrary chunks: standard
 //! nodes (0x81), legacy express capsules (0x82), ultra capsules (0x84, with the
-//! optical angle compensation) and dense capsules (0x85) (reference doc §2),
-//! plus revolution assembly (§2.7).
+//! optical angle compensation) and dense capsules (0x85) (docs/design.md §3.3),
+//! plus revolution assembly (§3.4).
 //!
 //! The fixed-point arithmetic follows the Slamtec SDK bit for bit so that the
-//! doc's golden vectors reproduce exactly. Beyond the SDK, the decoders:
+//! protocol documentation's golden vectors reproduce exactly. Beyond the SDK, the decoders:
 //! - keep the bytes of a capsule that fails its checksum and resume the search
 //!   for the next sync *inside* them (the SDK skips the whole block, so a false
 //!   sync can swallow a real capsule);
@@ -392,7 +392,7 @@ pub fn capsule_start(capsule: &[u8]) -> (u16, bool) {
     (w & 0x7FFF, w & 0x8000 != 0)
 }
 
-/// Decodes a 12-bit variable-bit-scale major into (mm, scale level) (doc §2.3).
+/// Decodes a 12-bit variable-bit-scale major into (mm, scale level) (docs/design.md §3.3).
 pub fn varbitscale_decode(s: u32) -> (u32, u32) {
     const TABLE: [(u32, u32, u32); 5] = [
         (3328, 16384, 4),
@@ -445,7 +445,7 @@ fn next_threshold(thr: u32) -> u32 {
 }
 
 /// The SDK's optical angle compensation for ultra capsules, in q16 degrees,
-/// for a distance in mm (doc §2.3 comp(d)).
+/// for a distance in mm (docs/design.md §3.3, comp(d)).
 pub fn ultra_compensation_q16(dist_mm: u32) -> i64 {
     let d_q2 = dist_mm as i64 * 4;
     let c: i64 = if d_q2 < 200 {
@@ -1058,7 +1058,7 @@ mod tests {
         }
     }
 
-    /// The doc's legacy capsule pair (§2.2).
+    /// The protocol documentation's legacy capsule pair (docs/design.md §3.3).
     #[test]
     fn express_vector() {
         let mut a = hex("AF 54 00 99 48 13 40 1F 08");
@@ -1139,7 +1139,7 @@ mod tests {
         assert_eq!(sext10(0x3FD), -3);
     }
 
-    /// The doc's ultra capsule pair (§2.3).
+    /// The protocol documentation's ultra capsule pair (docs/design.md §3.3).
     #[test]
     fn ultra_vector() {
         let a = ultra_a();

@@ -351,7 +351,7 @@ impl DeviceModel {
     }
 
     fn handle(&mut self, req: Request, now: Instant, out: &mut Vec<u8>) {
-        // Any request ends a scan (doc §1.3).
+        // Any request ends a scan (docs/design.md §3.1).
         self.stream = None;
         match req {
             Request::Stop => {}

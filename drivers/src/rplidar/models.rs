@@ -1,5 +1,5 @@
 //! Model table: what the GET_INFO model byte means, which baud rate a model
-//! talks at and how its motor is driven (reference doc §1.6, §1.7, §3.1).
+//! talks at and how its motor is driven (docs/design.md §3.2, §3.5).
 
 /// Device family, from the model byte's high nibble (`model >> 4`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -46,7 +46,7 @@ pub struct ModelSpec {
 
 impl ModelSpec {
     /// Looks a model byte up. The SDK's own guess of the native rate from the
-    /// hardware version is wrong for A1 HW 7 (doc §3.1, §7.12), so the table
+    /// hardware version is wrong for A1 HW 7 (docs/design.md §3.2), so the table
     /// keys on the model only.
     pub fn from_model_byte(model: u8) -> Self {
         let major = model >> 4;
@@ -103,7 +103,7 @@ impl ModelSpec {
 }
 
 /// Baud rates to try, in order, when GET_INFO gets no answer at the configured
-/// rate (doc §3.1).
+/// rate (docs/design.md §3.5).
 pub const BAUD_FALLBACKS: [u32; 4] = [256_000, 115_200, 1_000_000, 460_800];
 
 /// The A3, the robot's LiDAR: 256000 baud 8N1.

@@ -1,8 +1,8 @@
 //! The RPLIDAR request/response protocol, without any I/O: request encoding
 //! with checksums, response descriptors, and the INFO, HEALTH, SAMPLERATE,
-//! LIDAR_CONF and ACC_BOARD_FLAG answers (reference doc §1).
+//! LIDAR_CONF and ACC_BOARD_FLAG answers (docs/design.md §3.1, §3.2).
 //!
-//! Everything here is pure so it can be tested against the doc's golden
+//! Everything here is pure so it can be tested against the protocol documentation's golden
 //! vectors and reused by the emulator (which encodes what the driver decodes).
 
 use thiserror::Error;
@@ -22,7 +22,7 @@ pub const MAX_MOTOR_PWM: u16 = 1023;
 /// The PWM the SDK 2.x and rplidar_ros fall back to (about 10 Hz on an A3).
 pub const DEFAULT_MOTOR_PWM: u16 = 600;
 
-/// Command codes (doc §1.4).
+/// Command codes (docs/design.md §3.1).
 pub mod cmd {
     /// Leave scanning, laser off. No answer.
     pub const STOP: u8 = 0x25;
@@ -50,7 +50,7 @@ pub mod cmd {
     pub const HQ_MOTOR_SPEED_CTRL: u8 = 0xA8;
 }
 
-/// Answer types of the descriptor's last byte (doc §1.4).
+/// Answer types of the descriptor's last byte (docs/design.md §3.1).
 pub mod ans {
     /// GET_INFO answer.
     pub const DEVINFO: u8 = 0x04;
@@ -76,7 +76,7 @@ pub mod ans {
     pub const ACC_BOARD_FLAG: u8 = 0xFF;
 }
 
-/// GET_LIDAR_CONF types (doc §1.5).
+/// GET_LIDAR_CONF types (docs/design.md §3.2).
 pub mod conf {
     /// u16 rpm, u16 pwm_ref.
     pub const DESIRED_ROT_FREQ: u32 = 0x01;
@@ -751,7 +751,7 @@ pub struct ScanModeInfo {
 
 impl ScanModeInfo {
     /// The request that starts this mode: SCAN for standard nodes, EXPRESS_SCAN
-    /// with the mode id otherwise (doc §1.5).
+    /// with the mode id otherwise (docs/design.md §3.2).
     pub fn start_request(&self) -> Request {
         if self.answer_type == ans::MEASUREMENT {
             Request::Scan

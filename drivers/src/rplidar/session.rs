@@ -1,6 +1,6 @@
-//! A device session over a serial port: open, the connect sequence (doc §4.4),
+//! A device session over a serial port: open, the connect sequence (docs/design.md §3.6),
 //! streaming revolutions, and a supervisor that reconnects with backoff after
-//! I/O errors (doc §4.5), so a USB unplug and replug is recovered without a
+//! I/O errors (docs/design.md §3.6), so a USB unplug and replug is recovered without a
 //! process restart by reopening the same path (a /dev/serial/by-id symlink on
 //! a robot).
 //!
@@ -50,7 +50,7 @@ impl std::str::FromStr for ModeSelect {
     }
 }
 
-/// Timeouts of the session (doc §3.3).
+/// Timeouts of the session (docs/design.md §3.5).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Timeouts {
     /// Reply to a request (SDK default 2 s).
@@ -646,7 +646,7 @@ impl<L: Link> Session<L> {
         Ok((None, garbage))
     }
 
-    /// The connect sequence (doc §4.4): DTR cleared, STOP + flush, GET_INFO
+    /// The connect sequence (docs/design.md §3.6): DTR cleared, STOP + flush, GET_INFO
     /// (with the baud fallback), GET_HEALTH (RESET on Error), scan-mode
     /// enumeration. Does not start the motor or a scan.
     pub fn handshake(&mut self) -> Result<&DeviceReport, SessionError> {
@@ -729,7 +729,7 @@ impl<L: Link> Session<L> {
         let (modes, typical_mode) = if info.has_lidar_conf() {
             self.enumerate_modes()?
         } else {
-            // Old firmware: Standard, and Express from 1.17 (doc §1.5).
+            // Old firmware: Standard, and Express from 1.17 (docs/design.md §3.2).
             let sr = sample_rate.unwrap_or(SampleRate {
                 standard_us: 476,
                 express_us: 0,

@@ -1,4 +1,4 @@
-//! Sensor alignment without calibration (paper section II-C, II-D; DESIGN.md steps 3-6).
+//! Sensor alignment without calibration (paper section II-C, II-D; docs/design.md §6).
 //!
 //! The camera's top-down view (eq. 1, `R_g`) is tied to the LiDAR frame by a 2D
 //! similarity `(d, phi, o)` (eq. 2): `d` is the camera height above the floor,

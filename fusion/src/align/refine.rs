@@ -1,4 +1,4 @@
-//! Refinement of a hypothesis (DESIGN.md step 6, the paper's "hypothesis
+//! Refinement of a hypothesis (docs/design.md §6.6, the paper's "hypothesis
 //! optimization"): LiDAR points dropped to the floor (the base of the walls
 //! they hit) are projected into the image through the hypothesis and `R_g`
 //! (for one or several keyframes: one keyframe often sees a single wall,

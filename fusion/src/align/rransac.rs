@@ -1,4 +1,4 @@
-//! Recursive RANSAC over the keyframe stream (DESIGN.md step 5): a bounded set
+//! Recursive RANSAC over the keyframe stream (docs/design.md §6.5): a bounded set
 //! of hypotheses with decayed support; those a new keyframe pair supports are
 //! refitted with their accumulated inliers (motion-cue normal equations), a new
 //! one is generated ([`super::ransac::generate`]) when none is consistent,

@@ -1,4 +1,4 @@
-//! The floor plan (DESIGN.md step 7): walls with stable ids, corners where
+//! The floor plan (docs/design.md §7.2, §7.3): walls with stable ids, corners where
 //! walls meet, and the closed floor region of the explored area. The
 //! segmentation rendered from it is in `segmentation` ([`render_plan`]).
 //!

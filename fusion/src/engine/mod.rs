@@ -1,4 +1,4 @@
-//! The whole pipeline per keyframe (DESIGN.md steps 1-7), as two stages so a
+//! The whole pipeline per keyframe (docs/design.md §2.3), as two stages so a
 //! daemon can run them on separate threads:
 //!
 //! - [`ScanTracker`] runs on every LiDAR revolution (about 1 ms): filtering and
@@ -8,7 +8,7 @@
 //!   corners, KLT against the previous keyframe, lines, vertical vanishing
 //!   point), the recursive-RANSAC alignment, the fused keyframe poses
 //!   ([`crate::planar`]: the camera's floor motion fused with ICP by
-//!   information over a sliding-window pose graph, DESIGN step 8), the wall
+//!   information over a sliding-window pose graph, docs/design.md §8), the wall
 //!   map, the floor plan and the segmentation. The odometry is not changed:
 //!   the engine keeps a correction of its poses, and every output (poses,
 //!   map, plan, labels) uses the fused pose.
@@ -66,17 +66,17 @@ pub struct EngineParams {
     /// Floor plan extraction.
     pub plan: layout::PlanParams,
     /// Fused planar localisation (camera floor motion + ICP, sliding-window
-    /// pose graph; DESIGN step 8). `planar.enabled = false` gives LiDAR-only
+    /// pose graph; docs/design.md §8). `planar.enabled = false` gives LiDAR-only
     /// poses for comparison.
     pub planar: PlanarParams,
     /// Segmentation output: `None` disables it; otherwise the label image size.
     pub segmentation_size: Option<(u32, u32)>,
     /// Refine the tracked alignment on the ground-wall boundaries (the
-    /// paper's point-to-line step, DESIGN.md step 6). Off by default: on the
-    /// paper's scenes it changed nothing or cost segmentation (cluttered
-    /// 94.8 % -> 93.4 %), and it pulls a restored alignment off before new
-    /// motion cues constrain it; on the simulator it halves the camera
-    /// position error (4.0 -> 2.3 cm) but triples the rotation error.
+    /// paper's point-to-line step, docs/design.md §6.6). Off by default: on the
+    /// paper's scenes it changed nothing or cost segmentation, and it pulls a
+    /// restored alignment off before new motion cues constrain it; on the
+    /// simulator it improves the camera position but worsens the rotation
+    /// (figures: docs/results.md §4).
     pub refine_with_boundaries: bool,
     /// Detect this frame's corners and segments on a second thread while the
     /// KLT runs (the outputs are the same either way; it halves the vision
@@ -213,12 +213,12 @@ pub struct PoseOutput {
 /// seconds: what a daemon logs and a bench splits the keyframe by.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PoseTimings {
-    /// DESIGN step 2: pyramid, corners, KLT (with the floor prior), lines and
+    /// docs/design.md §5.2: pyramid, corners, KLT (with the floor prior), lines and
     /// the vanishing point.
     pub vision_s: f64,
-    /// DESIGN step 8: the camera's floor motion fused with ICP over the window.
+    /// docs/design.md §8: the camera's floor motion fused with ICP over the window.
     pub localisation_s: f64,
-    /// DESIGN steps 3-5: motion cues, RANSAC and the recursive hypothesis set.
+    /// docs/design.md §6.2-§6.5: motion cues, RANSAC and the recursive hypothesis set.
     pub alignment_s: f64,
 }
 
@@ -406,7 +406,7 @@ impl KeyframeEngine {
         })
     }
 
-    /// The part of a keyframe its published pose needs (DESIGN.md steps 2-5):
+    /// The part of a keyframe its published pose needs (docs/design.md §2.3):
     /// the vision front end, the KLT tracks against the previous keyframe and
     /// the recursive-RANSAC alignment. The map and the layout wait for
     /// [`Self::update_layout`], so a daemon can publish the pose first.
@@ -476,7 +476,7 @@ impl KeyframeEngine {
             tracks = pairs.len();
             pair = Some((pairs, td.r_g));
         }
-        // Fused localisation (DESIGN step 8): the camera's floor motion fused
+        // Fused localisation (docs/design.md §8): the camera's floor motion fused
         // with the ICP motion by information, refined over the window.
         let mut information = kf.pose_information;
         let mut aligner_motion = self.prev.as_ref().map(|p| (p.pose, kf.pose));
@@ -570,8 +570,8 @@ impl KeyframeEngine {
         })
     }
 
-    /// The rest of a keyframe after [`Self::process_pose`] (DESIGN.md steps
-    /// 6-7): wall lines of the scan into the map at the keyframe's pose, the
+    /// The rest of a keyframe after [`Self::process_pose`] (docs/design.md
+    /// §7): wall lines of the scan into the map at the keyframe's pose, the
     /// floor plan, and the segmentation when enabled and aligned.
     pub fn update_layout(&mut self, kf: &KeyframeData) -> LayoutOutput {
         let lines = extract_lines(kf.points, &self.params.lidar_lines);

@@ -1,4 +1,4 @@
-//! The segmentation of a floor plan (DESIGN.md step 7; the paper projects
+//! The segmentation of a floor plan (docs/design.md §7.4; the paper projects
 //! its floor plan onto the images, section III): the plan's walls rendered
 //! with the camera pose, nearest surface first, and the floor seen beyond the
 //! mapped region marked as a wall the map does not hold.
@@ -120,7 +120,7 @@ impl RegionMask {
 }
 
 /// The segmentation of a floor plan seen by camera `intr` at `t_world_cam`
-/// (DESIGN step 7; the paper projects the floor plan onto the images): row
+/// (docs/design.md §7.4; the paper projects the floor plan onto the images): row
 /// major `width x height`, 0 floor, 1..=253 the wall plane
 /// ([`FloorPlan::label_walls`]), nearest surface wins (occlusion by the
 /// walls in front). Walls reach the top of the image (the ground truth of
@@ -131,12 +131,12 @@ impl RegionMask {
 /// not hold. `None` for a plan without walls.
 ///
 /// Rendered scanline by scanline ([`render_walls_into`]) with the region
-/// tested as spans of each row (`RegionSpans`): about 1 ms at 1920x1080 on
-/// one core (`benches/render.rs`), against about 50 ms for
+/// tested as spans of each row (`RegionSpans`): tens of times faster
+/// (`benches/render.rs`, figures in docs/results.md §1) than
 /// [`render_plan_per_pixel`], the per-pixel reference. The two agree
 /// except in a thin band along the grown region's outline, where the
-/// reference's 5 cm raster cells shift it (0.007-0.01 % of the pixels of
-/// the paper's scenes, `examples/render_diff.rs`).
+/// reference's 5 cm raster cells shift it (measured on
+/// the paper's scenes by `examples/render_diff.rs`: docs/results.md §1).
 pub fn render_plan(
     plan: &FloorPlan,
     intr: &Intrinsics,

@@ -1,4 +1,4 @@
-//! Scan filtering: the first thing done to a revolution (DESIGN step 1).
+//! Scan filtering: the first thing done to a revolution (docs/design.md §5.1).
 //!
 //! Drops returns that carry no geometry (out of range, zero quality, the
 //! robot's own body inside `min_range`) and isolated returns (mixed pixels at

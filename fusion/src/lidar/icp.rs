@@ -1,10 +1,10 @@
-//! Point-to-line ICP (DESIGN step 1; the paper tracks the LiDAR by ICP, its
+//! Point-to-line ICP (docs/design.md §5.1; the paper tracks the LiDAR by ICP, its
 //! reference [Rusinkiewicz & Levoy 2001]).
 //!
 //! [`align`] finds the rigid motion `T` that maps the `source` cloud onto the
 //! `target` cloud: `x_target = T x_source`. With `source` the scan of keyframe
 //! `i` and `target` the scan of keyframe `j`, `T` is exactly the LiDAR motion
-//! `(R^l, t^l)` of DESIGN step 3 (`x_j = R^l x_i + t^l`), i.e.
+//! `(R^l, t^l)` of docs/design.md §4.5 (`x_j = R^l x_i + t^l`), i.e.
 //! `pose_j^-1 * pose_i` for map poses (see [`crate::lidar::motion_between`]).
 //! With `source` a scan and `target` a local map in map coordinates, `T` is
 //! the scan's pose in the map.
@@ -16,8 +16,8 @@
 //! line through the nearest point `q` itself would do on clean data, but
 //! with a noisy target, a local map of several scans centimetres thick, the
 //! nearest `q` lies on the source point's side of the band: the residuals
-//! shrink, the steps with them, and the estimate stops short of a turn. On
-//! the simulator that was 2.4 % of every turn, issue 7.) Robustness to clutter and
+//! shrink, the steps with them, and the estimate stops short of a turn:
+//! a turn bias, docs/results.md §4.1.) Robustness to clutter and
 //! outliers comes from four layers: a correspondence gate shrinking
 //! coarse-to-fine, rejection of targets that are not on a line (normal
 //! flatness), trimming of the worst residuals, and an M-estimator kernel
@@ -27,7 +27,7 @@
 //! divided by the residual variance, in the parameters `(x, y, theta)` of
 //! `T` perturbed additively (`T' = (x + dx, y + dy, theta + dtheta)`), i.e.
 //! translations in the target frame. Consecutive returns are not independent,
-//! so treat it as a relative weight when fusing (DESIGN step 8) rather than a
+//! so treat it as a relative weight when fusing (docs/design.md §8) rather than a
 //! calibrated covariance. A translation direction the geometry does not fix
 //! (a corridor's axis) is found by eigen-analysis of the translation block
 //! after marginalising rotation (Schur complement); along it the solution
@@ -723,9 +723,9 @@ mod tests {
             .collect()
     }
 
-    /// Issue 7's turn bias: against a local map of several noisy scans (a
+    /// The turn bias (docs/design.md §5.1): against a local map of several noisy scans (a
     /// band of returns centimetres thick), residuals through the nearest map
-    /// point shrank the steps and ICP stopped about 2 % short of the turn.
+    /// point shrank the steps and ICP stopped short of the turn.
     /// Residuals to the fitted local lines recover it.
     #[test]
     fn recovers_a_turn_against_a_noisy_local_map() {

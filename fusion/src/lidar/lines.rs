@@ -1,4 +1,4 @@
-//! Wall line extraction from one scan by split-and-merge (DESIGN step 1; the
+//! Wall line extraction from one scan by split-and-merge (docs/design.md §5.1; the
 //! paper extracts line features from each LiDAR scan, section II-B).
 //!
 //! The scan, in angular order, is cut into runs at range discontinuities; each

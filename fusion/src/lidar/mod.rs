@@ -1,9 +1,9 @@
-//! LiDAR front end (DESIGN step 1, the paper's section II-B): scan filtering,
+//! LiDAR front end (docs/design.md §5.1, §7.1; the paper's section II-B): scan filtering,
 //! point-to-line ICP between keyframes and against a local map, wall line
 //! extraction, a wall map merged across keyframes, corners where walls meet,
 //! and an occupancy grid from which the explored floor region is traced.
 //!
-//! Motion convention (DESIGN step 3, the paper's eq. 3): the LiDAR motion
+//! Motion convention (docs/design.md §4.5, the paper's eq. 3): the LiDAR motion
 //! `(R^l, t^l)` from keyframe `i` to keyframe `j` maps a static point's
 //! coordinates in keyframe `i` to keyframe `j`: `x_j = R^l x_i + t^l`. With
 //! LiDAR poses in the map (`x_map = pose_i.apply(x_i)`), this is
@@ -27,7 +27,7 @@ use crate::geometry::Se2;
 
 /// The LiDAR motion `(R^l, t^l)` from keyframe `i` to keyframe `j` given both
 /// poses in the map: `pose_j^-1 * pose_i`, so that `x_j = R^l x_i + t^l` for a
-/// static point (DESIGN step 3, eq. 3 of the paper).
+/// static point (docs/design.md §4.5, eq. 3 of the paper).
 pub fn motion_between(pose_i: &Se2, pose_j: &Se2) -> Se2 {
     pose_j.inverse().compose(pose_i)
 }

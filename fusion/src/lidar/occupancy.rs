@@ -1,6 +1,6 @@
 //! An occupancy grid accumulated from keyframe scans, and the closed floor
 //! region of the explored area traced from it (the floor plan's `region`,
-//! DESIGN step 7 and the offline output contract).
+//! docs/design.md §7.3 and the offline output contract, §9.1).
 //!
 //! Each return marks the cells its beam crosses as free and its end cell as
 //! occupied, in log-odds. The floor region is the connected free space that

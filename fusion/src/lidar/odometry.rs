@@ -1,15 +1,15 @@
 //! LiDAR odometry: every scan is matched by point-to-line ICP against a local
 //! map (the last few keyframes merged in the map frame), which drifts less
 //! than chaining scan-to-scan matches; scans that moved far enough from the
-//! last keyframe become keyframes (DESIGN: every 10-20 cm of travel).
+//! last keyframe become keyframes (docs/design.md §5.1: every 10-20 cm of travel).
 //!
 //! Each update reports the scan's pose in the map and the LiDAR motion
 //! `(R^l, t^l) = pose_j^-1 * pose_i` from the last keyframe `i` to this scan
-//! `j` (`x_j = R^l x_i + t^l`, DESIGN step 3, eq. 3), both with information
+//! `j` (`x_j = R^l x_i + t^l`, docs/design.md §4.5, eq. 3), both with information
 //! matrices, and the unconstrained direction when the scene is degenerate.
 //!
 //! The initial guess is the caller's motion prior (wheel odometry, the aligned
-//! camera of DESIGN step 8) or else constant velocity. When ICP from it fails
+//! camera of docs/design.md §8) or else constant velocity. When ICP from it fails
 //! or fits poorly, a correlative search over a wide window re-seeds ICP.
 
 use super::filter::voxel_downsample;

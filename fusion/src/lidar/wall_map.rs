@@ -1,5 +1,5 @@
 //! The wall map: line segments from every keyframe merged into walls in the
-//! map frame (DESIGN step 1 "merge into the map", step 7 "floor plan").
+//! map frame (docs/design.md §7.1).
 //!
 //! A new segment joins a wall when it faces the same way, lies on the wall's
 //! line (angle and perpendicular distance) and overlaps it along the line (or

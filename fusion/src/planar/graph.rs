@@ -1,5 +1,5 @@
 //! A sliding-window pose graph over the last keyframes (drift control
-//! without loop closure, issue 9 step 3).
+//! without loop closure, docs/design.md §8.3).
 //!
 //! Nodes are keyframe poses in the map (`x_map = pose.apply(x_lidar)`);
 //! edges are relative motions `M = pose_j^-1 * pose_i` with informations on

@@ -1,4 +1,4 @@
-//! Planar localisation where the LiDAR alone fails (DESIGN step 8, issue 9;
+//! Planar localisation where the LiDAR alone fails (docs/design.md §8;
 //! the paper's section III, "the localization and mapping is refined using
 //! the fused data").
 //!
@@ -11,7 +11,7 @@
 //!
 //! # Motion parameterisation (shared by every estimate here)
 //! A relative motion between keyframes `i` and `j` is `M = (t_x, t_y, theta)`
-//! with `x_j = R(theta) x_i + t` for a static point (DESIGN step 3,
+//! with `x_j = R(theta) x_i + t` for a static point (docs/design.md §4.5,
 //! [`crate::lidar::odometry::OdometryUpdate::motion`]), in the LiDAR frame as
 //! reported (mirrored LiDARs included). Informations are 3x3 on exactly these
 //! three numbers (translation in keyframe `j`'s frame, additive perturbation),

@@ -1,4 +1,4 @@
-//! The fused keyframe pose chain the engine keeps (issue 9 steps 2-3): per
+//! The fused keyframe pose chain the engine keeps (docs/design.md §8.2, §8.3): per
 //! keyframe, the ICP motion from the previous keyframe (re-derived from the
 //! odometry's poses and pose information), the camera's planar motion when
 //! the alignment is usable, their fusion by information to seed the new

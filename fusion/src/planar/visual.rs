@@ -1,4 +1,4 @@
-//! Visual planar odometry from floor tracks (DESIGN step 8).
+//! Visual planar odometry from floor tracks (docs/design.md §8.1).
 //!
 //! A KLT track `(p_i, p_j)` of a floor feature gives its above-view points
 //! `q_i`, `q_j` ([`crate::align::topdown::TopDown`], `R_g`/`H_g` of eq. 1)

@@ -4,7 +4,7 @@
 //! or above it (walls, the sides of furniture) and horizontal convex polygons
 //! (tops of furniture). The simulator renders its ground-truth labels and its
 //! camera images with it, and the fusion renders the estimated floor plan into
-//! segmentation labels with it (DESIGN step 7), so both agree by construction.
+//! segmentation labels with it (docs/design.md §7.4), so both agree by construction.
 //!
 //! - [`Scene`] holds the surfaces; [`Scene::cast_brute`] is the reference ray
 //!   cast (every surface tested).

@@ -1,5 +1,5 @@
 //! Scanline rendering of walls standing on the floor: the fast path of
-//! [`render_labels_into`] for floor plans (DESIGN step 7).
+//! [`render_labels_into`] for floor plans (docs/design.md §7.4).
 //!
 //! Every ray of one image starts at the camera centre `o`, and every surface
 //! boundary of a walls-on-a-floor world is a plane through `o`:

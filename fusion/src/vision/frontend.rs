@@ -1,4 +1,4 @@
-//! The per-keyframe vision front end: everything DESIGN.md step 2 computes
+//! The per-keyframe vision front end: everything docs/design.md §5.2 computes
 //! for one frame (pyramid, corners, segments, vertical vanishing point) and
 //! for one keyframe pair (forward-backward KLT), with the vertical direction
 //! accumulated across frames.

@@ -1,4 +1,4 @@
-//! The vision front end (DESIGN.md pipeline step 2; paper section II-B and
+//! The vision front end (docs/design.md §5.2, §6.1; paper section II-B and
 //! II-C-1): gray pyramids, corners spread towards the floor, pyramidal KLT with
 //! a forward-backward check and an optional floor-homography prior, line
 //! segments split into vertical and other, the vertical vanishing point

@@ -17,15 +17,14 @@
 //! [`estimate_vertical_joint`] adds the horizontal structure: segments along
 //! a horizontal direction h (floor-tile joints, floor-wall boundaries,
 //! horizontal wall joints) satisfy `n . h = 0` with `h . v = 0`, so they
-//! constrain v as well. On the paper's scenes this lowers the per-frame
-//! spread from 0.40 / 0.41 to 0.33 / 0.35 degrees; what remains is mostly
-//! shared by the vertical-only and the horizontal-only evidence, i.e. the
-//! camera (or the scene's structure) really tilting between frames. It is
-//! not the segments' measurement noise either: each estimate's own
-//! standard deviation ([`VerticalEstimate::sd_deg`]) has a median of 0.046
-//! / 0.066 degrees on those scenes, five to seven times below the spread
-//! between frames, so the frames disagree by something all of a frame's
-//! segments share.
+//! constrain v as well, which lowers the per-frame spread on the paper's
+//! scenes; what remains is mostly shared by the vertical-only and the
+//! horizontal-only evidence, i.e. the camera (or the scene's structure)
+//! really tilting between frames. It is not the segments' measurement
+//! noise either: each estimate's own standard deviation
+//! ([`VerticalEstimate::sd_deg`]) is well below the spread between frames,
+//! so the frames disagree by something all of a frame's segments share
+//! (figures: docs/results.md §4.2; design: docs/design.md §6.1).
 
 use std::collections::VecDeque;
 
@@ -395,13 +394,10 @@ pub fn tangent_basis(v: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
 ///
 /// The horizontal directions are not forced to be perpendicular to each
 /// other: coupling near-perpendicular pairs (a Manhattan frame) was
-/// measured worse on the paper's scenes (0.376 / 0.374 deg against 0.338
-/// / 0.360 at equal weights). The joint estimate is only as good as the
-/// calibration, because an error in K breaks the perpendicularity of the
-/// vertical and the horizontal directions: with the focal lengths scaled
-/// by 0.98 / 0.995 / 1.005 / 1.02 the spreads become 0.38 / 0.32 / 0.36 /
-/// 0.64 deg on the non-cluttered scene (0.333 as calibrated), while the
-/// vertical-only estimate hardly changes (0.40-0.41).
+/// measured worse on the paper's scenes. The joint estimate is only as good
+/// as the calibration, because an error in K breaks the perpendicularity
+/// of the vertical and the horizontal directions, while the vertical-only
+/// estimate hardly depends on it (figures: docs/results.md §4.2).
 pub fn estimate_vertical_joint(
     vertical: &[LineSegment],
     other: &[LineSegment],
