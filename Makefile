@@ -30,7 +30,7 @@ unit: deps
 # Everything CI runs: formatting, lints with warnings denied, every test.
 test: deps fmt-check clippy unit
 
-# Criterion benches (long; figures go in the README).
+# Criterion benches (long; figures go in docs/results.md).
 bench: deps
 	$(CARGO) bench --workspace
 
