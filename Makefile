@@ -57,8 +57,8 @@ soak: deps
 # Installs binaries, units, config and snippets on a robot (as root).
 PREFIX ?= /usr
 install:
-	$(CARGO) build --release -p layoutd -p layoutd-drivers --bins
-	install -Dm755 target/release/layoutd target/release/layoutctl target/release/rplidar-driver target/release/camera-driver target/release/replay-driver -t $(DESTDIR)$(PREFIX)/bin
+	$(CARGO) build --release -p layoutd -p layoutd-drivers -p layoutd-rplidar-emulator --bins
+	install -Dm755 target/release/layoutd target/release/layoutctl target/release/rplidar-driver target/release/camera-driver target/release/replay-driver target/release/rplidar-emulator -t $(DESTDIR)$(PREFIX)/bin
 	install -Dm644 systemd/layoutd.target systemd/layoutd.service systemd/layoutd-rplidar.service systemd/layoutd-camera.service -t $(DESTDIR)/lib/systemd/system
 	install -Dm644 systemd/layoutd.sysusers.conf $(DESTDIR)/usr/lib/sysusers.d/layoutd.conf
 	install -Dm644 systemd/layoutd.tmpfiles.conf $(DESTDIR)/usr/lib/tmpfiles.d/layoutd.conf

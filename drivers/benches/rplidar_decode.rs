@@ -7,11 +7,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use layoutd_drivers::rplidar::decode::{decoder_for, Event, RevolutionAssembler};
-use layoutd_drivers::rplidar::emulator::{
-    DeviceConfig, DeviceModel, EmulatorCounters, PolygonRoom,
-};
+use layoutd_drivers::rplidar::decode::{decoder_for, Event};
 use layoutd_drivers::rplidar::protocol::Request;
+use layoutd_drivers::rplidar::revolution::RevolutionAssembler;
+use layoutd_rplidar_emulator::{DeviceConfig, DeviceModel, EmulatorCounters, PolygonRoom};
 
 /// (name, mode id, answer type, us per sample)
 const FORMATS: [(&str, u8, u8, f64); 4] = [

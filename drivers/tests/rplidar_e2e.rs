@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use layoutd_drivers::rplidar::decode::varbitscale_encode;
-use layoutd_drivers::rplidar::emulator::{DeviceConfig, Emulator, Faults, PolygonRoom};
 use layoutd_ipc::transport::{Ipc, IpcOptions, ScanSubscriber};
 use layoutd_ipc::{LidarSample, ScanHeader, ScanMode, SAMPLE_FLAG_NO_RETURN};
+use layoutd_rplidar_emulator::encode::varbitscale_encode;
+use layoutd_rplidar_emulator::{DeviceConfig, Emulator, Faults, PolygonRoom, TruthSample};
 
 struct Driver {
     child: Child,
@@ -331,4 +331,293 @@ fn unplug_for_three_seconds_and_replug() {
     assert!(driver.log().contains("reconnected"), "{}", driver.log());
     drop(driver);
     emu.shutdown();
+}
+
+// ---------------------------------------------------------------------------
+// Against the emulator's truth stream: lost and corrupted capsules, and the
+// stamps (issue 16, defects 1 and 2).
+
+/// The truth samples that went out, sorted by counter-clockwise angle.
+struct Truth {
+    /// (angle_ccw rad, range m, acquisition ns)
+    by_angle: Vec<(f64, f64, u64)>,
+}
+
+/// Angle quantisation: the driver truncates the q16 angle to q6 (1/64 deg),
+/// so its angle is within one q6 unit of the device's; half a unit more for
+/// the f32 conversion.
+const TOL_ANGLE_RAD: f64 = 1.5 / 64.0 * std::f64::consts::PI / 180.0;
+/// Range quantisation: the driver's range is the device's q2 millimetres
+/// exactly; half a millimetre covers the f32 metres.
+const TOL_RANGE_M: f64 = 0.0005;
+
+impl Truth {
+    fn new(samples: Vec<TruthSample>) -> Self {
+        let mut by_angle: Vec<(f64, f64, u64)> = samples
+            .iter()
+            .filter(|t| t.sent)
+            .map(|t| (t.angle_ccw_rad(), t.range_mm / 1000.0, t.t_ns))
+            .collect();
+        by_angle.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Self { by_angle }
+    }
+
+    /// The acquisition times of the sent samples that match this angle and
+    /// range within the format's quantisation.
+    fn matches(&self, angle: f64, range: f64, out: &mut Vec<u64>) {
+        out.clear();
+        let tau = std::f64::consts::TAU;
+        for centre in [angle, angle - tau, angle + tau] {
+            let lo = centre - TOL_ANGLE_RAD;
+            let hi = centre + TOL_ANGLE_RAD;
+            let start = self.by_angle.partition_point(|x| x.0 < lo);
+            for x in &self.by_angle[start..] {
+                if x.0 > hi {
+                    break;
+                }
+                if (x.1 - range).abs() <= TOL_RANGE_M {
+                    out.push(x.2);
+                }
+            }
+        }
+    }
+}
+
+/// What the published scans look like against the truth.
+#[derive(Debug, Default)]
+struct Verdict {
+    samples: usize,
+    wrong: usize,
+    first_wrong: String,
+    /// |stamp - acquisition| of every matched sample, ns.
+    stamp_errors: Vec<f64>,
+}
+
+fn judge(truth: &Truth, scans: &[Scan]) -> Verdict {
+    let mut v = Verdict::default();
+    let mut m = Vec::new();
+    for s in scans {
+        for x in &s.samples {
+            v.samples += 1;
+            let r = if x.flags & SAMPLE_FLAG_NO_RETURN != 0 {
+                0.0
+            } else {
+                x.range_m as f64
+            };
+            truth.matches(x.angle_rad as f64, r, &mut m);
+            if m.is_empty() {
+                v.wrong += 1;
+                if v.first_wrong.is_empty() {
+                    v.first_wrong =
+                        format!("scan {} angle {} range {r}", s.header.sequence, x.angle_rad);
+                }
+                continue;
+            }
+            let stamp = s.header.stamp_start_ns + x.offset_ns as u64;
+            // The same angle and range recur every revolution (the room is
+            // static): the acquisition nearest the stamp is this sample's.
+            let err = m
+                .iter()
+                .map(|&t| stamp as f64 - t as f64)
+                .min_by(|a, b| a.abs().total_cmp(&b.abs()))
+                .unwrap_or(f64::INFINITY);
+            v.stamp_errors.push(err.abs());
+        }
+    }
+    v
+}
+
+fn percentile(v: &[f64], p: f64) -> f64 {
+    let mut a = v.to_vec();
+    a.sort_by(|x, y| x.total_cmp(y));
+    if a.is_empty() {
+        return f64::NAN;
+    }
+    a[((a.len() as f64 * p) as usize).min(a.len() - 1)]
+}
+
+/// The last value of `key=N` in the driver's "decode stats" log lines.
+fn logged_stat(log: &str, key: &str) -> Option<u64> {
+    let pat = format!("{key}=");
+    log.lines()
+        .rev()
+        .filter(|l| l.contains("decode stats"))
+        .filter_map(|l| {
+            let i = l.find(&pat)? + pat.len();
+            l[i..]
+                .split(|c: char| !c.is_ascii_digit())
+                .next()?
+                .parse()
+                .ok()
+        })
+        .next()
+}
+
+/// Stamps rise from scan to scan, and scans without losses start one
+/// revolution (100 ms at 10 Hz, 1600 samples) apart.
+fn assert_monotonic_and_even(scans: &[Scan]) {
+    for w in scans.windows(2) {
+        let (a, b) = (&w[0].header, &w[1].header);
+        assert!(
+            b.stamp_start_ns > a.stamp_end_ns,
+            "scan {} starts at {} before scan {} ends at {}",
+            b.sequence,
+            b.stamp_start_ns,
+            a.sequence,
+            a.stamp_end_ns
+        );
+        if b.sequence == a.sequence + 1 && a.lost_samples == 0 && b.lost_samples == 0 {
+            let dt = (b.stamp_start_ns - a.stamp_start_ns) as f64 / 1e6;
+            assert!(
+                (dt - 100.0).abs() <= 1.5,
+                "scans {} and {} start {dt:.3} ms apart",
+                a.sequence,
+                b.sequence
+            );
+        }
+    }
+}
+
+fn delivered_share(scans: &[Scan]) -> f64 {
+    let got: usize = scans.iter().map(|s| s.samples.len()).sum();
+    got as f64 / (scans.len() as f64 * 1600.0)
+}
+
+fn capsule_fault_run(name: &str, faults: Faults) -> (Verdict, f64, u64, u64, u64) {
+    let (dir, root) = setup(name);
+    let (emu, link) = emulator(&dir, faults);
+    emu.record_truth();
+    let (_ipc, sub) = subscriber(&root);
+    let driver = Driver::spawn(&link, &root, &dir);
+    let _ = collect(&sub, 1, Duration::from_secs(8), &driver);
+    let scans = collect(&sub, 60, Duration::from_secs(12), &driver);
+    // The truth of every sample the scans hold was recorded before they
+    // were published.
+    let truth = Truth::new(emu.take_truth());
+    let v = judge(&truth, &scans);
+    let share = delivered_share(&scans);
+    let c = emu.counters();
+    let dropped = c.packets_dropped.load(std::sync::atomic::Ordering::Relaxed);
+    let corrupted = c
+        .packets_corrupted
+        .load(std::sync::atomic::Ordering::Relaxed);
+    drop(driver);
+    let log = std::fs::read_to_string(dir.join("driver.log")).unwrap_or_default();
+    let breaks = logged_stat(&log, "continuity_breaks").unwrap_or(0);
+    emu.shutdown();
+    assert_monotonic_and_even(&scans);
+    (v, share, breaks, dropped, corrupted)
+}
+
+#[test]
+fn ten_percent_of_capsules_dropped_gives_no_wrong_sample() {
+    let (v, share, breaks, dropped, _) = capsule_fault_run(
+        "drop10",
+        Faults {
+            drop_packets: 0.10,
+            ..Faults::default()
+        },
+    );
+    eprintln!(
+        "10 % of capsules dropped ({dropped} dropped): {} wrong of {} published samples, \
+         {:.1} % of the device's samples delivered, {breaks} discarded pairs; \
+         stamp error p50 {:.2} ms p99 {:.2} ms",
+        v.wrong,
+        v.samples,
+        100.0 * share,
+        percentile(&v.stamp_errors, 0.5) / 1e6,
+        percentile(&v.stamp_errors, 0.99) / 1e6,
+    );
+    assert!(dropped > 100, "fault injection inactive");
+    assert_eq!(v.wrong, 0, "first wrong sample: {}", v.first_wrong);
+    assert!(breaks > 0, "no discarded pair counted");
+    assert!(share > 0.6, "only {:.1} % delivered", 100.0 * share);
+}
+
+#[test]
+fn ten_percent_of_capsules_corrupted_gives_no_wrong_sample() {
+    let (v, share, _, _, corrupted) = capsule_fault_run(
+        "corrupt10",
+        Faults {
+            corrupt_packets: 0.10,
+            ..Faults::default()
+        },
+    );
+    eprintln!(
+        "10 % of capsules corrupted ({corrupted} corrupted): {} wrong of {} published samples, \
+         {:.1} % of the device's samples delivered",
+        v.wrong,
+        v.samples,
+        100.0 * share
+    );
+    assert!(corrupted > 100, "fault injection inactive");
+    assert_eq!(v.wrong, 0, "first wrong sample: {}", v.first_wrong);
+    assert!(share > 0.6, "only {:.1} % delivered", 100.0 * share);
+}
+
+/// Stamps against the truth in steady state and after the driver process
+/// (its reading thread with it) is stopped for 0.3 s. Wall-clock timing on
+/// a shared machine is noisy: the 5 ms bound is asserted in the filter's
+/// deterministic unit tests (`rplidar::timestamp`); here the stamps must be
+/// monotonic and evenly spaced and within a looser bound, and the measured
+/// p99 is printed.
+#[test]
+fn stamps_follow_the_device_clock_through_a_reader_pause() {
+    let (dir, root) = setup("stamps");
+    let (emu, link) = emulator(&dir, Faults::default());
+    emu.record_truth();
+    let (_ipc, sub) = subscriber(&root);
+    let driver = Driver::spawn(&link, &root, &dir);
+    let _ = collect(&sub, 10, Duration::from_secs(9), &driver);
+    let steady = collect(&sub, 30, Duration::from_secs(5), &driver);
+    // The fault: the driver is stopped for 0.3 s (its reader with it), then
+    // reads what the device sent meanwhile in one burst.
+    let pid = driver.child.id() as i32;
+    // SAFETY: signals to the child this test spawned and still owns.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    let resume_at = Instant::now() + Duration::from_millis(300);
+    while Instant::now() < resume_at {
+        std::thread::sleep(resume_at.saturating_duration_since(Instant::now()));
+    }
+    // SAFETY: as above.
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let after = collect(&sub, 20, Duration::from_secs(5), &driver);
+    let truth = Truth::new(emu.take_truth());
+    let vs = judge(&truth, &steady);
+    let va = judge(&truth, &after);
+    let (p99s, p99a) = (
+        percentile(&vs.stamp_errors, 0.99) / 1e6,
+        percentile(&va.stamp_errors, 0.99) / 1e6,
+    );
+    let gaps: Vec<f64> = after
+        .windows(2)
+        .map(|w| (w[1].header.stamp_start_ns - w[0].header.stamp_start_ns) as f64 / 1e6)
+        .collect();
+    let arrivals: Vec<f64> = after
+        .windows(2)
+        .map(|w| (w[1].received - w[0].received).as_secs_f64() * 1e3)
+        .take(5)
+        .collect();
+    eprintln!(
+        "stamp error vs truth: steady p50 {:.2} ms p99 {p99s:.2} ms; after a 0.3 s pause p50 {:.2} ms \
+         p99 {p99a:.2} ms; scan-start gaps after the pause {:?} ms (arrival gaps {:?} ms)",
+        percentile(&vs.stamp_errors, 0.5) / 1e6,
+        percentile(&va.stamp_errors, 0.5) / 1e6,
+        &gaps[..gaps.len().min(5)],
+        arrivals,
+    );
+    drop(driver);
+    emu.shutdown();
+    assert_eq!(
+        vs.wrong + va.wrong,
+        0,
+        "{} {}",
+        vs.first_wrong,
+        va.first_wrong
+    );
+    let mut all = steady;
+    all.extend(after);
+    assert_monotonic_and_even(&all);
+    assert!(p99s <= 15.0, "steady p99 {p99s:.2} ms");
+    assert!(p99a <= 15.0, "after-pause p99 {p99a:.2} ms");
 }

@@ -6,10 +6,10 @@
 //! `LAYOUTD_LONG=1` runs 100x more cases (the long run that stands in for
 //! cargo-fuzz where nightly is unavailable).
 
-use layoutd_drivers::rplidar::decode::{
-    decoder_for, encode_standard_node, seal_capsule, Event, Node, RevolutionAssembler,
-};
+use layoutd_drivers::rplidar::decode::{decoder_for, Event, Node};
 use layoutd_drivers::rplidar::protocol::{ans, DescriptorHunter, Request};
+use layoutd_drivers::rplidar::revolution::RevolutionAssembler;
+use layoutd_rplidar_emulator::encode::{encode_standard_node, seal_capsule};
 use proptest::prelude::*;
 
 const TYPES: [u8; 4] = [

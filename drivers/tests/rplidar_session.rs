@@ -5,9 +5,9 @@
 
 use std::time::Duration;
 
-use layoutd_drivers::rplidar::emulator::{DeviceConfig, Emulator, Faults, PolygonRoom};
 use layoutd_drivers::rplidar::protocol::{Health, HealthStatus};
 use layoutd_drivers::rplidar::session::{ModeSelect, Session, SessionConfig, SessionError};
+use layoutd_rplidar_emulator::{DeviceConfig, Emulator, Faults, PolygonRoom};
 
 fn emu(cfg: DeviceConfig, faults: Faults) -> Emulator {
     Emulator::spawn(cfg, Box::new(PolygonRoom::l_shaped()), faults, None).expect("emulator")

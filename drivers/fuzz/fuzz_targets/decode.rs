@@ -6,7 +6,8 @@
 //! `cargo +nightly fuzz run decode` from drivers/fuzz.
 #![no_main]
 
-use layoutd_drivers::rplidar::decode::{decoder_for, Event, RevolutionAssembler};
+use layoutd_drivers::rplidar::decode::{decoder_for, Event};
+use layoutd_drivers::rplidar::revolution::RevolutionAssembler;
 use layoutd_drivers::rplidar::protocol::{DescriptorHunter, Request};
 use libfuzzer_sys::fuzz_target;
 

@@ -195,6 +195,21 @@ fn run(args: Args) -> Result<()> {
                 let header =
                     to_scan_message(rev, mode, device_id, sequence, min_quality, &mut samples);
                 sequence += 1;
+                if sequence.is_multiple_of(50) {
+                    let d = &rev.decode;
+                    info!(
+                        scans = sequence,
+                        packets = d.packets,
+                        continuity_breaks = d.continuity_breaks,
+                        vanished_packets = d.vanished_packets,
+                        dropped_packets = d.dropped_packets,
+                        checksum_failures = d.checksum_failures,
+                        skipped_bytes = d.skipped_bytes,
+                        relocks = d.relocks,
+                        us_per_sample = rev.us_per_sample,
+                        "decode stats"
+                    );
+                }
                 let n = samples.len().min(publisher.max_len());
                 if let Err(e) = publisher.publish_copy(&header, &samples[..n]) {
                     warn!("publishing scan {}: {e}", header.sequence);

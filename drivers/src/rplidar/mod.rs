@@ -1,12 +1,14 @@
 //! The Slamtec RPLIDAR (A3 first; A1/A2/C/S second): the wire protocol with no
-//! I/O ([`protocol`], [`decode`]), the model table ([`models`]), the serial
-//! device session with recovery ([`session`]) and a device emulator on a
-//! pseudo-terminal ([`emulator`]). Facts and test vectors come from
-//! `shared/reference/rplidar-protocol.md` (cited below as "doc §N").
+//! I/O ([`protocol`], [`decode`], [`revolution`]), the model table
+//! ([`models`]), the device's timing ([`timestamp`]) and the serial device
+//! session with recovery ([`session`]). The device emulator the tests run
+//! against is the `layoutd-rplidar-emulator` crate. Facts and test vectors
+//! come from `shared/reference/rplidar-protocol.md` (cited below as "doc §N").
 
 pub mod decode;
-pub mod emulator;
 pub mod models;
 pub mod protocol;
+pub mod revolution;
 pub mod scan;
 pub mod session;
+pub mod timestamp;

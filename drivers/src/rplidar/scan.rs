@@ -68,7 +68,8 @@ pub fn to_scan_message(
 
 #[cfg(test)]
 mod tests {
-    use super::super::decode::{IndexedNode, Node, Revolution};
+    use super::super::decode::Node;
+    use super::super::revolution::{IndexedNode, Revolution};
     use super::*;
 
     #[test]
@@ -100,8 +101,10 @@ mod tests {
                     },
                 ],
                 lost_samples: 2,
+                first_sample: 0,
             },
             stamp_start_ns: 1_000_000,
+            decode: Default::default(),
             us_per_sample: 62.5,
         };
         let mode = ScanModeInfo {

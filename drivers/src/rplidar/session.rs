@@ -15,13 +15,15 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 use tracing::{debug, info, warn};
 
-use super::decode::{decoder_for, DecodeStats, Decoder, Event, Revolution, RevolutionAssembler};
+use super::decode::{decoder_for, DecodeStats, Decoder, Event, PacketMark};
 use super::models::{ModelSpec, MotorControl, A3_BAUD, BAUD_FALLBACKS};
 use super::protocol::{
     ans, conf, conf_string, conf_u16, conf_u32, conf_u8, q8, AnswerError, Descriptor,
     DescriptorError, DescriptorHunter, DeviceInfo, EncodeError, Health, HealthStatus, Request,
     SampleRate, ScanModeInfo, SendMode, ACC_BOARD_FLAG_MOTOR_PWM, DEFAULT_MOTOR_PWM,
 };
+use super::revolution::{Revolution, RevolutionAssembler};
+use super::timestamp::StampFilter;
 
 /// Which scan mode to start.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -416,10 +418,16 @@ impl DeviceReport {
 pub struct TimedRevolution {
     /// Nodes and losses.
     pub revolution: Revolution,
-    /// CLOCK_MONOTONIC ns of the revolution's first sample slot.
+    /// CLOCK_MONOTONIC ns of the revolution's first sample slot: the
+    /// device's acquisition time from the timestamp filter
+    /// ([`super::timestamp`]), not the host's read time.
     pub stamp_start_ns: u64,
-    /// Microseconds per sample of the mode.
+    /// Microseconds per sample: the device's sample period as the timestamp
+    /// filter measures it on the host's clock (the mode's nominal period
+    /// until it has measured it).
     pub us_per_sample: f64,
+    /// The decoder's counters when the revolution completed.
+    pub decode: DecodeStats,
 }
 
 impl TimedRevolution {
@@ -456,9 +464,9 @@ struct ScanState {
     assembler: RevolutionAssembler,
     events: Vec<Event>,
     got_first: bool,
-    /// Delay from a sample's time to the arrival of the bytes that complete it:
-    /// capsule formats decode a capsule when the next one has arrived.
-    latency_ns: u64,
+    /// Arrival times against the device's sample count.
+    filter: StampFilter,
+    marks: Vec<PacketMark>,
 }
 
 const BUF: usize = 4096;
@@ -883,6 +891,7 @@ impl<L: Link> Session<L> {
         let mode = self.choose_mode()?;
         let mut decoder = decoder_for(mode.answer_type, mode.us_per_sample)
             .ok_or(SessionError::UnsupportedFormat(mode.answer_type))?;
+        let mode_ns_per_sample = mode.us_per_sample * 1e3;
         self.start_motor()?;
         let req = mode.start_request();
         let (desc, _) = self.query(&req, "scan command", self.cfg.timeouts.response)?;
@@ -896,14 +905,13 @@ impl<L: Link> Session<L> {
         desc.check(Some(mode.answer_type))?;
         decoder.reset();
         let baud = self.report.as_ref().map(|r| r.baud).unwrap_or(A3_BAUD) as f64;
+        // The least time from a packet's first sample to the arrival of its
+        // last byte: the packet's own acquisition (the device sends it once
+        // all its samples are measured) plus its transfer at the line rate
+        // (10 bits a byte, 8N1).
         let n = decoder.samples_per_packet() as f64;
         let transfer_ns = decoder.packet_len() as f64 * 10.0 / baud * 1e9;
-        let capsule_wait_ns = if n > 1.0 {
-            n * mode.us_per_sample * 1e3
-        } else {
-            0.0
-        };
-        let latency_ns = (transfer_ns + capsule_wait_ns + mode.us_per_sample * 1e3) as u64;
+        let latency_ns = transfer_ns + n * mode.us_per_sample * 1e3;
         info!(mode = %mode.name, id = mode.id, answer = format!("0x{:02X}", mode.answer_type), "scanning");
         self.scanning = Some(ScanState {
             mode,
@@ -911,7 +919,8 @@ impl<L: Link> Session<L> {
             assembler: RevolutionAssembler::new(),
             events: Vec::new(),
             got_first: false,
-            latency_ns,
+            filter: StampFilter::new(mode_ns_per_sample, latency_ns),
+            marks: Vec::new(),
         });
         // Bytes after the descriptor are measurements.
         let rest = std::mem::take(&mut self.rx);
@@ -925,6 +934,10 @@ impl<L: Link> Session<L> {
     fn feed(&mut self, data: &[u8], arrival_ns: u64) -> Option<TimedRevolution> {
         let st = self.scanning.as_mut()?;
         st.decoder.push(data, &mut st.events);
+        st.decoder.take_marks(&mut st.marks);
+        for m in st.marks.drain(..) {
+            st.filter.observe(m.first_sample, m.epoch, arrival_ns);
+        }
         let mut done = None;
         let mut consumed = 0;
         for (i, ev) in st.events.iter().enumerate() {
@@ -937,16 +950,24 @@ impl<L: Link> Session<L> {
         }
         st.events.drain(..consumed);
         done.map(|revolution| {
-            // The sample after the last one (the next revolution's sync)
-            // arrived with this chunk; time back from its arrival.
-            let us = st.mode.us_per_sample;
-            let span = revolution.span() as f64;
-            let end_of_rev = arrival_ns.saturating_sub(st.latency_ns);
-            let start = end_of_rev.saturating_sub((span * us * 1e3) as u64);
+            // The device's acquisition time of the revolution's first sample,
+            // from the filter over every packet's arrival so far (the
+            // revolution's own packets included).
+            let nominal_us = st.mode.us_per_sample;
+            let (start, us) = match st.filter.stamp(revolution.first_sample) {
+                Some(t) => (t, st.filter.period_ns() / 1e3),
+                // No packet observed (cannot happen once nodes were decoded):
+                // back from this chunk's arrival.
+                None => {
+                    let span = revolution.span() as f64 * nominal_us * 1e3;
+                    (arrival_ns.saturating_sub(span as u64), nominal_us)
+                }
+            };
             TimedRevolution {
                 revolution,
                 stamp_start_ns: start,
                 us_per_sample: us,
+                decode: st.decoder.stats(),
             }
         })
     }

@@ -10,7 +10,12 @@
 //! - [`WorldSource`] is where ranges come from: [`PolygonRoom`] now, the
 //!   simulator later.
 //! - [`Faults`] corrupts the outgoing byte stream: garbage, dropped bytes,
-//!   flipped bits (in bursts), stalls.
+//!   flipped bits (in bursts), stalls; whole packets dropped or corrupted
+//!   (seeded); a writer that pauses and then sends its backlog in a burst.
+//! - The truth stream ([`TruthSample`], [`Emulator::record_truth`]): the
+//!   acquisition time (CLOCK_MONOTONIC) and the exact angle and range of every
+//!   sample the device generates, and whether its packet was sent, so tests
+//!   can check the driver's samples and stamps against what the device did.
 //! - [`Emulator`] runs a device on a pty in a thread, optionally behind a
 //!   symlink that [`Emulator::disconnect`] removes and [`Emulator::reconnect`]
 //!   recreates to a new pty, as a USB unplug and replug does to
@@ -27,13 +32,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
-use super::decode::{
-    encode_standard_node, seal_capsule, ultra_compensation_q16, varbitscale_decode,
-    varbitscale_encode, FULL_Q6,
-};
-use super::protocol::{
+pub mod encode;
+
+use encode::{encode_standard_node, seal_capsule, varbitscale_encode};
+use layoutd_drivers::rplidar::decode::{ultra_compensation_q16, varbitscale_decode, FULL_Q6};
+use layoutd_drivers::rplidar::protocol::{
     ans, conf, encode_conf_answer, Descriptor, DeviceInfo, Health, HealthStatus, Request, SendMode,
 };
+use layoutd_drivers::rplidar::session::monotonic_ns;
 
 /// Where the emulated LiDAR's ranges come from.
 pub trait WorldSource: Send {
@@ -136,6 +142,18 @@ pub struct Faults {
     pub stall_for: Duration,
     /// Also corrupt request answers.
     pub on_answers: bool,
+    /// Fraction of measurement packets never sent (seeded), as when the
+    /// device's output buffer overflows behind a starved reader.
+    pub drop_packets: f64,
+    /// Fraction of measurement packets sent with one byte after the header
+    /// changed (seeded): the checksum fails.
+    pub corrupt_packets: f64,
+    /// Every `writer_pause_every`, the writer stops for `writer_pause_for`
+    /// while the device keeps measuring: the backlog then goes out in one
+    /// burst (a device or adapter falling behind).
+    pub writer_pause_every: Option<Duration>,
+    /// Writer pause length.
+    pub writer_pause_for: Duration,
 }
 
 impl Faults {
@@ -167,6 +185,38 @@ pub struct EmulatorCounters {
     pub requests: AtomicU64,
     /// Scan starts.
     pub scans_started: AtomicU64,
+    /// Packets dropped whole by [`Faults::drop_packets`].
+    pub packets_dropped: AtomicU64,
+    /// Packets corrupted by [`Faults::corrupt_packets`].
+    pub packets_corrupted: AtomicU64,
+    /// The truth stream, while recording ([`Emulator::record_truth`]).
+    pub truth: Mutex<Option<Vec<TruthSample>>>,
+}
+
+/// One sample as the device generated it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthSample {
+    /// CLOCK_MONOTONIC ns at which the sample was measured.
+    pub t_ns: u64,
+    /// Its clockwise angle, q16 degrees in [0, 360 << 16): the angle the
+    /// format's fixed-point arithmetic gives it (interpolated from the
+    /// packet's and the next packet's start angles, minus the ultra format's
+    /// optical compensation).
+    pub angle_cw_q16: i64,
+    /// The range it carries, mm, as encoded (0 = no return).
+    pub range_mm: f64,
+    /// Whether its packet went out ([`Faults::drop_packets`] keeps it).
+    pub sent: bool,
+    /// Whether its packet was corrupted on purpose.
+    pub corrupted: bool,
+}
+
+impl TruthSample {
+    /// The counter-clockwise angle (REP 103), radians in [0, 2pi).
+    pub fn angle_ccw_rad(&self) -> f64 {
+        let cw = self.angle_cw_q16.rem_euclid(360 << 16) as f64 / 65536.0;
+        ((360.0 - cw) % 360.0).to_radians()
+    }
 }
 
 /// Configuration of the emulated device.
@@ -283,7 +333,12 @@ pub struct DeviceModel {
     stream: Option<Stream>,
     input: Vec<u8>,
     epoch: Instant,
+    /// CLOCK_MONOTONIC ns at `epoch`.
+    epoch_ns: u64,
     counters: Arc<EmulatorCounters>,
+    packet_rng: ChaCha8Rng,
+    /// (drop, corrupt) fractions of packets.
+    packet_faults: (f64, f64),
 }
 
 impl DeviceModel {
@@ -294,6 +349,7 @@ impl DeviceModel {
         counters: Arc<EmulatorCounters>,
     ) -> Self {
         let health = cfg.health;
+        let seed = cfg.seed;
         Self {
             cfg,
             world,
@@ -302,7 +358,32 @@ impl DeviceModel {
             stream: None,
             input: Vec::new(),
             epoch: Instant::now(),
+            epoch_ns: monotonic_ns(),
             counters,
+            packet_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_CAB5),
+            packet_faults: (0.0, 0.0),
+        }
+    }
+
+    /// Sets the fractions of measurement packets dropped whole and corrupted.
+    pub fn set_packet_faults(&mut self, drop: f64, corrupt: f64) {
+        let f = |x: f64| {
+            if x.is_finite() {
+                x.clamp(0.0, 1.0)
+            } else {
+                0.0
+            }
+        };
+        self.packet_faults = (f(drop), f(corrupt));
+    }
+
+    /// CLOCK_MONOTONIC ns of an instant.
+    fn mono_ns(&self, t: Instant) -> u64 {
+        match t.checked_duration_since(self.epoch) {
+            Some(d) => self.epoch_ns + d.as_nanos() as u64,
+            None => self
+                .epoch_ns
+                .saturating_sub(self.epoch.duration_since(t).as_nanos() as u64),
         }
     }
 
@@ -516,8 +597,14 @@ impl DeviceModel {
         let per = Self::per_packet(st.answer_type);
         let us = st.us_per_sample;
         let elapsed_us = now.saturating_duration_since(st.t0).as_secs_f64() * 1e6;
-        // A capsule is sent once all its samples were measured.
-        let due = (elapsed_us / us) as u64;
+        // A packet is sent once all its samples were measured, and its last
+        // byte leaves the UART one packet's transfer time (10 bits a byte)
+        // later: the pty has no line rate, so the emulator keeps it.
+        let transfer_us = Descriptor::measurement_len(st.answer_type).unwrap_or(5) as f64 * 10.0
+            / self.cfg.baud.max(1) as f64
+            * 1e6;
+        let due = ((elapsed_us - transfer_us).max(0.0) / us) as u64;
+        let t0_ns = self.mono_ns(st.t0);
         loop {
             let st = self.stream.as_ref().expect("checked");
             let first_sample = st.packet * per as u64;
@@ -531,11 +618,47 @@ impl DeviceModel {
             let restart = st.first;
             let mode_max = self.cfg.modes[st.mode_id].max_distance_m;
             let t = now.saturating_duration_since(self.epoch).as_secs_f64();
-            match answer_type {
+            let start = out.len();
+            let truth = match answer_type {
                 ans::MEASUREMENT => self.gen_standard(packet, us, mode_max, t, out),
                 ans::CAPSULED => self.gen_express(packet, restart, us, mode_max, t, out),
                 ans::CAPSULED_ULTRA => self.gen_ultra(packet, restart, us, mode_max, t, out),
                 _ => self.gen_dense(packet, restart, us, mode_max, t, out),
+            };
+            let (drop_p, corrupt_p) = self.packet_faults;
+            let mut sent = true;
+            let mut corrupted = false;
+            if drop_p > 0.0 && self.packet_rng.random_bool(drop_p) {
+                out.truncate(start);
+                sent = false;
+                self.counters
+                    .packets_dropped
+                    .fetch_add(1, Ordering::Relaxed);
+            } else if corrupt_p > 0.0 && self.packet_rng.random_bool(corrupt_p) {
+                // One byte after the sync/checksum header: the checksum (XOR)
+                // fails whatever bits change.
+                let len = out.len() - start;
+                if len > 2 {
+                    let i = start + self.packet_rng.random_range(2..len);
+                    let flip: u8 = self.packet_rng.random_range(1..=255);
+                    out[i] ^= flip;
+                    corrupted = true;
+                    self.counters
+                        .packets_corrupted
+                        .fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            if let Ok(mut guard) = self.counters.truth.lock() {
+                if let Some(v) = guard.as_mut() {
+                    let first = packet * per as u64;
+                    v.extend(truth.iter().enumerate().map(|(k, &(a, r))| TruthSample {
+                        t_ns: t0_ns + ((first + k as u64) as f64 * us * 1e3) as u64,
+                        angle_cw_q16: a.rem_euclid(360 << 16),
+                        range_mm: r,
+                        sent,
+                        corrupted,
+                    }));
+                }
             }
             self.counters.packets.fetch_add(1, Ordering::Relaxed);
             self.counters
@@ -559,7 +682,14 @@ impl DeviceModel {
         }
     }
 
-    fn gen_standard(&mut self, n: u64, us: f64, max_m: f64, t: f64, out: &mut Vec<u8>) {
+    fn gen_standard(
+        &mut self,
+        n: u64,
+        us: f64,
+        max_m: f64,
+        t: f64,
+        out: &mut Vec<u8>,
+    ) -> Vec<(i64, f64)> {
         let a = self.start_q6(us, n);
         let prev = if n == 0 {
             None
@@ -571,6 +701,7 @@ impl DeviceModel {
         let q2 = (d * 4).min(u16::MAX as u32) as u16;
         let q = if q2 > 0 { 47 } else { 0 };
         out.extend_from_slice(&encode_standard_node(a, q2, q, sync));
+        vec![((a as i64) << 10, q2 as f64 / 4.0)]
     }
 
     fn header(len: usize, start_q6: u16, restart: bool) -> Vec<u8> {
@@ -602,35 +733,50 @@ impl DeviceModel {
         max_m: f64,
         t: f64,
         out: &mut Vec<u8>,
-    ) {
+    ) -> Vec<(i64, f64)> {
         let cur = self.start_q6(us, p * 32);
         let next = self.start_q6(us, (p + 1) * 32);
         let raws = Self::raw_angles(cur, next, 32);
         let mut c = Self::header(84, cur, restart);
+        let mut truth = Vec::with_capacity(32);
         for cabin in 0..16 {
             let o = 4 + cabin * 5;
             for s in 0..2 {
                 // d-theta 0: the sample is measured at its raw angle.
-                let d = self.range_mm(t, raws[cabin * 2 + s], max_m).min(16383);
+                let raw = raws[cabin * 2 + s];
+                let d = self.range_mm(t, raw, max_m).min(16383);
                 let w = (d << 2) as u16;
                 c[o + 2 * s..o + 2 * s + 2].copy_from_slice(&w.to_le_bytes());
+                truth.push((raw, d as f64));
             }
         }
         seal_capsule(&mut c);
         out.extend_from_slice(&c);
+        truth
     }
 
-    fn gen_dense(&mut self, p: u64, restart: bool, us: f64, max_m: f64, t: f64, out: &mut Vec<u8>) {
+    fn gen_dense(
+        &mut self,
+        p: u64,
+        restart: bool,
+        us: f64,
+        max_m: f64,
+        t: f64,
+        out: &mut Vec<u8>,
+    ) -> Vec<(i64, f64)> {
         let cur = self.start_q6(us, p * 40);
         let next = self.start_q6(us, (p + 1) * 40);
         let raws = Self::raw_angles(cur, next, 40);
         let mut c = Self::header(84, cur, restart);
+        let mut truth = Vec::with_capacity(40);
         for (k, raw) in raws.iter().enumerate() {
             let d = self.range_mm(t, *raw, max_m).min(u16::MAX as u32) as u16;
             c[4 + 2 * k..6 + 2 * k].copy_from_slice(&d.to_le_bytes());
+            truth.push((*raw, d as f64));
         }
         seal_capsule(&mut c);
         out.extend_from_slice(&c);
+        truth
     }
 
     /// The distance a sample at raw angle `raw_q16` measures: the ray goes
@@ -673,13 +819,28 @@ impl DeviceModel {
         (s, cur)
     }
 
-    fn gen_ultra(&mut self, p: u64, restart: bool, us: f64, max_m: f64, t: f64, out: &mut Vec<u8>) {
+    fn gen_ultra(
+        &mut self,
+        p: u64,
+        restart: bool,
+        us: f64,
+        max_m: f64,
+        t: f64,
+        out: &mut Vec<u8>,
+    ) -> Vec<(i64, f64)> {
         let (samples, cur) = self.ultra_capsule_samples(p, us, max_m, t);
         let (next_samples, next_q6) = self.ultra_capsule_samples(p + 1, us, max_m, t);
         let next_major = varbitscale_encode(next_samples[0].dist_mm).0;
         if let Some(s) = self.stream.as_mut() {
             s.lookahead = Some((p + 1, next_samples, next_q6));
         }
+        let raws = Self::raw_angles(cur, next_q6, 96);
+        let mut truth = Vec::with_capacity(96);
+        // The distances the host decodes, and the compensated angle each
+        // gives (doc §2.3): what the device sent.
+        let mut push = |k: usize, d: u32| {
+            truth.push((raws[k] - ultra_compensation_q16(d), d as f64));
+        };
         let mut c = Self::header(132, cur, restart);
         let majors: Vec<u32> = (0..32)
             .map(|j| varbitscale_encode(samples[3 * j].dist_mm).0)
@@ -698,10 +859,25 @@ impl DeviceModel {
             let p2 = encode_predict(samples[3 * j + 2].dist_mm, mn, ln);
             let word = (major & 0xFFF) | ((p1 & 0x3FF) << 12) | ((p2 & 0x3FF) << 22);
             c[4 + 4 * j..8 + 4 * j].copy_from_slice(&word.to_le_bytes());
+            push(3 * j, mj);
+            push(3 * j + 1, predicted(p1, base1, lvl1));
+            push(3 * j + 2, predicted(p2, mn, ln));
         }
         seal_capsule(&mut c);
         out.extend_from_slice(&c);
+        truth
     }
+}
+
+/// The distance a 10-bit predicted offset stands for (0 for the invalid
+/// codes), as the device means it.
+fn predicted(code: u32, base: u32, lvl: u32) -> u32 {
+    let p = (((code & 0x3FF) << 22) as i32) >> 22;
+    if p == 511 || p == -512 {
+        return 0;
+    }
+    let v = p as i64 * (1i64 << lvl) + base as i64;
+    v.max(0) as u32
 }
 
 /// Encodes a predicted distance as a 10-bit offset from `base` at scale
@@ -912,6 +1088,22 @@ impl Emulator {
         &self.shared.counters
     }
 
+    /// Starts recording the truth stream (every sample generated from now
+    /// on), discarding what was recorded before.
+    pub fn record_truth(&self) {
+        if let Ok(mut t) = self.shared.counters.truth.lock() {
+            *t = Some(Vec::new());
+        }
+    }
+
+    /// The truth recorded since the last call (recording continues).
+    pub fn take_truth(&self) -> Vec<TruthSample> {
+        match self.shared.counters.truth.lock() {
+            Ok(mut t) => t.as_mut().map(std::mem::take).unwrap_or_default(),
+            Err(_) => Vec::new(),
+        }
+    }
+
     /// Replaces the fault settings (takes effect at the next write).
     pub fn set_faults(&self, faults: Faults) {
         if let Ok(mut f) = self.shared.faults.lock() {
@@ -1003,6 +1195,9 @@ fn run(
     let mut pty = Some(pty);
     let mut stall_next = inj.faults().stall_every.map(|d| Instant::now() + d);
     let mut stalled_until: Option<Instant> = None;
+    let mut pause_next = inj.faults().writer_pause_every.map(|d| Instant::now() + d);
+    let mut paused_until: Option<Instant> = None;
+    model.set_packet_faults(inj.faults().drop_packets, inj.faults().corrupt_packets);
     let mut answers = Vec::new();
     let mut stream = Vec::new();
     let mut buf = [0u8; 1024];
@@ -1011,6 +1206,9 @@ fn run(
         if let Ok(mut f) = sh.faults.lock() {
             if let Some(nf) = f.take() {
                 stall_next = nf.stall_every.map(|d| now + d);
+                pause_next = nf.writer_pause_every.map(|d| now + d);
+                paused_until = None;
+                model.set_packet_faults(nf.drop_packets, nf.corrupt_packets);
                 inj.set(nf);
             }
         }
@@ -1024,10 +1222,13 @@ fn run(
                 }
                 let cfg = model.cfg.clone();
                 let counters = model.counters.clone();
-                let epoch = model.epoch;
+                let (epoch, epoch_ns) = (model.epoch, model.epoch_ns);
+                let faults = model.packet_faults;
                 let world = std::mem::replace(&mut model.world, Box::new(PolygonRoom::l_shaped()));
                 model = DeviceModel::new(cfg, world, counters);
                 model.epoch = epoch;
+                model.epoch_ns = epoch_ns;
+                model.packet_faults = faults;
             }
             (true, false) => match open_pty() {
                 Ok(p) => {
@@ -1080,9 +1281,25 @@ fn run(
         if stalled_until.is_none() {
             model.poll(now, &mut stream);
         }
+        // Writer pauses: the device keeps measuring, its output waits.
+        if let (Some(next), None) = (pause_next, paused_until) {
+            if now >= next {
+                paused_until = Some(now + inj.faults().writer_pause_for);
+            }
+        }
+        if let Some(until) = paused_until {
+            if now >= until {
+                paused_until = None;
+                pause_next = inj.faults().writer_pause_every.map(|d| now + d);
+            }
+        }
+        let writer_paused = paused_until.is_some();
         let c = &sh.counters;
-        for (bytes, faulted) in [(&mut answers, inj.faults().on_answers), (&mut stream, true)] {
-            if bytes.is_empty() {
+        for (bytes, faulted, is_stream) in [
+            (&mut answers, inj.faults().on_answers, false),
+            (&mut stream, true, true),
+        ] {
+            if bytes.is_empty() || (is_stream && writer_paused) {
                 continue;
             }
             let mut data = if faulted {
@@ -1109,10 +1326,10 @@ fn run(
 
 #[cfg(test)]
 mod tests {
-    use super::super::decode::{decoder_for, Event};
     use super::*;
+    use layoutd_drivers::rplidar::decode::{decoder_for, Event, Node};
 
-    fn decode_all(answer_type: u8, us: f64, bytes: &[u8]) -> Vec<super::super::decode::Node> {
+    fn decode_all(answer_type: u8, us: f64, bytes: &[u8]) -> Vec<Node> {
         let mut d = decoder_for(answer_type, us).unwrap();
         let mut ev = Vec::new();
         d.push(bytes, &mut ev);
@@ -1172,8 +1389,11 @@ mod tests {
             out.clear();
             m.poll(t0 + Duration::from_millis(250), &mut out);
             let nodes = decode_all(ty, us, &out);
-            // 250 ms at 10 Hz: 2.5 revolutions of samples (minus the last packet).
-            let expect = (250_000.0 / us) as usize;
+            // 250 ms at 10 Hz: 2.5 revolutions of samples (minus the last
+            // packet, and minus what is still on the line: a packet goes out
+            // one transfer time at 256000 baud after its last sample).
+            let len = Descriptor::measurement_len(ty).unwrap_or(5) as f64;
+            let expect = ((250_000.0 - len * 10.0 / 256_000.0 * 1e6) / us) as usize;
             assert!(
                 nodes.len() + 3 * 96 >= expect && nodes.len() <= expect,
                 "{ty:x}: {}",

@@ -6,8 +6,13 @@
 //! bursts of N, `--garbage P` inserts, `--drop P` drops bytes with probability
 //! P, `--stall-every S --stall-for S` stalls, and `--unplug-every S
 //! --unplug-for S` removes the pty (and the symlink) and brings a new one back
-//! under the same link, like a USB replug.
+//! under the same link, like a USB replug. `--drop-packets F` and
+//! `--corrupt-packets F` drop or corrupt a fraction F of whole packets,
+//! `--writer-pause-every S --writer-pause-for S` holds the output back and
+//! sends it in a burst, and `--truth FILE` appends every generated sample as
+//! `t_ns,angle_ccw_rad,range_m,sent` (CLOCK_MONOTONIC acquisition time).
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -15,8 +20,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use layoutd_drivers::rplidar::emulator::{DeviceConfig, Emulator, Faults, PolygonRoom};
 use layoutd_drivers::rplidar::protocol::{Health, HealthStatus};
+use layoutd_rplidar_emulator::{DeviceConfig, Emulator, Faults, PolygonRoom};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -67,6 +72,21 @@ struct Args {
     /// Seed of the fault generator.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Fraction of measurement packets never sent (0..1).
+    #[arg(long, default_value_t = 0.0)]
+    drop_packets: f64,
+    /// Fraction of measurement packets corrupted (checksum fails) (0..1).
+    #[arg(long, default_value_t = 0.0)]
+    corrupt_packets: f64,
+    /// Pause the writer every this many seconds (the output then goes in a burst).
+    #[arg(long)]
+    writer_pause_every: Option<f64>,
+    /// Writer pause length, s.
+    #[arg(long, default_value_t = 0.3)]
+    writer_pause_for: f64,
+    /// Append the truth stream to this CSV file.
+    #[arg(long)]
+    truth: Option<PathBuf>,
 }
 
 fn main() -> Result<()> {
@@ -97,6 +117,10 @@ fn main() -> Result<()> {
     faults.drop = a.drop;
     faults.stall_every = a.stall_every.map(Duration::from_secs_f64);
     faults.stall_for = Duration::from_secs_f64(a.stall_for);
+    faults.drop_packets = a.drop_packets;
+    faults.corrupt_packets = a.corrupt_packets;
+    faults.writer_pause_every = a.writer_pause_every.map(Duration::from_secs_f64);
+    faults.writer_pause_for = Duration::from_secs_f64(a.writer_pause_for);
     let emu = Emulator::spawn(
         cfg,
         Box::new(PolygonRoom::l_shaped()),
@@ -104,6 +128,19 @@ fn main() -> Result<()> {
         a.link.as_deref(),
     )
     .context("starting the emulator")?;
+    let mut truth = match &a.truth {
+        Some(p) => {
+            emu.record_truth();
+            Some(std::io::BufWriter::new(
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(p)
+                    .with_context(|| format!("opening the truth file {}", p.display()))?,
+            ))
+        }
+        None => None,
+    };
     println!("{}", emu.path().display());
     if a.link.is_some() {
         eprintln!(
@@ -121,6 +158,20 @@ fn main() -> Result<()> {
         .map(|s| Instant::now() + Duration::from_secs_f64(s));
     while !stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(50));
+        if let Some(w) = truth.as_mut() {
+            for t in emu.take_truth() {
+                writeln!(
+                    w,
+                    "{},{:.7},{:.4},{}",
+                    t.t_ns,
+                    t.angle_ccw_rad(),
+                    t.range_mm / 1000.0,
+                    t.sent as u8
+                )
+                .context("writing the truth file")?;
+            }
+            w.flush().context("writing the truth file")?;
+        }
         if let (Some(at), Some(every)) = (next_unplug, a.unplug_every) {
             if Instant::now() >= at {
                 eprintln!("rplidar-emulator: unplugged for {} s", a.unplug_for);
