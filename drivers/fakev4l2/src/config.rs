@@ -2,19 +2,14 @@
 //! variables (see the crate docs for the table).
 
 use crate::abi::{fourcc, PIX_GREY, PIX_MJPG, PIX_YUYV};
+use crate::frames::first_image_size;
 use std::path::PathBuf;
 
 /// Prefix of every variable.
 pub const ENV_PREFIX: &str = "LAYOUTD_FAKEV4L2_";
 
-/// Where the frames come from.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Source {
-    /// The generated test pattern (see the crate docs).
-    Pattern,
-    /// A directory of frame files.
-    Dir(PathBuf),
-}
+/// Where the frames come from (defined with the frames, which read it).
+pub use crate::frames::Source;
 
 /// How frames are paced.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,7 +128,7 @@ impl Config {
             Some(s) => Source::Dir(PathBuf::from(s.trim())),
         };
         let (dw, dh) = match &source {
-            Source::Dir(d) => crate::frames::first_image_size(d).unwrap_or((640, 480)),
+            Source::Dir(d) => first_image_size(d).unwrap_or((640, 480)),
             Source::Pattern => (640, 480),
         };
         let width = num("WIDTH", &mut warnings).map_or(dw, |v| v as u32).max(2) & !1;

@@ -2,9 +2,81 @@
 //! files, converted once to the negotiated format and row stride.
 
 use crate::abi::{fourcc_str, PIX_GREY, PIX_MJPG, PIX_YUYV};
-use crate::config::Source;
 use image::{ExtendedColorType, GrayImage, RgbImage};
 use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Where the frames come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    /// The generated test pattern (see the crate docs).
+    Pattern,
+    /// A directory of frame files.
+    Dir(PathBuf),
+}
+
+/// Why frames could not be prepared (each names the file or directory).
+#[derive(Debug, Error)]
+pub enum FrameError {
+    /// A file or directory could not be read.
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        /// The path.
+        path: PathBuf,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The directory has no frame files.
+    #[error("{} holds no frame files ({})", dir.display(), EXTS.join(", "))]
+    NoFrames {
+        /// The directory.
+        dir: PathBuf,
+    },
+    /// A raw frame file has the wrong length.
+    #[error("{}: {got} bytes, a {width}x{height} frame has {want}", path.display())]
+    RawLength {
+        /// The file.
+        path: PathBuf,
+        /// Its length.
+        got: usize,
+        /// Device width.
+        width: u32,
+        /// Device height.
+        height: u32,
+        /// The length a frame has.
+        want: usize,
+    },
+    /// An image file could not be decoded.
+    #[error("{}: {source}", path.display())]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// Cause.
+        #[source]
+        source: image::ImageError,
+    },
+    /// An image has another size than the device.
+    #[error("{}: {got_width}x{got_height}, the device is {width}x{height}", path.display())]
+    Size {
+        /// The file.
+        path: PathBuf,
+        /// Its width.
+        got_width: u32,
+        /// Its height.
+        got_height: u32,
+        /// Device width.
+        width: u32,
+        /// Device height.
+        height: u32,
+    },
+    /// JPEG encoding failed.
+    #[error("JPEG encoding failed: {0}")]
+    Jpeg(#[source] image::ImageError),
+    /// A pixel format the device does not serve.
+    #[error("format {0} is not served")]
+    Unserved(String),
+}
 
 /// Number of distinct pattern frames.
 pub const PATTERN_FRAMES: usize = 8;
@@ -72,19 +144,18 @@ fn ext(p: &Path) -> String {
 const EXTS: [&str; 7] = ["grey", "gray", "y8", "yuyv", "jpg", "jpeg", "png"];
 
 /// Frame files of a directory, in numeric order.
-pub fn list_dir(dir: &Path) -> Result<Vec<PathBuf>, String> {
-    let rd = std::fs::read_dir(dir).map_err(|e| format!("cannot read {}: {e}", dir.display()))?;
+pub fn list_dir(dir: &Path) -> Result<Vec<PathBuf>, FrameError> {
+    let rd = std::fs::read_dir(dir).map_err(|source| FrameError::Read {
+        path: dir.into(),
+        source,
+    })?;
     let mut files: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| EXTS.contains(&ext(p).as_str()))
         .collect();
     files.sort_by_key(|p| number_key(p));
     if files.is_empty() {
-        return Err(format!(
-            "{} holds no frame files ({})",
-            dir.display(),
-            EXTS.join(", ")
-        ));
+        return Err(FrameError::NoFrames { dir: dir.into() });
     }
     Ok(files)
 }
@@ -98,42 +169,57 @@ pub fn first_image_size(dir: &Path) -> Option<(u32, u32)> {
     image::image_dimensions(first).ok()
 }
 
-fn load(path: &Path, width: u32, height: u32) -> Result<Picture, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+fn load(path: &Path, width: u32, height: u32) -> Result<Picture, FrameError> {
+    let bytes = std::fs::read(path).map_err(|source| FrameError::Read {
+        path: path.into(),
+        source,
+    })?;
     let (w, h) = (width as usize, height as usize);
-    let want = |n: usize| -> Result<(), String> {
+    let want = |n: usize| -> Result<(), FrameError> {
         if bytes.len() == n {
             Ok(())
         } else {
-            Err(format!(
-                "{}: {} bytes, a {width}x{height} frame has {n}",
-                path.display(),
-                bytes.len()
-            ))
+            Err(FrameError::RawLength {
+                path: path.into(),
+                got: bytes.len(),
+                width,
+                height,
+                want: n,
+            })
         }
     };
     let e = ext(path);
     match e.as_str() {
         "grey" | "gray" | "y8" => {
             want(w * h)?;
+            let got = bytes.len();
             GrayImage::from_raw(width, height, bytes)
                 .map(Picture::Gray)
-                .ok_or_else(|| format!("{}: bad size", path.display()))
+                .ok_or_else(|| FrameError::RawLength {
+                    path: path.into(),
+                    got,
+                    width,
+                    height,
+                    want: w * h,
+                })
         }
         "yuyv" => {
             want(w * h * 2)?;
             Ok(Picture::Yuyv(bytes))
         }
         _ => {
-            let img =
-                image::load_from_memory(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+            let img = image::load_from_memory(&bytes).map_err(|source| FrameError::Decode {
+                path: path.into(),
+                source,
+            })?;
             if (img.width(), img.height()) != (width, height) {
-                return Err(format!(
-                    "{}: {}x{}, the device is {width}x{height}",
-                    path.display(),
-                    img.width(),
-                    img.height()
-                ));
+                return Err(FrameError::Size {
+                    path: path.into(),
+                    got_width: img.width(),
+                    got_height: img.height(),
+                    width,
+                    height,
+                });
             }
             if e == "png" {
                 Ok(match img {
@@ -202,7 +288,7 @@ fn yuyv(p: &Picture, width: u32, height: u32) -> Vec<u8> {
     out
 }
 
-fn encode_jpeg(gray: &GrayImage) -> Result<Vec<u8>, String> {
+fn encode_jpeg(gray: &GrayImage) -> Result<Vec<u8>, FrameError> {
     let mut out = Vec::new();
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, JPEG_QUALITY)
         .encode(
@@ -211,7 +297,7 @@ fn encode_jpeg(gray: &GrayImage) -> Result<Vec<u8>, String> {
             gray.height(),
             ExtendedColorType::L8,
         )
-        .map_err(|e| format!("JPEG encoding failed: {e}"))?;
+        .map_err(FrameError::Jpeg)?;
     Ok(out)
 }
 
@@ -229,7 +315,7 @@ fn pad_rows(tight: &[u8], row_bytes: usize, bytesperline: usize, height: usize) 
     out
 }
 
-fn render(p: &Picture, l: Layout) -> Result<Vec<u8>, String> {
+fn render(p: &Picture, l: Layout) -> Result<Vec<u8>, FrameError> {
     let (w, h) = (l.width as usize, l.height as usize);
     match l.fourcc {
         PIX_GREY => Ok(pad_rows(
@@ -248,7 +334,7 @@ fn render(p: &Picture, l: Layout) -> Result<Vec<u8>, String> {
             Picture::Jpeg(bytes, _) => Ok(bytes.clone()),
             other => encode_jpeg(&luma(other, l.width, l.height)),
         },
-        other => Err(format!("format {} is not served", fourcc_str(other))),
+        other => Err(FrameError::Unserved(fourcc_str(other))),
     }
 }
 
@@ -265,7 +351,7 @@ fn pattern_picture(k: u32, width: u32, height: u32) -> Picture {
 }
 
 /// Renders every frame of `source` in layout `l`.
-pub fn build(source: &Source, l: Layout) -> Result<Vec<Vec<u8>>, String> {
+pub fn build(source: &Source, l: Layout) -> Result<Vec<Vec<u8>>, FrameError> {
     match source {
         Source::Pattern => (0..PATTERN_FRAMES as u32)
             .map(|k| {
