@@ -31,8 +31,8 @@ fn connect_enumerates_modes_and_streams_every_format() {
     ] {
         let mut c = scfg(&e);
         c.mode = ModeSelect::Name(mode.into());
-        let mut s = Session::connect(&c).expect("connect");
-        let r = s.report().expect("report").clone();
+        let s = Session::connect(&c).expect("connect");
+        let r = s.report().clone();
         assert_eq!(r.model.name(), "A3M1");
         assert_eq!(r.info.firmware_string(), "1.29");
         let names: Vec<&str> = r.modes.iter().map(|m| m.name.as_str()).collect();
@@ -52,7 +52,7 @@ fn connect_enumerates_modes_and_streams_every_format() {
         assert_eq!(r.modes[3].answer_type, 0x84);
         assert_eq!(r.modes[3].max_distance_m, 25.0);
         assert!(r.describe().contains("Sensitivity") && r.describe().contains("[typical]"));
-        s.start_scan().expect("scan");
+        let mut s = s.start_scan().expect("scan");
         for _ in 0..2 {
             let rev = s.next_revolution().expect("revolution");
             let n = rev.revolution.nodes.len() as i64;
@@ -83,7 +83,7 @@ fn protection_stop_is_answered_by_reset() {
     };
     let e = emu(cfg.clone(), Faults::default());
     let s = Session::connect(&scfg(&e)).expect("connect after RESET");
-    let r = s.report().expect("report");
+    let r = s.report();
     assert!(r.was_reset);
     assert_eq!(r.health.status, HealthStatus::Good);
     drop(s);
@@ -99,13 +99,13 @@ fn protection_stop_is_answered_by_reset() {
 fn device_left_streaming_is_recovered() {
     let e = emu(DeviceConfig::a3(), Faults::default());
     let c = scfg(&e);
-    let mut s = Session::connect(&c).expect("connect");
-    s.start_scan().expect("scan");
+    let s = Session::connect(&c).expect("connect");
+    let mut s = s.start_scan().expect("scan");
     s.next_revolution().expect("revolution");
     // A crashed process: the port closes without STOP; the device keeps streaming.
     drop(s);
-    let mut s = Session::connect(&c).expect("reconnect to a streaming device");
-    s.start_scan().expect("scan");
+    let s = Session::connect(&c).expect("reconnect to a streaming device");
+    let mut s = s.start_scan().expect("scan");
     s.next_revolution().expect("revolution");
 }
 
@@ -121,7 +121,7 @@ fn wrong_baud_is_reported_as_such_and_fallback_finds_the_rate() {
     let mut c = scfg(&e);
     c.baud_fallbacks = vec![115_200];
     let s = Session::connect(&c).expect("fallback");
-    assert_eq!(s.report().expect("report").baud, 115_200);
+    assert_eq!(s.report().baud, 115_200);
 }
 
 #[test]
@@ -134,8 +134,8 @@ fn stall_is_a_revolution_timeout_and_unplug_a_disconnect() {
     let e = emu(DeviceConfig::a3(), faults);
     let mut c = scfg(&e);
     c.timeouts.revolution = Duration::from_millis(500);
-    let mut s = Session::connect(&c).expect("connect");
-    s.start_scan().expect("scan");
+    let s = Session::connect(&c).expect("connect");
+    let mut s = s.start_scan().expect("scan");
     let mut saw_timeout = false;
     for _ in 0..20 {
         match s.next_revolution() {
@@ -151,8 +151,8 @@ fn stall_is_a_revolution_timeout_and_unplug_a_disconnect() {
     assert!(saw_timeout);
     drop(s);
     let e = emu(DeviceConfig::a3(), Faults::default());
-    let mut s = Session::connect(&scfg(&e)).expect("connect");
-    s.start_scan().expect("scan");
+    let s = Session::connect(&scfg(&e)).expect("connect");
+    let mut s = s.start_scan().expect("scan");
     s.next_revolution().expect("revolution");
     e.disconnect();
     let err = loop {

@@ -128,8 +128,8 @@ fn session_config(cfg: &Config, mode_arg: Option<&str>) -> SessionConfig {
 }
 
 fn probe(scfg: &SessionConfig) -> Result<()> {
-    let mut s = Session::connect(scfg).map_err(anyhow::Error::new)?;
-    let report = s.report().cloned().context("no device report")?;
+    let s = Session::connect(scfg).map_err(anyhow::Error::new)?;
+    let report = s.report().clone();
     print!("port: {}\n{}", scfg.port.display(), report.describe());
     let _ = s.stop();
     Ok(())

@@ -23,7 +23,7 @@ use super::protocol::{
     SampleRate, ScanModeInfo, SendMode, ACC_BOARD_FLAG_MOTOR_PWM, DEFAULT_MOTOR_PWM,
 };
 use super::revolution::{Revolution, RevolutionAssembler};
-use super::timestamp::StampFilter;
+use super::timestamp::{StampFilter, MAX_SLEW};
 
 /// Which scan mode to start.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -449,13 +449,33 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// A connected device session.
-pub struct Session<L: Link = Box<dyn serialport::SerialPort>> {
+/// A device session. The type parameter `S` is where it is in the connect
+/// sequence, so calls out of order do not compile: an [`Idle`] session (port
+/// open) can only [`handshake`](Session::handshake), which gives a [`Ready`]
+/// one (the device is identified: [`Session::report`]), which can
+/// [`start_scan`](Session::start_scan) into a [`Scanning`] one
+/// ([`Session::next_revolution`]); [`Session::stop`] goes back to `Ready`.
+pub struct Session<L: Link = Box<dyn serialport::SerialPort>, S = Idle> {
     link: L,
     cfg: SessionConfig,
     rx: Vec<u8>,
-    report: Option<DeviceReport>,
-    scanning: Option<ScanState>,
+    state: S,
+}
+
+/// Session state: the port is open, the device not yet identified.
+#[derive(Debug)]
+pub struct Idle;
+
+/// Session state: the connect sequence ran; the device is known.
+#[derive(Debug)]
+pub struct Ready {
+    report: DeviceReport,
+}
+
+/// Session state: a scan is streaming.
+pub struct Scanning {
+    report: DeviceReport,
+    scan: ScanState,
 }
 
 struct ScanState {
@@ -467,6 +487,8 @@ struct ScanState {
     /// Arrival times against the device's sample count.
     filter: StampFilter,
     marks: Vec<PacketMark>,
+    /// Sample index and stamp of the last sample of the last revolution.
+    last_end: Option<(u64, f64)>,
 }
 
 const BUF: usize = 4096;
@@ -480,38 +502,73 @@ impl Session {
     }
 
     /// Opens and runs the connect sequence.
-    pub fn connect(cfg: &SessionConfig) -> Result<Self, SessionError> {
-        let mut s = Self::open(cfg)?;
-        s.handshake()?;
-        Ok(s)
+    pub fn connect(
+        cfg: &SessionConfig,
+    ) -> Result<Session<Box<dyn serialport::SerialPort>, Ready>, SessionError> {
+        Self::open(cfg)?.handshake()
     }
 }
 
-impl<L: Link> Session<L> {
+impl<L: Link> Session<L, Idle> {
     /// A session over an already open link.
     pub fn with_link(link: L, cfg: SessionConfig) -> Self {
         Self {
             link,
             cfg,
             rx: Vec::with_capacity(BUF),
-            report: None,
-            scanning: None,
+            state: Idle,
         }
     }
+}
 
+impl<L: Link> Session<L, Ready> {
     /// What the connect sequence learned.
-    pub fn report(&self) -> Option<&DeviceReport> {
-        self.report.as_ref()
+    pub fn report(&self) -> &DeviceReport {
+        &self.state.report
+    }
+
+    /// STOP and motor off (best effort).
+    pub fn stop(mut self) -> Result<Self, SessionError> {
+        let motor = self.state.report.model.motor;
+        self.stop_device(motor)?;
+        Ok(self)
+    }
+}
+
+impl<L: Link> Session<L, Scanning> {
+    /// What the connect sequence learned.
+    pub fn report(&self) -> &DeviceReport {
+        &self.state.report
     }
 
     /// The active scan mode.
-    pub fn mode(&self) -> Option<&ScanModeInfo> {
-        self.scanning.as_ref().map(|s| &s.mode)
+    pub fn mode(&self) -> &ScanModeInfo {
+        &self.state.scan.mode
     }
 
     /// Decoder counters of the active scan.
-    pub fn decode_stats(&self) -> Option<DecodeStats> {
-        self.scanning.as_ref().map(|s| s.decoder.stats())
+    pub fn decode_stats(&self) -> DecodeStats {
+        self.state.scan.decoder.stats()
+    }
+
+    /// STOP and motor off (best effort); the session is `Ready` again.
+    pub fn stop(mut self) -> Result<Session<L, Ready>, SessionError> {
+        let motor = self.state.report.model.motor;
+        self.stop_device(motor)?;
+        let report = self.state.report;
+        Ok(Session {
+            link: self.link,
+            cfg: self.cfg,
+            rx: self.rx,
+            state: Ready { report },
+        })
+    }
+}
+
+impl<L: Link, S> Session<L, S> {
+    /// Gives the link back.
+    pub fn into_link(self) -> L {
+        self.link
     }
 
     fn send(&mut self, req: &Request) -> Result<(), SessionError> {
@@ -572,8 +629,7 @@ impl<L: Link> Session<L> {
     }
 
     /// STOP, wait, and flush whatever a still-streaming device or a banner left.
-    pub fn stop_and_flush(&mut self) -> Result<u64, SessionError> {
-        self.scanning = None;
+    fn stop_and_flush(&mut self) -> Result<u64, SessionError> {
         self.send(&Request::Stop)?;
         std::thread::sleep(self.cfg.timeouts.after_stop);
         self.drain(Duration::from_millis(30), Duration::from_millis(500))
@@ -654,10 +710,134 @@ impl<L: Link> Session<L> {
         Ok((None, garbage))
     }
 
+    fn enumerate_modes(&mut self) -> Result<(Vec<ScanModeInfo>, u16), SessionError> {
+        let count = conf_u16(
+            conf::SCAN_MODE_COUNT,
+            &self.get_conf(conf::SCAN_MODE_COUNT, None)?,
+        )?;
+        let typical = conf_u16(
+            conf::SCAN_MODE_TYPICAL,
+            &self.get_conf(conf::SCAN_MODE_TYPICAL, None)?,
+        )?;
+        let mut modes = Vec::new();
+        for id in 0..count {
+            let us = q8(conf_u32(
+                conf::SCAN_MODE_US_PER_SAMPLE,
+                &self.get_conf(conf::SCAN_MODE_US_PER_SAMPLE, Some(id))?,
+            )?);
+            let dist = q8(conf_u32(
+                conf::SCAN_MODE_MAX_DISTANCE,
+                &self.get_conf(conf::SCAN_MODE_MAX_DISTANCE, Some(id))?,
+            )?);
+            let ty = conf_u8(
+                conf::SCAN_MODE_ANS_TYPE,
+                &self.get_conf(conf::SCAN_MODE_ANS_TYPE, Some(id))?,
+            )?;
+            let name = conf_string(
+                conf::SCAN_MODE_NAME,
+                &self.get_conf(conf::SCAN_MODE_NAME, Some(id))?,
+            )?;
+            modes.push(ScanModeInfo {
+                id,
+                name,
+                us_per_sample: us,
+                max_distance_m: dist,
+                answer_type: ty,
+            });
+        }
+        Ok((modes, typical))
+    }
+
+    fn choose_mode(&self, r: &DeviceReport) -> Result<ScanModeInfo, SessionError> {
+        let found = match &self.cfg.mode {
+            ModeSelect::Typical => r
+                .modes
+                .iter()
+                .find(|m| m.id == r.typical_mode)
+                .or(r.modes.first()),
+            ModeSelect::Id(id) => r.modes.iter().find(|m| m.id == *id),
+            ModeSelect::Name(n) => r.modes.iter().find(|m| m.name.eq_ignore_ascii_case(n)),
+        };
+        found.cloned().ok_or_else(|| SessionError::ModeNotFound {
+            wanted: format!("{:?}", self.cfg.mode),
+            available: r
+                .modes
+                .iter()
+                .map(|m| format!("{} {}", m.id, m.name))
+                .collect::<Vec<_>>()
+                .join(", "),
+        })
+    }
+
+    fn start_motor(&mut self, motor: MotorControl, has_conf: bool) -> Result<(), SessionError> {
+        match motor {
+            MotorControl::Dtr => {
+                if let Err(e) = self.link.set_dtr(false) {
+                    debug!("DTR motor control failed: {e}");
+                }
+            }
+            MotorControl::Pwm => {
+                let flag = match self.query(
+                    &Request::GetAccBoardFlag,
+                    "GET_ACC_BOARD_FLAG",
+                    Duration::from_millis(500),
+                ) {
+                    Ok((_, p)) if p.len() >= 4 => u32::from_le_bytes([p[0], p[1], p[2], p[3]]),
+                    Ok(_) => 0,
+                    Err(e) if e.is_timeout() => 0,
+                    Err(e) => return Err(e),
+                };
+                if flag & ACC_BOARD_FLAG_MOTOR_PWM != 0 {
+                    let pwm = match self.cfg.motor_pwm {
+                        Some(p) => p,
+                        None if has_conf => match self.get_conf(conf::DESIRED_ROT_FREQ, None) {
+                            Ok(v) => {
+                                match super::protocol::conf_value(conf::DESIRED_ROT_FREQ, &v) {
+                                    Ok(b) if b.len() >= 4 => u16::from_le_bytes([b[2], b[3]]),
+                                    _ => DEFAULT_MOTOR_PWM,
+                                }
+                            }
+                            Err(e) if e.is_timeout() => DEFAULT_MOTOR_PWM,
+                            Err(e) => return Err(e),
+                        },
+                        None => DEFAULT_MOTOR_PWM,
+                    };
+                    self.send(&Request::SetMotorPwm(pwm))?;
+                    std::thread::sleep(Duration::from_millis(10));
+                } else if let Err(e) = self.link.set_dtr(false) {
+                    debug!("no PWM adapter; DTR motor control failed: {e}");
+                }
+            }
+            MotorControl::Rpm => {
+                let rpm = self.cfg.motor_pwm.unwrap_or(600);
+                self.send(&Request::HqMotorSpeed(rpm))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// STOP and motor off (best effort).
+    fn stop_device(&mut self, motor: MotorControl) -> Result<(), SessionError> {
+        self.send(&Request::Stop)?;
+        std::thread::sleep(Duration::from_millis(2));
+        match motor {
+            MotorControl::Pwm => self.send(&Request::SetMotorPwm(0))?,
+            MotorControl::Rpm => self.send(&Request::HqMotorSpeed(0))?,
+            MotorControl::Dtr => {
+                if let Err(e) = self.link.set_dtr(true) {
+                    debug!("DTR: {e}");
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl<L: Link> Session<L, Idle> {
     /// The connect sequence (doc §4.4): DTR cleared, STOP + flush, GET_INFO
     /// (with the baud fallback), GET_HEALTH (RESET on Error), scan-mode
     /// enumeration. Does not start the motor or a scan.
-    pub fn handshake(&mut self) -> Result<&DeviceReport, SessionError> {
+    pub fn handshake(mut self) -> Result<Session<L, Ready>, SessionError> {
         if let Err(e) = self.link.set_dtr(false) {
             // ENOTTY on a pty; harmless on A2/A3.
             debug!("clearing DTR failed (not a real serial port?): {e}");
@@ -760,7 +940,7 @@ impl<L: Link> Session<L> {
             }
             (m, 0)
         };
-        self.report = Some(DeviceReport {
+        let report = DeviceReport {
             info,
             model,
             health,
@@ -769,130 +949,28 @@ impl<L: Link> Session<L> {
             modes,
             typical_mode,
             sample_rate,
-        });
-        Ok(self.report.as_ref().expect("just set"))
-    }
-
-    fn enumerate_modes(&mut self) -> Result<(Vec<ScanModeInfo>, u16), SessionError> {
-        let count = conf_u16(
-            conf::SCAN_MODE_COUNT,
-            &self.get_conf(conf::SCAN_MODE_COUNT, None)?,
-        )?;
-        let typical = conf_u16(
-            conf::SCAN_MODE_TYPICAL,
-            &self.get_conf(conf::SCAN_MODE_TYPICAL, None)?,
-        )?;
-        let mut modes = Vec::new();
-        for id in 0..count {
-            let us = q8(conf_u32(
-                conf::SCAN_MODE_US_PER_SAMPLE,
-                &self.get_conf(conf::SCAN_MODE_US_PER_SAMPLE, Some(id))?,
-            )?);
-            let dist = q8(conf_u32(
-                conf::SCAN_MODE_MAX_DISTANCE,
-                &self.get_conf(conf::SCAN_MODE_MAX_DISTANCE, Some(id))?,
-            )?);
-            let ty = conf_u8(
-                conf::SCAN_MODE_ANS_TYPE,
-                &self.get_conf(conf::SCAN_MODE_ANS_TYPE, Some(id))?,
-            )?;
-            let name = conf_string(
-                conf::SCAN_MODE_NAME,
-                &self.get_conf(conf::SCAN_MODE_NAME, Some(id))?,
-            )?;
-            modes.push(ScanModeInfo {
-                id,
-                name,
-                us_per_sample: us,
-                max_distance_m: dist,
-                answer_type: ty,
-            });
-        }
-        Ok((modes, typical))
-    }
-
-    fn choose_mode(&self) -> Result<ScanModeInfo, SessionError> {
-        let r = self.report.as_ref().expect("handshake before choose_mode");
-        let found = match &self.cfg.mode {
-            ModeSelect::Typical => r
-                .modes
-                .iter()
-                .find(|m| m.id == r.typical_mode)
-                .or(r.modes.first()),
-            ModeSelect::Id(id) => r.modes.iter().find(|m| m.id == *id),
-            ModeSelect::Name(n) => r.modes.iter().find(|m| m.name.eq_ignore_ascii_case(n)),
         };
-        found.cloned().ok_or_else(|| SessionError::ModeNotFound {
-            wanted: format!("{:?}", self.cfg.mode),
-            available: r
-                .modes
-                .iter()
-                .map(|m| format!("{} {}", m.id, m.name))
-                .collect::<Vec<_>>()
-                .join(", "),
+        Ok(Session {
+            link: self.link,
+            cfg: self.cfg,
+            rx: self.rx,
+            state: Ready { report },
         })
     }
+}
 
-    fn start_motor(&mut self) -> Result<(), SessionError> {
-        let r = self.report.as_ref().expect("handshake before start_motor");
-        let motor = r.model.motor;
-        let has_conf = r.info.has_lidar_conf();
-        match motor {
-            MotorControl::Dtr => {
-                if let Err(e) = self.link.set_dtr(false) {
-                    debug!("DTR motor control failed: {e}");
-                }
-            }
-            MotorControl::Pwm => {
-                let flag = match self.query(
-                    &Request::GetAccBoardFlag,
-                    "GET_ACC_BOARD_FLAG",
-                    Duration::from_millis(500),
-                ) {
-                    Ok((_, p)) if p.len() >= 4 => u32::from_le_bytes([p[0], p[1], p[2], p[3]]),
-                    Ok(_) => 0,
-                    Err(e) if e.is_timeout() => 0,
-                    Err(e) => return Err(e),
-                };
-                if flag & ACC_BOARD_FLAG_MOTOR_PWM != 0 {
-                    let pwm = match self.cfg.motor_pwm {
-                        Some(p) => p,
-                        None if has_conf => match self.get_conf(conf::DESIRED_ROT_FREQ, None) {
-                            Ok(v) => {
-                                match super::protocol::conf_value(conf::DESIRED_ROT_FREQ, &v) {
-                                    Ok(b) if b.len() >= 4 => u16::from_le_bytes([b[2], b[3]]),
-                                    _ => DEFAULT_MOTOR_PWM,
-                                }
-                            }
-                            Err(e) if e.is_timeout() => DEFAULT_MOTOR_PWM,
-                            Err(e) => return Err(e),
-                        },
-                        None => DEFAULT_MOTOR_PWM,
-                    };
-                    self.send(&Request::SetMotorPwm(pwm))?;
-                    std::thread::sleep(Duration::from_millis(10));
-                } else if let Err(e) = self.link.set_dtr(false) {
-                    debug!("no PWM adapter; DTR motor control failed: {e}");
-                }
-            }
-            MotorControl::Rpm => {
-                let rpm = self.cfg.motor_pwm.unwrap_or(600);
-                self.send(&Request::HqMotorSpeed(rpm))?;
-            }
-        }
-        Ok(())
-    }
-
+impl<L: Link> Session<L, Ready> {
     /// Starts the motor and the configured scan; checks the descriptor.
-    pub fn start_scan(&mut self) -> Result<&ScanModeInfo, SessionError> {
-        if self.report.is_none() {
-            self.handshake()?;
-        }
-        let mode = self.choose_mode()?;
+    pub fn start_scan(mut self) -> Result<Session<L, Scanning>, SessionError> {
+        let mode = self.choose_mode(&self.state.report)?;
         let mut decoder = decoder_for(mode.answer_type, mode.us_per_sample)
             .ok_or(SessionError::UnsupportedFormat(mode.answer_type))?;
         let mode_ns_per_sample = mode.us_per_sample * 1e3;
-        self.start_motor()?;
+        let (motor, has_conf) = (
+            self.state.report.model.motor,
+            self.state.report.info.has_lidar_conf(),
+        );
+        self.start_motor(motor, has_conf)?;
         let req = mode.start_request();
         let (desc, _) = self.query(&req, "scan command", self.cfg.timeouts.response)?;
         if desc.data_type != mode.answer_type {
@@ -904,7 +982,7 @@ impl<L: Link> Session<L> {
         }
         desc.check(Some(mode.answer_type))?;
         decoder.reset();
-        let baud = self.report.as_ref().map(|r| r.baud).unwrap_or(A3_BAUD) as f64;
+        let baud = self.state.report.baud as f64;
         // The least time from a packet's first sample to the arrival of its
         // last byte: the packet's own acquisition (the device sends it once
         // all its samples are measured) plus its transfer at the line rate
@@ -913,7 +991,7 @@ impl<L: Link> Session<L> {
         let transfer_ns = decoder.packet_len() as f64 * 10.0 / baud * 1e9;
         let latency_ns = transfer_ns + n * mode.us_per_sample * 1e3;
         info!(mode = %mode.name, id = mode.id, answer = format!("0x{:02X}", mode.answer_type), "scanning");
-        self.scanning = Some(ScanState {
+        let scan = ScanState {
             mode,
             decoder,
             assembler: RevolutionAssembler::new(),
@@ -921,18 +999,30 @@ impl<L: Link> Session<L> {
             got_first: false,
             filter: StampFilter::new(mode_ns_per_sample, latency_ns),
             marks: Vec::new(),
-        });
-        // Bytes after the descriptor are measurements.
+            last_end: None,
+        };
         let rest = std::mem::take(&mut self.rx);
+        let mut s = Session {
+            link: self.link,
+            cfg: self.cfg,
+            rx: Vec::with_capacity(BUF),
+            state: Scanning {
+                report: self.state.report,
+                scan,
+            },
+        };
+        // Bytes after the descriptor are measurements.
         let t = monotonic_ns();
-        let _ = self.feed(&rest, t);
-        Ok(&self.scanning.as_ref().expect("just set").mode)
+        let _ = s.feed(&rest, t);
+        Ok(s)
     }
+}
 
+impl<L: Link> Session<L, Scanning> {
     /// Feeds measurement bytes; returns the first completed revolution, and
     /// keeps later ones queued in the assembler's event buffer.
     fn feed(&mut self, data: &[u8], arrival_ns: u64) -> Option<TimedRevolution> {
-        let st = self.scanning.as_mut()?;
+        let st = &mut self.state.scan;
         st.decoder.push(data, &mut st.events);
         st.decoder.take_marks(&mut st.marks);
         for m in st.marks.drain(..) {
@@ -955,7 +1045,33 @@ impl<L: Link> Session<L> {
             // revolution's own packets included).
             let nominal_us = st.mode.us_per_sample;
             let (start, us) = match st.filter.stamp(revolution.first_sample) {
-                Some(t) => (t, st.filter.period_ns() / 1e3),
+                Some(t) => {
+                    let period = st.filter.period_ns();
+                    let last = revolution.nodes.last().map(|n| n.index).unwrap_or(0) as f64;
+                    let first = revolution.first_sample;
+                    // Stamps stay monotonic from sample to sample: when the
+                    // filter's line came down (it found a less delayed
+                    // packet), this revolution starts right after the last
+                    // one and its samples are spaced up to MAX_SLEW closer,
+                    // so that its end meets the line again.
+                    let (start, per) = match st.last_end {
+                        Some((li, le)) if first > li => {
+                            let min_start = le + (first - li) as f64 * period * (1.0 - MAX_SLEW);
+                            let t = t as f64;
+                            if t >= min_start || last < 1.0 {
+                                (t.max(min_start), period)
+                            } else {
+                                let target_end = t + last * period;
+                                let per = ((target_end - min_start) / last)
+                                    .clamp(period * (1.0 - MAX_SLEW), period);
+                                (min_start, per)
+                            }
+                        }
+                        _ => (t as f64, period),
+                    };
+                    st.last_end = Some((first + last as u64, start + last * per));
+                    (start.max(0.0) as u64, per / 1e3)
+                }
                 // No packet observed (cannot happen once nodes were decoded):
                 // back from this chunk's arrival.
                 None => {
@@ -974,13 +1090,10 @@ impl<L: Link> Session<L> {
 
     /// Waits for the next complete revolution.
     pub fn next_revolution(&mut self) -> Result<TimedRevolution, SessionError> {
-        let (timeout, _) = match &self.scanning {
-            Some(s) if s.got_first => (self.cfg.timeouts.revolution, ()),
-            Some(_) => (self.cfg.timeouts.first_revolution, ()),
-            None => {
-                self.start_scan()?;
-                (self.cfg.timeouts.first_revolution, ())
-            }
+        let timeout = if self.state.scan.got_first {
+            self.cfg.timeouts.revolution
+        } else {
+            self.cfg.timeouts.first_revolution
         };
         let deadline = Instant::now() + timeout;
         // Revolutions already complete in the buffered events.
@@ -989,7 +1102,7 @@ impl<L: Link> Session<L> {
         }
         loop {
             if Instant::now() >= deadline {
-                let stats = self.decode_stats().unwrap_or_default();
+                let stats = self.decode_stats();
                 return Err(SessionError::NoRevolution { timeout, stats });
             }
             let n = self.fill()?;
@@ -1005,34 +1118,8 @@ impl<L: Link> Session<L> {
     }
 
     fn got(&mut self, r: TimedRevolution) -> TimedRevolution {
-        if let Some(s) = self.scanning.as_mut() {
-            s.got_first = true;
-        }
+        self.state.scan.got_first = true;
         r
-    }
-
-    /// STOP and motor off (best effort).
-    pub fn stop(&mut self) -> Result<(), SessionError> {
-        self.scanning = None;
-        self.send(&Request::Stop)?;
-        std::thread::sleep(Duration::from_millis(2));
-        if let Some(r) = &self.report {
-            match r.model.motor {
-                MotorControl::Pwm => self.send(&Request::SetMotorPwm(0))?,
-                MotorControl::Rpm => self.send(&Request::HqMotorSpeed(0))?,
-                MotorControl::Dtr => {
-                    if let Err(e) = self.link.set_dtr(true) {
-                        debug!("DTR: {e}");
-                    }
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// Gives the link back.
-    pub fn into_link(self) -> L {
-        self.link
     }
 }
 
@@ -1126,11 +1213,10 @@ fn run_once(
     delay: &mut Duration,
     policy: ReconnectPolicy,
 ) -> Result<(), SessionError> {
-    let mut s = Session::connect(cfg)?;
-    s.start_scan()?;
+    let mut s = Session::connect(cfg)?.start_scan()?;
     *connects += 1;
-    let mode = s.mode().cloned().expect("scanning after start_scan");
-    let report = s.report().cloned().expect("report after handshake");
+    let mode = s.mode().clone();
+    let report = s.report().clone();
     sink(SupervisorEvent::Connected {
         report: &report,
         mode: &mode,
