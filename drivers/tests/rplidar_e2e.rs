@@ -453,7 +453,7 @@ fn logged_stat(log: &str, key: &str) -> Option<u64> {
         .next()
 }
 
-/// Stamps rise from scan to scan, and scans without losses start one
+/// Stamps rise from scan to scan, and consecutive whole scans start one
 /// revolution (100 ms at 10 Hz, 1600 samples) apart.
 fn assert_monotonic_and_even(scans: &[Scan]) {
     for w in scans.windows(2) {
@@ -466,7 +466,10 @@ fn assert_monotonic_and_even(scans: &[Scan]) {
             a.sequence,
             a.stamp_end_ns
         );
-        if b.sequence == a.sequence + 1 && a.lost_samples == 0 && b.lost_samples == 0 {
+        // Whole revolutions only: one whose first capsules were lost starts
+        // later (its revolution boundary was in the gap).
+        let whole = |h: &ScanHeader| h.lost_samples == 0 && h.sample_count >= 1595;
+        if b.sequence == a.sequence + 1 && whole(a) && whole(b) {
             let dt = (b.stamp_start_ns - a.stamp_start_ns) as f64 / 1e6;
             assert!(
                 (dt - 100.0).abs() <= 1.5,
@@ -620,4 +623,41 @@ fn stamps_follow_the_device_clock_through_a_reader_pause() {
     assert_monotonic_and_even(&all);
     assert!(p99s <= 15.0, "steady p99 {p99s:.2} ms");
     assert!(p99a <= 15.0, "after-pause p99 {p99a:.2} ms");
+}
+
+/// A device that falls behind: its writer stops for 0.3 s every second and
+/// then sends the backlog in one burst, while 5 % of its capsules are lost.
+#[test]
+fn writer_pauses_and_lost_capsules_keep_samples_and_stamps_right() {
+    let (dir, root) = setup("wpause");
+    let (emu, link) = emulator(
+        &dir,
+        Faults {
+            drop_packets: 0.05,
+            writer_pause_every: Some(Duration::from_secs(1)),
+            writer_pause_for: Duration::from_millis(300),
+            ..Faults::default()
+        },
+    );
+    emu.record_truth();
+    let (_ipc, sub) = subscriber(&root);
+    let driver = Driver::spawn(&link, &root, &dir);
+    let _ = collect(&sub, 10, Duration::from_secs(10), &driver);
+    let scans = collect(&sub, 40, Duration::from_secs(8), &driver);
+    let truth = Truth::new(emu.take_truth());
+    let v = judge(&truth, &scans);
+    drop(driver);
+    emu.shutdown();
+    let p99 = percentile(&v.stamp_errors, 0.99) / 1e6;
+    eprintln!(
+        "writer paused 0.3 s every 1 s, 5 % capsules lost: {} wrong of {} samples, {:.1} % delivered, \
+         stamp error p50 {:.2} ms p99 {p99:.2} ms",
+        v.wrong,
+        v.samples,
+        100.0 * delivered_share(&scans),
+        percentile(&v.stamp_errors, 0.5) / 1e6,
+    );
+    assert_eq!(v.wrong, 0, "first wrong sample: {}", v.first_wrong);
+    assert_monotonic_and_even(&scans);
+    assert!(p99 <= 15.0, "p99 {p99:.2} ms");
 }
