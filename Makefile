@@ -6,7 +6,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DATA ?= ../shared/data/lidar-camera-dataset
 OUT ?= out
 
-.PHONY: all deps build test fmt-check clippy unit bench eval demo soak install clean
+.PHONY: all deps build test fmt-check clippy unit bench eval sweep demo soak install clean
 
 all: build
 
@@ -42,6 +42,14 @@ eval: deps
 		target/release/layoutctl run --quiet --dataset $(DATA)/$$s --out $(OUT)/$$s || exit 1; \
 		target/release/layoutctl eval --dataset $(DATA)/$$s --out $(OUT)/$$s || true; \
 	done
+
+# The alignment sweep (issue 15): N random worlds and mounts (seeded by SEED)
+# through the offline engine, scored against the simulator's truth; prints one
+# table and writes per-draw rows and scenario files to $(OUT)/sweep.
+N ?= 100
+SEED ?= 1
+sweep:
+	$(CARGO) run --release -p layoutd-sim --example sweep -- --n $(N) --seed $(SEED) --out $(OUT)/sweep
 
 # Simulator -> replay-driver -> layoutd -> layoutctl echo, then the offline
 # outputs and the errors against the truth. DATA=dir plays a dataset instead.

@@ -21,6 +21,7 @@ mod noise;
 pub mod rig;
 pub mod scenario;
 pub mod simulator;
+pub mod sweep;
 pub mod texture;
 pub mod trajectory;
 pub mod truth;

@@ -1,0 +1,80 @@
+//! The alignment sweep (issue 15): random worlds and mounts through the
+//! offline engine, one table over all draws (`layoutd_sim::sweep`).
+//!
+//! `cargo run --release -p layoutd-sim --example sweep -- [--n 100] [--seed 1]
+//! [--out out/sweep] [--width 640] [--supersample 2] [--keyframes 150]
+//! [--only K] [--quiet]`
+//! - `--n`: draws; `--seed`: the sweep's seed;
+//! - `--out`: writes `draw-NNNN.toml` (replay with `layoutctl sim --scenario`),
+//!   `draw-NNNN.keyframes.jsonl`, `draws.jsonl`, `summary.json`, `table.txt`;
+//! - `--width`: image width (the paper's camera scaled, 16:9);
+//! - `--keyframes`: the path is cut after this many keyframes;
+//! - `--only K`: run draw K of the sweep alone (its files keep the index K);
+//! - `--quiet`: no line per draw on stderr.
+//!
+//! `make sweep N=100 SEED=1 OUT=out/sweep` runs it in release.
+
+use layoutd_sim::sweep::{self, SweepOptions};
+use std::process::ExitCode;
+
+fn value<T: std::str::FromStr>(args: &[String], i: usize, name: &str) -> Result<T, String> {
+    let v = args
+        .get(i + 1)
+        .ok_or_else(|| format!("{name} needs a value"))?;
+    v.parse()
+        .map_err(|_| format!("{name}: `{v}` is not a valid value"))
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut n = 100usize;
+    let mut seed = 1u64;
+    let mut only: Option<usize> = None;
+    let mut opts = SweepOptions {
+        progress: true,
+        ..SweepOptions::default()
+    };
+    let mut i = 0;
+    while i < args.len() {
+        let r = match args[i].as_str() {
+            "--n" => value(&args, i, "--n").map(|v| n = v),
+            "--seed" => value(&args, i, "--seed").map(|v| seed = v),
+            "--out" => value::<String>(&args, i, "--out").map(|v| opts.out = Some(v.into())),
+            "--width" => value(&args, i, "--width").map(|v| opts.generate.image_width = v),
+            "--supersample" => {
+                value(&args, i, "--supersample").map(|v| opts.generate.supersample = v)
+            }
+            "--keyframes" => value(&args, i, "--keyframes").map(|v| opts.generate.max_keyframes = v),
+            "--only" => value(&args, i, "--only").map(|v| only = Some(v)),
+            "--quiet" => {
+                opts.progress = false;
+                i += 1;
+                continue;
+            }
+            other => Err(format!("unknown argument `{other}`")),
+        };
+        if let Err(e) = r {
+            eprintln!("sweep: {e}");
+            return ExitCode::from(2);
+        }
+        i += 2;
+    }
+    if opts.generate.image_width < 64 || opts.generate.image_width > 3840 {
+        eprintln!("sweep: --width must be in 64..=3840");
+        return ExitCode::from(2);
+    }
+    let result = match only {
+        None => sweep::run(n, seed, &opts),
+        Some(k) => sweep::run_one(k, seed, &opts),
+    };
+    match result {
+        Ok(report) => {
+            print!("{}", report.table());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("sweep: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
