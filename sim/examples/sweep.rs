@@ -2,7 +2,7 @@
 //! offline engine, one table over all draws (`layoutd_sim::sweep`).
 //!
 //! `cargo run --release -p layoutd-sim --example sweep -- [--n 100] [--seed 1]
-//! [--out out/sweep] [--width 640] [--supersample 2] [--keyframes 150]
+//! [--out out/sweep] [--width 640] [--supersample 1] [--keyframes 150]
 //! [--only K] [--quiet]`
 //! - `--n`: draws; `--seed`: the sweep's seed;
 //! - `--out`: writes `draw-NNNN.toml` (replay with `layoutctl sim --scenario`),
@@ -10,6 +10,9 @@
 //! - `--width`: image width (the paper's camera scaled, 16:9);
 //! - `--keyframes`: the path is cut after this many keyframes;
 //! - `--only K`: run draw K of the sweep alone (its files keep the index K);
+//! - `--scenario NAME|FILE`: one scenario (a built-in, or a draw's
+//!   `draw-NNNN.toml`) through the same engine loop and scoring, with a line
+//!   per keyframe;
 //! - `--quiet`: no line per draw on stderr.
 //!
 //! `make sweep N=100 SEED=1 OUT=out/sweep` runs it in release.
@@ -30,6 +33,7 @@ fn main() -> ExitCode {
     let mut n = 100usize;
     let mut seed = 1u64;
     let mut only: Option<usize> = None;
+    let mut scenario: Option<String> = None;
     let mut opts = SweepOptions {
         progress: true,
         ..SweepOptions::default()
@@ -46,6 +50,7 @@ fn main() -> ExitCode {
             }
             "--keyframes" => value(&args, i, "--keyframes").map(|v| opts.generate.max_keyframes = v),
             "--only" => value(&args, i, "--only").map(|v| only = Some(v)),
+            "--scenario" => value::<String>(&args, i, "--scenario").map(|v| scenario = Some(v)),
             "--quiet" => {
                 opts.progress = false;
                 i += 1;
@@ -63,6 +68,9 @@ fn main() -> ExitCode {
         eprintln!("sweep: --width must be in 64..=3840");
         return ExitCode::from(2);
     }
+    if let Some(name) = scenario {
+        return replay(&name, &opts);
+    }
     let result = match only {
         None => sweep::run(n, seed, &opts),
         Some(k) => sweep::run_one(k, seed, &opts),
@@ -70,6 +78,45 @@ fn main() -> ExitCode {
     match result {
         Ok(report) => {
             print!("{}", report.table());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("sweep: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// `--scenario`: one scenario, its keyframes and its score.
+fn replay(name: &str, opts: &SweepOptions) -> ExitCode {
+    let scenario = match layoutd_sim::Scenario::resolve(name) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("sweep: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match sweep::run_scenario(scenario, opts) {
+        Ok(r) => {
+            for k in &r.rows {
+                println!(
+                    "kf {:3} truth epoch {} {:12} epoch {:2} usable {:5} hand {:?} err {} tracks {}",
+                    k.index,
+                    k.truth_epoch,
+                    k.state,
+                    k.epoch,
+                    k.usable,
+                    k.handedness_right,
+                    k.error.map_or("-".into(), |e| format!(
+                        "{:.2} deg / {:.1} cm / {:.1} cm",
+                        e[0],
+                        100.0 * e[1],
+                        100.0 * e[2]
+                    )),
+                    k.tracks
+                );
+            }
+            println!("{}", sweep::describe(&r));
             ExitCode::SUCCESS
         }
         Err(e) => {

@@ -75,7 +75,7 @@ impl Default for GenerateOptions {
     fn default() -> Self {
         Self {
             image_width: 640,
-            supersample: 2,
+            supersample: 1,
             max_keyframes: 150,
         }
     }

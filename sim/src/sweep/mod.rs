@@ -26,6 +26,7 @@ use serde::Serialize;
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
+use crate::simulator::Simulator;
 use std::time::Instant;
 use thiserror::Error;
 
@@ -209,6 +210,59 @@ fn run_indices(
         write(&out.join("table.txt"), report.table().as_bytes())?;
     }
     Ok(report)
+}
+
+/// Runs any scenario (a replayed draw file, a built-in) through the same
+/// engine loop and scoring as a draw. Its facts come from the scenario: the
+/// knocks are its bumps given `at_keyframe`, the walls count as plain when
+/// the default wall material is paint; the room count is unknown (0).
+pub fn run_scenario(
+    scenario: crate::Scenario,
+    opts: &SweepOptions,
+) -> Result<DrawResult, crate::simulator::SimError> {
+    let spec = &scenario.spec;
+    let sim = Simulator::new(scenario.clone())?;
+    let c = &spec.camera;
+    let knocks = spec
+        .bumps
+        .iter()
+        .filter_map(|b| {
+            Some(generate::KnockFacts {
+                at_keyframe: b.at_keyframe?,
+                tilt_deg: b.tilt_deg,
+                yaw_deg: b.yaw_deg,
+                roll_deg: b.roll_deg,
+                offset_m: b.offset_m,
+                height_m: b.height_m,
+            })
+        })
+        .collect();
+    let plain = spec.world.wall_material.kind == crate::scenario::MaterialKind::Paint;
+    let facts = DrawFacts {
+        rooms: 0,
+        corridor: false,
+        plain_walls: plain,
+        wall_kind: if plain { "paint" } else { "textured" },
+        floor_kind: "?",
+        clutter: spec.world.clutter.len(),
+        mirrored: spec.lidar.mirrored,
+        tilt_deg: c.tilt_deg,
+        yaw_deg: c.yaw_deg,
+        roll_deg: c.roll_deg,
+        height_m: c.height_m,
+        offset_m: c.offset_m,
+        lidar_height_m: spec.lidar.height_m,
+        keyframes: sim.keyframes().len(),
+        first_turn: score::first_turn(&generate::headings(&sim), 0).unwrap_or(0),
+        knocks,
+    };
+    let d = Draw {
+        index: 0,
+        seed: spec.seed,
+        scenario,
+        facts,
+    };
+    run_draw(&d, opts)
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<(), SweepError> {
