@@ -13,6 +13,7 @@
 //! - `--scenario NAME|FILE`: one scenario (a built-in, or a draw's
 //!   `draw-NNNN.toml`) through the same engine loop and scoring, with a line
 //!   per keyframe;
+//! - `--generate-only`: draw the worlds and print what they are, run nothing;
 //! - `--quiet`: no line per draw on stderr.
 //!
 //! `make sweep N=100 SEED=1 OUT=out/sweep` runs it in release.
@@ -34,6 +35,7 @@ fn main() -> ExitCode {
     let mut seed = 1u64;
     let mut only: Option<usize> = None;
     let mut scenario: Option<String> = None;
+    let mut generate_only = false;
     let mut opts = SweepOptions {
         progress: true,
         ..SweepOptions::default()
@@ -51,6 +53,11 @@ fn main() -> ExitCode {
             "--keyframes" => value(&args, i, "--keyframes").map(|v| opts.generate.max_keyframes = v),
             "--only" => value(&args, i, "--only").map(|v| only = Some(v)),
             "--scenario" => value::<String>(&args, i, "--scenario").map(|v| scenario = Some(v)),
+            "--generate-only" => {
+                generate_only = true;
+                i += 1;
+                continue;
+            }
             "--quiet" => {
                 opts.progress = false;
                 i += 1;
@@ -67,6 +74,18 @@ fn main() -> ExitCode {
     if opts.generate.image_width < 64 || opts.generate.image_width > 3840 {
         eprintln!("sweep: --width must be in 64..=3840");
         return ExitCode::from(2);
+    }
+    if generate_only {
+        for k in 0..n {
+            match sweep::draw(sweep::draw_seed(seed, k), k, &opts.generate) {
+                Ok(d) => println!("draw {k} seed {}: {:?}", d.seed, d.facts),
+                Err(e) => {
+                    eprintln!("sweep: draw {k}: {e}");
+                    return ExitCode::FAILURE;
+                }
+            }
+        }
+        return ExitCode::SUCCESS;
     }
     if let Some(name) = scenario {
         return replay(&name, &opts);

@@ -167,7 +167,7 @@ const MARGIN_M: f64 = 0.7;
 /// Turn radius of the path's fillets, m.
 const TURN_RADIUS_M: f64 = 0.45;
 /// Attempts before giving up on a seed.
-const ATTEMPTS: usize = 40;
+const ATTEMPTS: usize = 200;
 /// Fewest keyframes of a draw: the first turn, alignment after it, knocks.
 const MIN_KEYFRAMES: usize = 50;
 /// A knock comes at least this many keyframes after the first turn or the
@@ -540,13 +540,32 @@ fn sketch(seed: u64, rng: &mut ChaCha8Rng, opts: &GenerateOptions) -> Result<Ske
             let (yd, _) = doors[i - 1];
             wp.push([r.x0 + MARGIN_M, yd]);
         }
-        for _ in 0..visits {
-            wp.push(r.inner_point(MARGIN_M, rng));
+        let exit = if i + 1 < n_rooms {
+            Some([r.x1 - MARGIN_M, doors[i].0])
+        } else {
+            None
+        };
+        for v in 0..visits {
+            // The first candidate that keeps the path's turns gentle (see
+            // `check_path`), towards the room's exit for the last visit.
+            let next = if v + 1 == visits { exit } else { None };
+            let mut chosen = None;
+            for _ in 0..60 {
+                let c = r.inner_point(MARGIN_M, rng);
+                let mut t = wp.clone();
+                t.push(c);
+                t.extend(next);
+                if check_path(&t).is_ok() {
+                    chosen = Some(c);
+                    break;
+                }
+            }
+            match chosen {
+                Some(c) => wp.push(c),
+                None => break,
+            }
         }
-        if i + 1 < n_rooms {
-            let (yd, _) = doors[i];
-            wp.push([r.x1 - MARGIN_M, yd]);
-        }
+        wp.extend(exit);
     }
     let wp: Vec<[f64; 2]> = wp
         .iter()
