@@ -50,7 +50,9 @@ fn main() -> ExitCode {
             "--supersample" => {
                 value(&args, i, "--supersample").map(|v| opts.generate.supersample = v)
             }
-            "--keyframes" => value(&args, i, "--keyframes").map(|v| opts.generate.max_keyframes = v),
+            "--keyframes" => {
+                value(&args, i, "--keyframes").map(|v| opts.generate.max_keyframes = v)
+            }
             "--only" => value(&args, i, "--only").map(|v| only = Some(v)),
             "--scenario" => value::<String>(&args, i, "--scenario").map(|v| scenario = Some(v)),
             "--generate-only" => {

@@ -151,9 +151,11 @@ pub struct Draw {
 /// The seed of draw `index` of a sweep seeded `sweep_seed` (SplitMix64 of
 /// both: neighbouring draws get unrelated streams).
 pub fn draw_seed(sweep_seed: u64, index: usize) -> u64 {
-    let mut z = sweep_seed
-        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
-        .wrapping_add((index as u64).wrapping_add(1).wrapping_mul(0xbf58_476d_1ce4_e5b9));
+    let mut z = sweep_seed.wrapping_mul(0x9e37_79b9_7f4a_7c15).wrapping_add(
+        (index as u64)
+            .wrapping_add(1)
+            .wrapping_mul(0xbf58_476d_1ce4_e5b9),
+    );
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     // 63 bits: the seed goes into the scenario file, whose integers are i64.
@@ -504,8 +506,15 @@ fn sketch(seed: u64, rng: &mut ChaCha8Rng, opts: &GenerateOptions) -> Result<Ske
     for w in rooms.windows(2) {
         let (lo, hi) = (w[0].y0.max(w[1].y0), w[0].y1.min(w[1].y1));
         let width = uniform(rng, 1.0, 1.3);
-        let yd = uniform(rng, lo + MARGIN_M.max(0.2 + width / 2.0), hi - MARGIN_M.max(0.2 + width / 2.0));
-        let (width, yd) = ((width * 100.0).round() / 100.0, (yd * 100.0).round() / 100.0);
+        let yd = uniform(
+            rng,
+            lo + MARGIN_M.max(0.2 + width / 2.0),
+            hi - MARGIN_M.max(0.2 + width / 2.0),
+        );
+        let (width, yd) = (
+            (width * 100.0).round() / 100.0,
+            (yd * 100.0).round() / 100.0,
+        );
         let xb = w[0].x1;
         let from = yd - width / 2.0 - lo;
         doors.push((yd, width));
@@ -569,7 +578,12 @@ fn sketch(seed: u64, rng: &mut ChaCha8Rng, opts: &GenerateOptions) -> Result<Ske
     }
     let wp: Vec<[f64; 2]> = wp
         .iter()
-        .map(|p| [(p[0] * 100.0).round() / 100.0, (p[1] * 100.0).round() / 100.0])
+        .map(|p| {
+            [
+                (p[0] * 100.0).round() / 100.0,
+                (p[1] * 100.0).round() / 100.0,
+            ]
+        })
         .collect();
     check_path(&wp)?;
 
@@ -577,9 +591,17 @@ fn sketch(seed: u64, rng: &mut ChaCha8Rng, opts: &GenerateOptions) -> Result<Ske
     let mut clutter = String::new();
     let mut n_clutter = 0;
     for r in &rooms {
-        let k = if r.corridor { 0 } else { rng.random_range(0..=3usize) };
+        let k = if r.corridor {
+            0
+        } else {
+            rng.random_range(0..=3usize)
+        };
         for _ in 0..k {
-            let size = [uniform(rng, 0.3, 1.2), uniform(rng, 0.3, 1.0), uniform(rng, 0.2, 1.2)];
+            let size = [
+                uniform(rng, 0.3, 1.2),
+                uniform(rng, 0.3, 1.0),
+                uniform(rng, 0.2, 1.2),
+            ];
             let half = 0.5 * (size[0].hypot(size[1]));
             let c = r.inner_point(0.1 + half, rng);
             // Clear of the path's lines and (more) of its corners, whose
@@ -779,11 +801,16 @@ fn round2(v: f64) -> f64 {
 fn simplify(p: &[[f64; 2]]) -> Vec<[f64; 2]> {
     let mut q: Vec<[f64; 2]> = Vec::new();
     for &v in p {
-        if q.last().is_none_or(|l| (l[0] - v[0]).abs() > 1e-6 || (l[1] - v[1]).abs() > 1e-6) {
+        if q.last()
+            .is_none_or(|l| (l[0] - v[0]).abs() > 1e-6 || (l[1] - v[1]).abs() > 1e-6)
+        {
             q.push(v);
         }
     }
-    while q.len() > 1 && (q[0][0] - q[q.len() - 1][0]).abs() < 1e-6 && (q[0][1] - q[q.len() - 1][1]).abs() < 1e-6 {
+    while q.len() > 1
+        && (q[0][0] - q[q.len() - 1][0]).abs() < 1e-6
+        && (q[0][1] - q[q.len() - 1][1]).abs() < 1e-6
+    {
         q.pop();
     }
     let n = q.len();
@@ -809,13 +836,22 @@ fn check_path(wp: &[[f64; 2]]) -> Result<(), String> {
         let d1 = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
         let d2 = [w[2][0] - w[1][0], w[2][1] - w[1][1]];
         let (l1, l2) = (d1[0].hypot(d1[1]), d2[0].hypot(d2[1]));
-        let turn = (d1[0] * d2[1] - d1[1] * d2[0]).atan2(d1[0] * d2[0] + d1[1] * d2[1]).abs();
+        let turn = (d1[0] * d2[1] - d1[1] * d2[0])
+            .atan2(d1[0] * d2[0] + d1[1] * d2[1])
+            .abs();
         if turn > 135f64.to_radians() {
-            return Err(format!("turn of {:.0} deg at waypoint {}", turn.to_degrees(), i + 1));
+            return Err(format!(
+                "turn of {:.0} deg at waypoint {}",
+                turn.to_degrees(),
+                i + 1
+            ));
         }
         let tangent = TURN_RADIUS_M * (turn / 2.0).tan();
         if tangent > 0.5 * l1.min(l2) {
-            return Err(format!("legs too short for the fillet at waypoint {}", i + 1));
+            return Err(format!(
+                "legs too short for the fillet at waypoint {}",
+                i + 1
+            ));
         }
     }
     Ok(())

@@ -21,12 +21,12 @@ pub use generate::{draw, draw_seed, Draw, DrawFacts, GenerateError, GenerateOpti
 pub use run::{run_draw, run_engine, DrawResult};
 pub use score::{DrawScore, KeyframeScore};
 
+use crate::simulator::Simulator;
 use layoutd_fusion::align::AlignmentStatus;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use crate::simulator::Simulator;
 use std::time::Instant;
 use thiserror::Error;
 

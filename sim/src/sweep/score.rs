@@ -41,7 +41,9 @@ pub fn first_turn(headings: &[f64], from: usize) -> Option<usize> {
     let need = TURN_DEG.to_radians();
     (from..headings.len()).find(|&k| {
         let lo = from.max(k.saturating_sub(TURN_WINDOW));
-        headings[lo..k].iter().any(|h| (headings[k] - h).abs() >= need)
+        headings[lo..k]
+            .iter()
+            .any(|h| (headings[k] - h).abs() >= need)
     })
 }
 
@@ -215,9 +217,10 @@ pub fn score_draw(facts: &DrawFacts, headings: &[f64], rows: &[KeyframeScore]) -
         .iter()
         .filter(|r| r.false_valid() && !graced(r.index))
         .collect();
-    let false_valid_worst = fv.iter().filter_map(|r| r.error).reduce(|a, b| {
-        [a[0].max(b[0]), a[1].max(b[1]), a[2].max(b[2])]
-    });
+    let false_valid_worst = fv
+        .iter()
+        .filter_map(|r| r.error)
+        .reduce(|a, b| [a[0].max(b[0]), a[1].max(b[1]), a[2].max(b[2])]);
     let usable: Vec<&KeyframeScore> = rows.iter().filter(|r| r.usable).collect();
     let handedness_right = if usable.is_empty() {
         None
