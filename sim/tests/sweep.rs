@@ -11,6 +11,15 @@
 //!
 //! How fast the alignment comes (the shares of the table) is what the full
 //! sweep (`make sweep`) reports; it is not asserted here.
+//!
+//! At 480x270 the engine's default (pixel-tuned) vision finds no KLT tracks
+//! at all, even on the shipped `bump` scenario, so the reduced-resolution
+//! sweep never becomes usable and its invariants hold without being tested
+//! hard. `a_full_resolution_sweep_never_publishes_a_wrong_alignment` runs the
+//! same checks at 1920x1080, where the engine aligns (and, before issue 15's
+//! validity work, publishes false-valid keyframes): it is ignored until that
+//! work lands; run it with `cargo test -p layoutd-sim --test sweep --
+//! --ignored`.
 
 mod common;
 
@@ -75,9 +84,27 @@ fn the_generator_is_deterministic_and_its_draws_are_valid_files() {
 
 #[test]
 fn a_small_sweep_never_publishes_a_wrong_alignment() {
-    let out = common::scratch("sweep-run");
+    check_sweep("sweep-run", ci_options());
+}
+
+#[test]
+#[ignore = "fails until issue 15's validity-from-evidence lands (false-valid keyframes at 1920x1080)"]
+fn a_full_resolution_sweep_never_publishes_a_wrong_alignment() {
+    check_sweep(
+        "sweep-run-full",
+        GenerateOptions {
+            image_width: 1920,
+            supersample: 1,
+            max_keyframes: 60,
+        },
+    );
+}
+
+/// The small sweep with `generate`, and every check of the module doc.
+fn check_sweep(name: &str, generate: GenerateOptions) {
+    let out = common::scratch(name);
     let opts = SweepOptions {
-        generate: ci_options(),
+        generate,
         out: Some(out.clone()),
         progress: false,
         uncertainty: None,

@@ -197,6 +197,11 @@ fn run_indices(
             eprintln!("{}", progress_line(&r));
         }
         draws.push(r);
+        if let Some(out) = &opts.out {
+            // The table so far: a sweep stopped early still has one.
+            let summary = summarise(&draws, start.elapsed().as_secs_f64());
+            write_table(out, seed, &draws, &summary)?;
+        }
     }
     let summary = summarise(&draws, start.elapsed().as_secs_f64());
     let report = SweepReport {
@@ -205,11 +210,23 @@ fn run_indices(
         summary,
     };
     if let Some(out) = &opts.out {
-        let json = serde_json::to_vec_pretty(&report.summary).unwrap_or_default();
-        write(&out.join("summary.json"), &json)?;
-        write(&out.join("table.txt"), report.table().as_bytes())?;
+        write_table(out, seed, &report.draws, &report.summary)?;
     }
     Ok(report)
+}
+
+fn write_table(
+    out: &Path,
+    seed: u64,
+    draws: &[DrawResult],
+    summary: &SweepSummary,
+) -> Result<(), SweepError> {
+    let json = serde_json::to_vec_pretty(summary).unwrap_or_default();
+    write(&out.join("summary.json"), &json)?;
+    write(
+        &out.join("table.txt"),
+        table(seed, draws, summary).as_bytes(),
+    )
 }
 
 /// Runs any scenario (a replayed draw file, a built-in) through the same
@@ -371,12 +388,18 @@ impl SweepReport {
     /// The one table over all draws, then one line per draw that had
     /// false-valid keyframes, the wrong handedness, or never (re-)aligned.
     pub fn table(&self) -> String {
-        let s = &self.summary;
+        table(self.seed, &self.draws, &self.summary)
+    }
+}
+
+/// The table of [`SweepReport::table`] over `draws`.
+fn table(seed: u64, draws: &[DrawResult], s: &SweepSummary) -> String {
+    {
         let mut t = String::new();
         let _ = writeln!(
             t,
             "alignment sweep: {} draws, seed {}, {} keyframes",
-            s.draws, self.seed, s.keyframes
+            s.draws, seed, s.keyframes
         );
         let row = |t: &mut String, k: &str, v: String| {
             let _ = writeln!(t, "  {k:<58} {v}");
@@ -456,8 +479,7 @@ impl SweepReport {
                 s.seconds / s.draws.max(1) as f64
             ),
         );
-        let bad: Vec<&DrawResult> = self
-            .draws
+        let bad: Vec<&DrawResult> = draws
             .iter()
             .filter(|d| {
                 d.score.false_valid > 0
