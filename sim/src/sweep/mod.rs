@@ -35,7 +35,7 @@ use thiserror::Error;
 pub type UncertaintyFn = fn(&AlignmentStatus) -> Option<[f64; 3]>;
 
 /// How to run a sweep.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct SweepOptions {
     /// Image size, keyframe count, anti-aliasing of the draws.
     pub generate: GenerateOptions,
@@ -48,16 +48,6 @@ pub struct SweepOptions {
     pub uncertainty: Option<UncertaintyFn>,
 }
 
-impl Default for SweepOptions {
-    fn default() -> Self {
-        Self {
-            generate: GenerateOptions::default(),
-            out: None,
-            progress: false,
-            uncertainty: None,
-        }
-    }
-}
 
 /// Why a sweep stopped.
 #[derive(Debug, Error)]
