@@ -45,7 +45,8 @@ eval: deps
 
 # The alignment sweep (issue 15): N random worlds and mounts (seeded by SEED)
 # through the offline engine, scored against the simulator's truth; prints one
-# table and writes per-draw rows and scenario files to $(OUT)/sweep.
+# table and writes per-draw rows and scenario files to $(OUT)/sweep. Full
+# 1920x1080 images, 100 keyframes a draw: about 30 s of one core per draw.
 N ?= 100
 SEED ?= 1
 sweep:

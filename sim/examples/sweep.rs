@@ -2,7 +2,7 @@
 //! offline engine, one table over all draws (`layoutd_sim::sweep`).
 //!
 //! `cargo run --release -p layoutd-sim --example sweep -- [--n 100] [--seed 1]
-//! [--out out/sweep] [--width 640] [--supersample 1] [--keyframes 150]
+//! [--out out/sweep] [--width 1920] [--supersample 1] [--keyframes 100]
 //! [--only K] [--quiet]`
 //! - `--n`: draws; `--seed`: the sweep's seed;
 //! - `--out`: writes `draw-NNNN.toml` (replay with `layoutctl sim --scenario`),

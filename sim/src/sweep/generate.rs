@@ -71,12 +71,15 @@ pub struct GenerateOptions {
     pub max_keyframes: usize,
 }
 
+/// The full sweep's: the paper's full 1920x1080 camera (the engine's
+/// default vision parameters are in pixels of it: at 960 px or less it finds
+/// no KLT tracks at all), 100 keyframes.
 impl Default for GenerateOptions {
     fn default() -> Self {
         Self {
-            image_width: 640,
+            image_width: 1920,
             supersample: 1,
-            max_keyframes: 150,
+            max_keyframes: 100,
         }
     }
 }

@@ -48,7 +48,6 @@ pub struct SweepOptions {
     pub uncertainty: Option<UncertaintyFn>,
 }
 
-
 /// Why a sweep stopped.
 #[derive(Debug, Error)]
 pub enum SweepError {
