@@ -43,7 +43,7 @@ eval: deps
 		target/release/layoutctl eval --dataset $(DATA)/$$s --out $(OUT)/$$s || true; \
 	done
 
-# The alignment sweep (issue 15): N random worlds and mounts (seeded by SEED)
+# The alignment sweep (docs/design.md §9.4): N random worlds and mounts (seeded by SEED)
 # through the offline engine, scored against the simulator's truth; prints one
 # table and writes per-draw rows and scenario files to $(OUT)/sweep. Full
 # 1920x1080 images, 100 keyframes a draw: about 30 s of one core per draw.

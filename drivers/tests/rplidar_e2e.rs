@@ -335,7 +335,7 @@ fn unplug_for_three_seconds_and_replug() {
 
 // ---------------------------------------------------------------------------
 // Against the emulator's truth stream: lost and corrupted capsules, and the
-// stamps (issue 16, defects 1 and 2).
+// stamps (docs/design.md §3.4-3.5).
 
 /// The truth samples that went out, sorted by counter-clockwise angle.
 struct Truth {

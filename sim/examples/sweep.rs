@@ -1,4 +1,4 @@
-//! The alignment sweep (issue 15): random worlds and mounts through the
+//! The alignment sweep (docs/design.md §9.4): random worlds and mounts through the
 //! offline engine, one table over all draws (`layoutd_sim::sweep`).
 //!
 //! `cargo run --release -p layoutd-sim --example sweep -- [--n 100] [--seed 1]

@@ -1,4 +1,4 @@
-//! The alignment sweep in CI (issue 15, Build item 5): a small sweep of
+//! The alignment sweep in CI (docs/design.md §9.4): a small sweep of
 //! random worlds and mounts at reduced resolution through the whole offline
 //! engine, asserting what must always hold whatever the world:
 //! - no false-valid keyframe in any draw (usable but more than 1 deg, 6 cm
@@ -16,7 +16,7 @@
 //! at all, even on the shipped `bump` scenario, so the reduced-resolution
 //! sweep never becomes usable and its invariants hold without being tested
 //! hard. `a_full_resolution_sweep_never_publishes_a_wrong_alignment` runs the
-//! same checks at 1920x1080, where the engine aligns (and, before issue 15's
+//! same checks at 1920x1080, where the engine aligns (and, before the validity gate's
 //! validity work, publishes false-valid keyframes): it is ignored until that
 //! work lands; run it with `cargo test -p layoutd-sim --test sweep --
 //! --ignored`.
@@ -51,7 +51,7 @@ fn the_generator_is_deterministic_and_its_draws_are_valid_files() {
         assert_eq!(a.scenario.source_text, b.scenario.source_text, "draw {i}");
         assert_eq!(a.facts, b.facts, "draw {i}");
         assert_ne!(s, draw_seed(SEED + 1, i));
-        // The mount and the knocks are in the practical range of issue 15.
+        // The mount and the knocks are in the practical range of docs/design.md §9.4.
         let f = &a.facts;
         assert!((0.0..=35.0).contains(&f.tilt_deg), "{f:?}");
         assert!(f.yaw_deg.abs() <= 45.0 && f.roll_deg.abs() <= 5.0, "{f:?}");

@@ -1,4 +1,4 @@
-//! Random worlds and mounts for the sweep (issue 15, Build item 5).
+//! Random worlds and mounts for the sweep (docs/design.md §9.4).
 //!
 //! Each draw is a scenario file's text, parsed by [`Scenario::from_toml_str`]
 //! like any file, so the exact world a draw ran on can be written out and
@@ -132,7 +132,7 @@ pub struct DrawFacts {
     pub lidar_height_m: f64,
     /// Keyframes of the path.
     pub keyframes: usize,
-    /// 0-based index of the first turn (issue 15's definition).
+    /// 0-based index of the first turn (docs/design.md §9.4).
     pub first_turn: usize,
     /// The knocks.
     pub knocks: Vec<KnockFacts>,
@@ -179,7 +179,7 @@ const MIN_KEYFRAMES: usize = 50;
 /// previous knock (the alignment before it can settle).
 const KNOCK_GAP: usize = 20;
 /// After the turn that follows a knock, at least this many keyframes remain
-/// (the re-alignment's window, issue 15: within 10 of that turn).
+/// (the re-alignment's window: within 10 of that turn, docs/design.md §9.4).
 const AFTER_TURN: usize = 12;
 
 /// An axis-aligned room of the chain.

@@ -1,4 +1,4 @@
-//! The alignment sweep (issue 15, Build item 5): the whole offline engine on
+//! The alignment sweep (docs/design.md §9.4): the whole offline engine on
 //! random worlds and mounts nobody tuned on, scored against the simulator's
 //! truth, summarised in one table.
 //!

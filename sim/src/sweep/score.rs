@@ -1,4 +1,4 @@
-//! Scoring a draw against the simulator's truth, with issue 15's
+//! Scoring a draw against the simulator's truth, with docs/design.md §9.4's
 //! definitions (its "Must show"):
 //! - the error of an alignment, against the truth of its keyframe: the
 //!   geodesic rotation angle of the camera, its horizontal offset and its

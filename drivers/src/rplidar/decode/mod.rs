@@ -2,7 +2,7 @@
 //! nodes (0x81), legacy express capsules (0x82), ultra capsules (0x84, with the
 //! optical angle compensation) and dense capsules (0x85) (docs/design.md §3.3),
 //! each in its own module ([`standard`], [`capsule`] with one file per capsule
-//! format). Revolution assembly (§2.7) is in `super::revolution`; the
+//! format). Revolution assembly (§3.4) is in `super::revolution`; the
 //! device-side encoders live with the emulator, in the
 //! `layoutd-rplidar-emulator` crate.
 //!
