@@ -10,8 +10,6 @@
 //!
 //! `cargo bench -p layoutd --bench latency`
 
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -23,6 +21,10 @@ use layoutd_ipc::{
 };
 use layoutd_sim::{Scenario, Simulator};
 
+#[path = "../tests/support/mod.rs"]
+mod support;
+use support::{DaemonConfig, Env, Proc};
+
 const KEYFRAMES: usize = 24;
 const STEP_NS: u64 = 200_000_000;
 /// Wall-clock spacing of the keyframes the bench publishes.
@@ -33,18 +35,14 @@ struct Keyframe {
     pixels: Vec<u8>,
 }
 
-struct Daemon(Child, PathBuf);
+/// The daemon, stopped cleanly (SIGTERM) at the end; its folder goes with
+/// the [`Env`] (kept with `LAYOUTD_BENCH_KEEP` set).
+struct Daemon(Proc);
 
 impl Drop for Daemon {
     fn drop(&mut self) {
-        // SAFETY: kill(2) on our own child.
-        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
-        let _ = self.0.wait();
-        if std::env::var_os("LAYOUTD_BENCH_KEEP").is_some() {
-            eprintln!("daemon log kept in {}", self.1.display());
-        } else {
-            let _ = std::fs::remove_dir_all(&self.1);
-        }
+        self.0.signal(libc::SIGTERM);
+        let _ = self.0.child.wait();
     }
 }
 
@@ -83,26 +81,15 @@ fn main() {
         })
         .collect();
 
-    let root = format!("layoutd-bench/latency-{}", std::process::id());
-    let dir = std::env::temp_dir().join(format!("layoutd-bench-latency-{}", std::process::id()));
-    std::fs::create_dir_all(dir.join("state")).expect("dir");
-    let config = dir.join("layoutd.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[ipc]\nroot = \"{root}\"\n[log]\nlevel = \"warn\"\n[daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = 60.0\n[daemon.keyframe]\ndistance_m = 0.05\nrotation_rad = 0.05\n"
-        ),
-    )
-    .expect("config");
-    let log = std::fs::File::create(dir.join("layoutd.log")).expect("log");
-    let child = Command::new(env!("CARGO_BIN_EXE_layoutd"))
-        .arg("--config")
-        .arg(&config)
-        .stdout(Stdio::null())
-        .stderr(log)
-        .spawn()
-        .expect("spawn layoutd");
-    let _daemon = Daemon(child, dir);
+    let env = Env::new("bench", "latency");
+    env.write_config(&DaemonConfig {
+        log_level: "warn",
+        keyframe_distance_m: 0.05,
+        keyframe_rotation_rad: Some(0.05),
+        ..DaemonConfig::default()
+    });
+    let _daemon = Daemon(env.layoutd(1));
+    let root = env.root.clone();
 
     let ipc = Ipc::open_with(&root, &IpcOptions::new("bench-latency")).expect("ipc");
     let scans = ipc.scan_publisher().expect("scan pub");

@@ -139,6 +139,16 @@ pub fn save_atomic<T: Serialize>(path: &Path, state: &T) -> Result<(), SaveError
 
 /// Loads a state file; anything untrustworthy is set aside, not deleted.
 pub fn load<T: DeserializeOwned + Validate>(path: &Path) -> LoadOutcome<T> {
+    load_checked(path, |_| Ok(()))
+}
+
+/// [`load`], with `plausible` checking the state against what this run
+/// knows (the mount's plausible ranges, the map's extent): a state it
+/// refuses is set aside like a corrupt one, with its reason.
+pub fn load_checked<T: DeserializeOwned + Validate>(
+    path: &Path,
+    plausible: impl FnOnce(&T) -> Result<(), String>,
+) -> LoadOutcome<T> {
     let bytes = match fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return LoadOutcome::Missing,
@@ -149,7 +159,7 @@ pub fn load<T: DeserializeOwned + Validate>(path: &Path) -> LoadOutcome<T> {
             }
         }
     };
-    let reason = match check(&bytes) {
+    let reason = match check(&bytes).and_then(|s: T| plausible(&s).map(|()| s)) {
         Ok(state) => return LoadOutcome::Loaded(state),
         Err(r) => r,
     };

@@ -23,18 +23,17 @@
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use layoutd_fusion::align::Hypothesis;
-use layoutd_ipc::transport::{Ipc, IpcOptions};
 use layoutd_ipc::{AlignedPose, AlignmentState, AlignmentStatus, SCHEMA_VERSION};
 use layoutd_sim::{Scenario, Simulator};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 mod support;
-use support::{hypothesis, state_name, within, Proc};
+use support::{hypothesis, state_name, within, DaemonConfig, Env, Proc};
 
 /// The bump happens just before this keyframe (1-based, `bump.toml`).
 const BUMP: usize = 50;
@@ -108,20 +107,10 @@ fn errors(h: &Hypothesis, t: &TruthKeyframe) -> [f64; 3] {
 
 // ------------------------------------------------------------------ processes
 
-struct Env {
-    root: String,
-    dir: PathBuf,
-}
-
-impl Env {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("layoutd-bump-{name}-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&dir);
-        fs::create_dir_all(dir.join("state")).expect("tmp dir");
-        let env = Self {
-            root: format!("layoutd-bump/{name}-{}", std::process::id()),
-            dir,
-        };
+/// This binary's environment (see `support::Env`) with its config.
+fn test_env(name: &str) -> Env {
+    let env = Env::new("bump", name);
+    env.write_config(&DaemonConfig {
         // Keyframes every 10 cm or 0.1 rad, the engine's own odometry
         // defaults (the offline test, sim/tests/bump_pipeline.rs, runs with
         // them): the dataset's scans are 10-20 cm apart, so most become
@@ -129,52 +118,13 @@ impl Env {
         // (`AlignParams::default()`: 3 degree pairs, 6 hypotheses), not the
         // shipped config's (0.1 rad, 8): see the report. Lockstep so nothing is
         // dropped; no stale sensor while the test reads the last messages.
-        let text = format!(
-            "[ipc]\nroot = \"{}\"\n\n[log]\nlevel = \"info\"\n\n[replay]\nlockstep = true\n\n\
-             [daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = 60.0\n\n\
-             [daemon.keyframe]\ndistance_m = 0.1\nrotation_rad = 0.1\n\n\
-             [daemon.alignment]\nmin_pair_rotation_rad = 0.0524\nmax_hypotheses = 6\n",
-            env.root
-        );
-        fs::write(env.config_path(), text).expect("config");
-        env
-    }
-
-    fn config_path(&self) -> PathBuf {
-        self.dir.join("layoutd.toml")
-    }
-
-    fn log_path(&self) -> PathBuf {
-        self.dir.join("layoutd.log")
-    }
-
-    fn layoutd(&self) -> Proc {
-        support::spawn_layoutd(&self.config_path(), &self.log_path())
-    }
-
-    fn replay(&self, dataset: &Path) -> Proc {
-        support::spawn_replay(&self.root, dataset)
-    }
-
-    fn ipc(&self) -> Ipc {
-        Ipc::open_with(&self.root, &IpcOptions::new("bump-test")).expect("ipc")
-    }
-
-    fn log(&self) -> String {
-        support::read_log(&self.log_path())
-    }
-
-    fn wait_log(&self, needle: &str, limit: Duration) {
-        support::wait_log(&self.log_path(), needle, limit)
-    }
-}
-
-impl Drop for Env {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = fs::remove_dir_all(&self.dir);
-        }
-    }
+        lockstep: true,
+        keyframe_distance_m: 0.1,
+        keyframe_rotation_rad: Some(0.1),
+        alignment: "min_pair_rotation_rad = 0.0524\nmax_hypotheses = 6\n",
+        ..DaemonConfig::default()
+    });
+    env
 }
 
 /// The pose and the (last) status of each keyframe id.
@@ -214,7 +164,7 @@ fn collect(env: &Env, subs: &Subs, replay: &mut Proc, limit: Duration) -> Seen {
         }
         if !done {
             if let Some(status) = replay.exited() {
-                assert!(status.success(), "replay failed: {status:?}\n{}", env.log());
+                assert!(status.success(), "replay failed: {status:?}\n{}", env.log(1));
                 done = true;
             }
         }
@@ -223,7 +173,7 @@ fn collect(env: &Env, subs: &Subs, replay: &mut Proc, limit: Duration) -> Seen {
             "within {limit:?}: poses {:?}, statuses {:?}\n{}",
             seen.poses.keys().collect::<Vec<_>>(),
             seen.statuses.keys().collect::<Vec<_>>(),
-            env.log()
+            env.log(1)
         );
     }
 }
@@ -257,7 +207,7 @@ struct Subs {
 // ------------------------------------------------------------------ the test
 
 fn bump_realigns_across_processes() {
-    let env = Env::new("realign");
+    let env = test_env("realign");
     let mut scenario = Scenario::builtin("bump").expect("built-in bump");
     assert_eq!(
         scenario.spec.bumps.first().and_then(|b| b.at_keyframe),
@@ -291,8 +241,8 @@ fn bump_realigns_across_processes() {
         poses: ipc.pose_subscriber().expect("pose sub"),
         statuses: ipc.alignment_subscriber().expect("status sub"),
     };
-    let mut daemon = env.layoutd();
-    env.wait_log("layoutd ready", Duration::from_secs(20));
+    let mut daemon = env.layoutd(1);
+    env.wait_log(1, "layoutd ready", Duration::from_secs(20));
     let mut replay = env.replay(&data);
     let t1 = Instant::now();
     let seen = collect(&env, &subs, &mut replay, Duration::from_secs(240));

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 mod support;
 
-use support::Proc;
+use support::{DaemonConfig, Env, Proc};
 
 use layoutd_ipc::transport::{FrameGeometry, Ipc, IpcOptions};
 use layoutd_ipc::{
@@ -125,121 +125,73 @@ fn feeder(args: &[String]) -> ExitCode {
 
 // ------------------------------------------------------------------ helpers
 
-struct Env {
-    name: String,
-    root: String,
-    dir: PathBuf,
+/// This binary's environment (see `support::Env`): no lockstep (the
+/// feeder paces itself), the stale-sensor timeout of the tests below.
+fn test_env(name: &str) -> Env {
+    let env = Env::new("dp", name);
+    write_config(&env, STALE_S);
+    env
 }
 
-impl Env {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("layoutd-dp-{name}-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&dir);
-        fs::create_dir_all(dir.join("state")).expect("tmp dir");
-        let env = Self {
-            name: name.to_string(),
-            root: format!("layoutd-test/{name}-{}", std::process::id()),
-            dir,
-        };
-        env.write_config(STALE_S);
-        env
-    }
+fn write_config(env: &Env, stale_s: f64) {
+    // The intrinsics stay the paper's 1920x1080 camera: the daemon scales
+    // them to the 480x270 frames it receives.
+    env.write_config(&DaemonConfig {
+        stale_sensor_timeout_s: stale_s,
+        keyframe_distance_m: 0.15,
+        ..DaemonConfig::default()
+    });
+}
 
-    fn config_path(&self) -> PathBuf {
-        self.dir.join("layoutd.toml")
+/// Starts the `n`-th layoutd with `env` set in its environment.
+fn layoutd_with(env: &Env, n: u32, vars: &[(&str, &str)]) -> Proc {
+    let log = fs::File::create(env.log_path(n)).expect("log file");
+    // Through `sh -c 'exec'` so WATCHDOG_PID can name the daemon's own pid
+    // (systemd sets it; sd-notify ignores WATCHDOG_USEC without it).
+    let mut cmd = Command::new("/bin/sh");
+    cmd.arg("-c")
+        .arg(if vars.iter().any(|(k, _)| *k == "WATCHDOG_USEC") {
+            "WATCHDOG_PID=$$ exec \"$0\" \"$@\""
+        } else {
+            "exec \"$0\" \"$@\""
+        })
+        .arg(env!("CARGO_BIN_EXE_layoutd"))
+        .arg("--config")
+        .arg(env.config_path())
+        .env_remove("RUST_LOG")
+        .env_remove("NOTIFY_SOCKET")
+        .env_remove("WATCHDOG_USEC")
+        .env_remove("WATCHDOG_PID");
+    for (k, v) in vars {
+        cmd.env(k, v);
     }
-
-    fn state_path(&self) -> PathBuf {
-        self.dir.join("state").join("state.json")
-    }
-
-    fn log_path(&self, n: u32) -> PathBuf {
-        self.dir.join(format!("layoutd-{n}.log"))
-    }
-
-    fn write_config(&self, stale_s: f64) {
-        // The intrinsics stay the paper's 1920x1080 camera: the daemon scales
-        // them to the 480x270 frames it receives.
-        let text = format!(
-            "[ipc]\nroot = \"{}\"\n\n[log]\nlevel = \"info\"\n\n[daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = {stale_s}\n\n[daemon.keyframe]\ndistance_m = 0.15\n",
-            self.root
-        );
-        fs::write(self.config_path(), text).expect("config");
-    }
-
-    fn layoutd(&self, n: u32) -> Proc {
-        self.layoutd_with(n, &[])
-    }
-
-    fn layoutd_with(&self, n: u32, env: &[(&str, &str)]) -> Proc {
-        let log = fs::File::create(self.log_path(n)).expect("log file");
-        // Through `sh -c 'exec'` so WATCHDOG_PID can name the daemon's own pid
-        // (systemd sets it; sd-notify ignores WATCHDOG_USEC without it).
-        let mut cmd = Command::new("/bin/sh");
-        cmd.arg("-c")
-            .arg(if env.iter().any(|(k, _)| *k == "WATCHDOG_USEC") {
-                "WATCHDOG_PID=$$ exec \"$0\" \"$@\""
-            } else {
-                "exec \"$0\" \"$@\""
-            })
-            .arg(env!("CARGO_BIN_EXE_layoutd"))
-            .arg("--config")
-            .arg(self.config_path())
-            .env_remove("RUST_LOG")
-            .env_remove("NOTIFY_SOCKET")
-            .env_remove("WATCHDOG_USEC")
-            .env_remove("WATCHDOG_PID");
-        for (k, v) in env {
-            cmd.env(k, v);
-        }
-        let child = cmd
-            .stdout(Stdio::null())
-            .stderr(log)
-            .spawn()
-            .expect("spawn layoutd");
-        Proc {
-            child,
-            name: "layoutd",
-        }
-    }
-
-    fn feeder(&self, start_ns: u64) -> Proc {
-        let child = Command::new(std::env::current_exe().expect("test exe"))
-            .args([
-                "--feeder",
-                &self.root,
-                &start_ns.to_string(),
-                &SPEED.to_string(),
-            ])
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn feeder");
-        Proc {
-            child,
-            name: "feeder",
-        }
-    }
-
-    fn ipc(&self) -> Ipc {
-        Ipc::open_with(&self.root, &IpcOptions::new(&format!("test-{}", self.name))).expect("ipc")
-    }
-
-    fn log(&self, n: u32) -> String {
-        support::read_log(&self.log_path(n))
-    }
-
-    /// Waits until the log of run `n` contains `needle`.
-    fn wait_log(&self, n: u32, needle: &str, limit: Duration) {
-        support::wait_log(&self.log_path(n), needle, limit)
+    let child = cmd
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .expect("spawn layoutd");
+    Proc {
+        child,
+        name: "layoutd",
     }
 }
 
-impl Drop for Env {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = fs::remove_dir_all(&self.dir);
-        }
+/// Starts the feeder process (this binary, `--feeder`).
+fn spawn_feeder(env: &Env, start_ns: u64) -> Proc {
+    let child = Command::new(std::env::current_exe().expect("test exe"))
+        .args([
+            "--feeder",
+            &env.root,
+            &start_ns.to_string(),
+            &SPEED.to_string(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("spawn feeder");
+    Proc {
+        child,
+        name: "feeder",
     }
 }
 
@@ -266,13 +218,13 @@ macro_rules! wait_for {
 /// Keyframes flow end to end; control round trips; SIGTERM saves the state
 /// within 2 s; a restart restores it.
 fn pipeline_control_shutdown_restart() {
-    let env = Env::new("pipeline");
+    let env = test_env("pipeline");
     let ipc = env.ipc();
     let poses = ipc.pose_subscriber().expect("pose sub");
     let layouts = ipc.layout_subscriber().expect("layout sub");
     let statuses = ipc.alignment_subscriber().expect("status sub");
     let mut daemon = env.layoutd(1);
-    let _feeder = env.feeder(0);
+    let _feeder = spawn_feeder(&env, 0);
 
     // Count keyframes: every pose has its layout and its status.
     let mut pose_ids = Vec::new();
@@ -395,12 +347,12 @@ fn pipeline_control_shutdown_restart() {
 /// SIGKILL of the sensor process: the daemon stays up, reports the LiDAR
 /// stale within about a second of the timeout, and resumes with a new one.
 fn stale_sensor_and_resume() {
-    let env = Env::new("stale");
+    let env = test_env("stale");
     let ipc = env.ipc();
     let poses = ipc.pose_subscriber().expect("pose sub");
     let statuses = ipc.alignment_subscriber().expect("status sub");
     let mut daemon = env.layoutd(1);
-    let mut feeder = env.feeder(0);
+    let mut feeder = spawn_feeder(&env, 0);
     // Flowing: a keyframe and a status without stale bits.
     let (p, _) = wait_for!(poses, Duration::from_secs(40), |m| m.keyframe_id >= 2);
     wait_for!(statuses, Duration::from_secs(5), |m| m.stale_sensors == 0
@@ -428,7 +380,7 @@ fn stale_sensor_and_resume() {
     while let Some(m) = poses.receive().expect("recv") {
         last = *m.payload();
     }
-    let _feeder2 = env.feeder(last.stamp_ns - BASE_NS);
+    let _feeder2 = spawn_feeder(&env, last.stamp_ns - BASE_NS);
     wait_for!(statuses, Duration::from_secs(20), |m| m.stale_sensors == 0);
     wait_for!(poses, Duration::from_secs(20), |m| m.keyframe_id
         > last.keyframe_id);
@@ -442,7 +394,7 @@ fn stale_sensor_and_resume() {
 /// A corrupt state file is set aside (renamed, content kept); SIGHUP with a
 /// bad file is refused and a good one applied.
 fn corrupt_state_and_reload() {
-    let env = Env::new("corrupt");
+    let env = test_env("corrupt");
     let garbage = b"{\"format\": \"layoutd-state\", \"version\": 1, \"sta";
     fs::write(env.state_path(), garbage).expect("write");
     let ipc = env.ipc();
@@ -513,10 +465,10 @@ fn corrupt_state_and_reload() {
 /// on SIGTERM.
 fn notify_ready_watchdog_stopping() {
     use std::os::unix::net::UnixDatagram;
-    let env = Env::new("notify");
+    let env = test_env("notify");
     let sock_path = env.dir.join("notify.sock");
     let sock = UnixDatagram::bind(&sock_path).expect("bind notify socket");
-    let mut daemon = env.layoutd_with(
+    let mut daemon = layoutd_with(&env, 
         1,
         &[
             ("NOTIFY_SOCKET", sock_path.to_str().expect("utf-8 path")),

@@ -16,6 +16,11 @@
 //! - `restore_in_process`: the same kill and restore with the engine in this
 //!   process (deterministic), against an engine that ran through the same
 //!   keyframes: the restart costs no accuracy.
+//! - `live_equals_offline`: the contract between the daemon and the offline
+//!   runner, which drive the same `fusion::pipeline`: on the same dataset,
+//!   the daemon fed by the replay in lockstep publishes, keyframe by
+//!   keyframe, the alignment state and epoch `run_dataset` records, and the
+//!   same poses (up to the f32 the scans cross shared memory as).
 //!
 //! This binary has its own `main` (`harness = false`) so that it can also be
 //! the replay process: `e2e_convergence --replay ROOT DATASET` (SIGKILLable,
@@ -29,7 +34,7 @@
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -39,13 +44,13 @@ use layoutd_drivers::replay::dataset::{load_keyframe, Dataset};
 use layoutd_fusion::align::Hypothesis;
 use layoutd_fusion::engine::{EngineState, KeyframeData, KeyframeEngine, ScanTracker};
 use layoutd_fusion::vision::GrayView;
-use layoutd_ipc::transport::{Ipc, IpcOptions};
+use layoutd_ipc::transport::Ipc;
 use layoutd_ipc::{AlignmentState, AlignmentStatus, Handedness, SCHEMA_VERSION};
 use layoutd_sim::{Scenario, Simulator};
 use nalgebra::{Isometry3, Vector2};
 
 mod support;
-use support::{hypothesis, state_name, within, Proc};
+use support::{hypothesis, state_name, within, DaemonConfig, Env, Proc};
 
 /// The alignment issue's tolerances: rotation (deg), camera position (m), height (m).
 const TOLERANCE: [f64; 3] = [0.3, 0.02, 0.01];
@@ -124,72 +129,18 @@ fn same_mounting(a: &Hypothesis, b: &Hypothesis) -> bool {
 
 // ------------------------------------------------------------------ processes
 
-struct Env {
-    root: String,
-    dir: PathBuf,
-}
-
-impl Env {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("layoutd-e2e-{name}-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&dir);
-        fs::create_dir_all(dir.join("state")).expect("tmp dir");
-        let env = Self {
-            root: format!("layoutd-e2e/{name}-{}", std::process::id()),
-            dir,
-        };
+/// This binary's environment (see `support::Env`) with its config.
+fn test_env(name: &str) -> Env {
+    let env = Env::new("e2e", name);
+    env.write_config(&DaemonConfig {
         // Every replayed scan is a keyframe (the room's are 10-20 cm apart),
         // as in the offline runner; lockstep so none is dropped; no stale
         // sensor while the test reads the last messages.
-        let text = format!(
-            "[ipc]\nroot = \"{}\"\n\n[log]\nlevel = \"info\"\n\n[replay]\nlockstep = true\n\n\
-             [daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = 60.0\n\n\
-             [daemon.keyframe]\ndistance_m = 0.05\n",
-            env.root
-        );
-        fs::write(env.config_path(), text).expect("config");
-        env
-    }
-
-    fn config_path(&self) -> PathBuf {
-        self.dir.join("layoutd.toml")
-    }
-
-    fn state_path(&self) -> PathBuf {
-        self.dir.join("state").join("state.json")
-    }
-
-    fn log_path(&self, n: u32) -> PathBuf {
-        self.dir.join(format!("layoutd-{n}.log"))
-    }
-
-    fn layoutd(&self, n: u32) -> Proc {
-        support::spawn_layoutd(&self.config_path(), &self.log_path(n))
-    }
-
-    fn replay(&self, dataset: &Path) -> Proc {
-        support::spawn_replay(&self.root, dataset)
-    }
-
-    fn ipc(&self) -> Ipc {
-        Ipc::open_with(&self.root, &IpcOptions::new("e2e-test")).expect("ipc")
-    }
-
-    fn log(&self, n: u32) -> String {
-        support::read_log(&self.log_path(n))
-    }
-
-    fn wait_log(&self, n: u32, needle: &str, limit: Duration) {
-        support::wait_log(&self.log_path(n), needle, limit)
-    }
-}
-
-impl Drop for Env {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = fs::remove_dir_all(&self.dir);
-        }
-    }
+        lockstep: true,
+        keyframe_distance_m: 0.05,
+        ..DaemonConfig::default()
+    });
+    env
 }
 
 /// What the subscriber saw of one replay.
@@ -339,7 +290,7 @@ fn report(
 /// Replay -> layoutd -> subscriber: every keyframe's outputs arrive, and
 /// the published extrinsic converges to the truth within the tolerances.
 fn converges_across_processes() {
-    let env = Env::new("converge");
+    let env = test_env("converge");
     let sim = room();
     let truth = sim.extrinsic_at(0);
     let data = env.dir.join("room");
@@ -454,7 +405,7 @@ fn converges_across_processes() {
 /// SIGKILL mid-run, restart: the saved alignment is restored as a prior and
 /// published as confirmed after a few keyframes, same epoch, no new search winning.
 fn sigkill_then_restore() {
-    let env = Env::new("restore");
+    let env = test_env("restore");
     let sim = room();
     let truth = sim.extrinsic_at(0);
     let first_leg = env.dir.join("leg1");
@@ -618,7 +569,7 @@ fn sigkill_then_restore() {
 /// within the tolerances (with margin), and not much worse than the engine
 /// that ran through.
 fn restore_in_process() {
-    let env = Env::new("inproc");
+    let env = test_env("inproc");
     let sim = room();
     let truth = sim.extrinsic_at(0);
     let data = env.dir.join("room");
@@ -797,16 +748,103 @@ fn restore_in_process() {
     );
 }
 
+/// Live == offline: the daemon (replay in lockstep -> layoutd) and
+/// `run_dataset` on the same dataset give every keyframe the same alignment
+/// state and epoch, and the same pose. The poses agree to 1 mm / 0.1 mrad
+/// rather than bit for bit because the replay publishes the scans as f32.
+fn live_equals_offline() {
+    const KEYFRAMES: usize = 12;
+    let env = test_env("contract");
+    let data = env.dir.join("room");
+    write_room(&room(), &data, 1..=KEYFRAMES);
+
+    let ipc = env.ipc();
+    let subs = Subs::new(&ipc);
+    let mut daemon = env.layoutd(1);
+    env.wait_log(1, "layoutd ready", Duration::from_secs(20));
+    let mut replay = env.replay(&data);
+    let mut poses: BTreeMap<u64, layoutd_ipc::AlignedPose> = BTreeMap::new();
+    let t0 = Instant::now();
+    while poses.len() < KEYFRAMES {
+        if let Some(p) = subs
+            .poses
+            .receive_timeout(Duration::from_millis(200))
+            .expect("receive pose")
+        {
+            let p = *p.payload();
+            poses.insert(p.keyframe_id, p);
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(90),
+            "poses {:?}\n{}",
+            poses.keys().collect::<Vec<_>>(),
+            env.log(1)
+        );
+    }
+    assert!(
+        replay.wait_exit(Duration::from_secs(10)).success(),
+        "replay finished"
+    );
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit(Duration::from_secs(2)).success());
+
+    let offline = env.dir.join("offline");
+    let opts = RunOptions {
+        params: engine_params(&layoutd_config::Config::default(), None),
+        segmentation: false,
+        overlays: false,
+        progress: false,
+    };
+    run_dataset(&data, &offline, &opts).expect("offline run");
+    let csv = fs::read_to_string(offline.join("trajectory.csv")).expect("trajectory.csv");
+    let rows: Vec<Vec<String>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    assert_eq!(rows.len(), KEYFRAMES, "one offline pose per keyframe");
+    let (mut worst_m, mut worst_rad) = (0f64, 0f64);
+    for (id, (row, (kid, live))) in rows.iter().zip(&poses).enumerate() {
+        assert_eq!(*kid, id as u64, "keyframe ids in order");
+        let num = |i: usize| row[i].parse::<f64>().expect("number");
+        assert_eq!(
+            row[4].to_lowercase(),
+            state_name(live.alignment_state),
+            "keyframe {id}: the alignment state"
+        );
+        assert_eq!(
+            row[5].parse::<u64>().expect("epoch"),
+            live.epoch,
+            "keyframe {id}: the epoch"
+        );
+        let dm = (num(1) - live.lidar_pose[0]).hypot(num(2) - live.lidar_pose[1]);
+        let dr = layoutd_fusion::geometry::wrap_angle(num(3) - live.lidar_pose[2]).abs();
+        worst_m = worst_m.max(dm);
+        worst_rad = worst_rad.max(dr);
+        assert!(
+            dm < 1e-3 && dr < 1e-4,
+            "keyframe {id}: offline {row:?}, live {:?}",
+            live.lidar_pose
+        );
+    }
+    println!(
+        "live == offline on {KEYFRAMES} keyframes: states and epochs equal, poses within \
+         {:.2e} m / {:.2e} rad",
+        worst_m, worst_rad
+    );
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("--replay") {
         return support::replay_child(&args[2..], "e2e-replay");
     }
     let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
-    let tests: [(&str, fn()); 3] = [
+    let tests: [(&str, fn()); 4] = [
         ("converges_across_processes", converges_across_processes),
         ("sigkill_then_restore", sigkill_then_restore),
         ("restore_in_process", restore_in_process),
+        ("live_equals_offline", live_equals_offline),
     ];
     support::run_tests(&tests, filter.as_deref())
 }

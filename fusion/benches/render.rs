@@ -19,56 +19,13 @@ use scene_plan::scene_plan;
 use std::hint::black_box;
 use std::path::PathBuf;
 
-/// A camera 0.73 m up, pitched down 25 degrees, looking along `yaw`.
-fn camera(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
-    let pitch = 25f64.to_radians();
-    let z = Vector3::new(
-        yaw.cos() * pitch.cos(),
-        yaw.sin() * pitch.cos(),
-        -pitch.sin(),
-    );
-    let xc = Vector3::new(yaw.sin(), -yaw.cos(), 0.0);
-    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[xc, z.cross(&xc), z]));
-    Isometry3::from_parts(
-        Translation3::new(x, y, 0.73),
-        UnitQuaternion::from_rotation_matrix(&r),
-    )
-}
+// `camera`, `camera_rolled`, `room_with_door`: shared with the segmentation's tests.
+include!("../tests/render_fixtures/mod.rs");
 
 /// An 8 x 5 m room with a 1 m door in its far wall, an alcove, and the
 /// explored floor a little inside the walls.
 fn synthetic_room() -> FloorPlan {
-    let p = Point2::new;
-    let outline = [
-        p(0.0, 0.0),
-        p(8.0, 0.0),
-        p(8.0, 2.0),
-        p(8.0, 3.0),
-        p(8.0, 5.0),
-        p(4.0, 5.0),
-        p(4.0, 5.6),
-        p(2.5, 5.6),
-        p(2.5, 5.0),
-        p(0.0, 5.0),
-    ];
-    let walls = (0..outline.len())
-        .filter(|&i| i != 2) // the door
-        .enumerate()
-        .map(|(k, i)| PlanWall {
-            id: k as u32 + 1,
-            segment: Segment2::new(outline[i], outline[(i + 1) % outline.len()]),
-            support: 10,
-        })
-        .collect();
-    let region = outline
-        .iter()
-        .map(|q| p(q.x.clamp(0.1, 7.9), q.y.clamp(0.1, 5.5)))
-        .collect();
-    FloorPlan {
-        walls,
-        corners: outline.to_vec(),
-        region,
-    }
+    room_with_door((2.0, 3.0), 10)
 }
 
 /// The cluttered scene's LiDAR-only plan and the pose of its middle scan.

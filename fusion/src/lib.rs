@@ -19,6 +19,7 @@ pub mod eval;
 pub mod flood;
 pub mod geometry;
 pub mod lidar;
+pub mod pipeline;
 pub mod planar;
 pub mod render;
 pub mod vision;

@@ -23,8 +23,8 @@
 use layoutd_fusion::align::HandednessMode;
 use layoutd_fusion::camera::Intrinsics;
 use layoutd_fusion::dataset::{parse_poses, parse_scan};
-use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
-use layoutd_fusion::vision::GrayView;
+use layoutd_fusion::engine::EngineParams;
+use layoutd_fusion::pipeline::{FrameRef, KeyframeStage, Pipeline, PoseSource, Selection};
 use std::path::PathBuf;
 
 /// Keyframes used (keeps the test within a few seconds).
@@ -43,36 +43,33 @@ fn scene() -> Option<PathBuf> {
     }
 }
 
-/// Runs the engine over the first keyframes; returns it.
-fn run(scene: &std::path::Path, mode: HandednessMode) -> KeyframeEngine {
+/// Runs the pipeline over the first keyframes; returns its keyframe stage.
+fn run(scene: &std::path::Path, mode: HandednessMode) -> KeyframeStage {
     let mut params = EngineParams::new(Intrinsics::paper_dataset());
     params.segmentation_size = None;
     params.align.handedness = mode;
-    let mut tracker = ScanTracker::new(&params);
-    let mut engine = KeyframeEngine::new(params);
+    let mut pipeline = Pipeline::new(params, None, Selection::EveryScan);
     for n in 1..=KEYFRAMES {
         let scan_path = scene.join("lidar").join(format!("{n}.txt"));
         let text = std::fs::read_to_string(&scan_path).expect("scan file");
         let returns = parse_scan(&scan_path.display().to_string(), &text).expect("scan parses");
-        let tracked = tracker.track(&returns).expect("scan registers");
         let img = image::open(scene.join("images").join(format!("undist{n}.jpg")))
             .expect("image decodes")
             .to_luma8();
-        let (w, h) = (img.width() as usize, img.height() as usize);
+        let (width, height) = (img.width(), img.height());
         let raw = img.into_raw();
-        let view = GrayView::new(&raw, w, h, w).expect("gray image");
-        engine
-            .process(&KeyframeData {
-                id: (n - 1) as u64,
-                stamp_ns: n as u64,
-                pose: tracked.update.pose,
-                pose_information: tracked.update.pose_information,
-                points: &tracked.points,
-                image: view,
-            })
-            .expect("keyframe");
+        let frame = FrameRef {
+            pixels: &raw,
+            width,
+            height,
+        };
+        let report = pipeline
+            .push(&returns, n as u64, Some(frame), false)
+            .expect("scan registers")
+            .expect("every scan is a keyframe");
+        assert_eq!(report.pose.source, PoseSource::Fused, "keyframe");
     }
-    engine
+    pipeline.split().1
 }
 
 #[test]

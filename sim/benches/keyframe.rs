@@ -24,7 +24,8 @@ use std::time::{Duration, Instant};
 
 use criterion::Criterion;
 use layoutd_fusion::dataset::parse_scan;
-use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
+use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine};
+use layoutd_fusion::pipeline::{ScanStage, Selection};
 use layoutd_fusion::geometry::Se2;
 use layoutd_fusion::vision::frontend::FrontEnd;
 use layoutd_fusion::vision::GrayView;
@@ -65,18 +66,22 @@ fn prepare() -> (EngineParams, Vec<Prepared>) {
     scenario.spec.trajectory.max_keyframes = Some(KEYFRAMES);
     let sim = Simulator::new(scenario).expect("simulator");
     let params = EngineParams::new(sim.intrinsics());
-    let mut tracker = ScanTracker::new(&params);
+    // The pipeline's scan stage (the keyframe stage's parts are what is timed).
+    let mut tracker = ScanStage::new(&params, Selection::EveryScan);
     let mut out = Vec::new();
     for (id, kf) in sim.keyframes().iter().enumerate() {
         let text = sim.scan_at(kf.scan_start_ns).to_dataset_text();
         let returns = parse_scan("room", &text).expect("simulated scan parses");
-        let tracked = tracker.track(&returns).expect("scan registers");
+        let tracked = tracker
+            .track(&returns, kf.frame_ns)
+            .expect("scan registers")
+            .expect("every scan is a keyframe");
         let frame = sim.frame_at(kf.frame_ns);
         out.push(Prepared {
             id: id as u64,
             stamp_ns: kf.frame_ns,
-            pose: tracked.update.pose,
-            info: tracked.update.pose_information,
+            pose: tracked.pose,
+            info: tracked.pose_information,
             points: tracked.points,
             width: frame.width as usize,
             height: frame.height as usize,

@@ -9,8 +9,8 @@
 
 use layoutd_fusion::align::HandednessMode;
 use layoutd_fusion::dataset::parse_scan;
-use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
-use layoutd_fusion::vision::GrayView;
+use layoutd_fusion::engine::EngineParams;
+use layoutd_fusion::pipeline::{FrameRef, Pipeline, PoseSource, Selection};
 use layoutd_sim::scenario::Scenario;
 use layoutd_sim::simulator::Simulator;
 
@@ -32,27 +32,23 @@ fn run(name: &str, mode: HandednessMode) -> Outcome {
     let mut params = EngineParams::new(k);
     params.segmentation_size = None;
     params.align.handedness = mode;
-    let mut tracker = ScanTracker::new(&params);
-    let mut engine = KeyframeEngine::new(params);
-    for (id, kf) in sim.keyframes().iter().enumerate() {
+    let mut pipeline = Pipeline::new(params, None, Selection::EveryScan);
+    for kf in sim.keyframes() {
         let text = sim.scan_at(kf.scan_start_ns).to_dataset_text();
         let returns = parse_scan(name, &text).expect("simulated scan parses");
-        let tracked = tracker.track(&returns).expect("scan registers");
         let frame = sim.frame_at(kf.frame_ns);
-        let (w, h) = (frame.width as usize, frame.height as usize);
-        let image = GrayView::new(&frame.pixels, w, h, w).expect("gray frame");
-        engine
-            .process(&KeyframeData {
-                id: id as u64,
-                stamp_ns: kf.frame_ns,
-                pose: tracked.update.pose,
-                pose_information: tracked.update.pose_information,
-                points: &tracked.points,
-                image,
-            })
-            .expect("keyframe");
+        let image = FrameRef {
+            pixels: &frame.pixels,
+            width: frame.width,
+            height: frame.height,
+        };
+        let report = pipeline
+            .push(&returns, kf.frame_ns, Some(image), false)
+            .expect("scan registers")
+            .expect("every scan is a keyframe");
+        assert_eq!(report.pose.source, PoseSource::Fused, "keyframe");
     }
-    let Some(h) = engine.alignment().cloned() else {
+    let Some(h) = pipeline.keyframes().alignment().cloned() else {
         return Outcome {
             mirrored: None,
             rotation_deg: f64::NAN,

@@ -19,10 +19,10 @@
 #![allow(dead_code)]
 
 use layoutd_fusion::dataset::parse_scan;
-use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
+use layoutd_fusion::engine::EngineParams;
+use layoutd_fusion::pipeline::{FrameRef, KeyframeStage, PoseSource, ScanStage, Selection};
 use layoutd_fusion::eval::{corner_rmse, f_score, register_plans, truth_corners, truth_region};
 use layoutd_fusion::geometry::{Se2, Segment2};
-use layoutd_fusion::vision::GrayView;
 use layoutd_sim::scenario::{IntrinsicsSpec, Scenario};
 use layoutd_sim::simulator::Simulator;
 use nalgebra::Vector2;
@@ -121,10 +121,11 @@ pub fn compare_scenario(
     let mut fused_params = base;
     fused_params.planar.enabled = true;
 
-    let mut tracker = ScanTracker::new(&fused_params);
+    // One scan stage feeding two keyframe stages (LiDAR-only and fused).
+    let mut tracker = ScanStage::new(&fused_params, Selection::EveryScan);
     let mut engines = [
-        lidar_engine.then(|| KeyframeEngine::new(lidar_params)),
-        Some(KeyframeEngine::new(fused_params)),
+        lidar_engine.then(|| KeyframeStage::new(lidar_params, None)),
+        Some(KeyframeStage::new(fused_params, None)),
     ];
     let w0 = sim.world_from_map();
     // The corridor runs along the world's x axis.
@@ -140,10 +141,16 @@ pub fn compare_scenario(
     for (id, kf) in sim.keyframes().iter().enumerate() {
         let text = sim.scan_at(kf.scan_start_ns).to_dataset_text();
         let returns = parse_scan("corridor", &text).expect("simulated scan parses");
-        let tracked = tracker.track(&returns).expect("scan registers");
+        let tracked = tracker
+            .track(&returns, kf.frame_ns)
+            .expect("scan registers")
+            .expect("every scan is a keyframe");
         let frame = sim.frame_at(kf.frame_ns);
-        let (w, h) = (frame.width as usize, frame.height as usize);
-        let image = GrayView::new(&frame.pixels, w, h, w).expect("gray frame");
+        let image = FrameRef {
+            pixels: &frame.pixels,
+            width: frame.width,
+            height: frame.height,
+        };
         truth = w0.inverse().compose(&kf.pose);
         if let Some(p) = prev_truth {
             travelled += (truth.translation() - p.translation()).norm();
@@ -152,29 +159,21 @@ pub fn compare_scenario(
         for (e, engine) in engines.iter_mut().enumerate() {
             let Some(engine) = engine else {
                 // LiDAR-only without an engine: the odometry's pose.
-                let p = tracked.update.pose;
+                let p = tracked.pose;
                 last[e] = p;
                 let err = (p.translation() - truth.translation()).dot(&axis_map);
                 max_axis[e] = max_axis[e].max(err.abs());
                 sq[e] += (p.translation() - truth.translation()).norm_squared();
                 continue;
             };
-            let out = engine
-                .process(&KeyframeData {
-                    id: id as u64,
-                    stamp_ns: kf.frame_ns,
-                    pose: tracked.update.pose,
-                    pose_information: tracked.update.pose_information,
-                    points: &tracked.points,
-                    image,
-                })
-                .expect("keyframe");
+            let out = engine.process(&tracked, Some(image), false, |_| {}).pose;
+            assert_eq!(out.source, PoseSource::Fused, "keyframe {id}");
             last[e] = out.lidar_pose;
             let err = (out.lidar_pose.translation() - truth.translation()).dot(&axis_map);
             max_axis[e] = max_axis[e].max(err.abs());
             sq[e] += (out.lidar_pose.translation() - truth.translation()).norm_squared();
             if e == 1 && std::env::var_os("CORRIDOR_DEBUG").is_some() {
-                if let Some(s) = engine.planar_step() {
+                if let Some(s) = engine.engine().planar_step() {
                     println!(
                         "kf {id} h {:?} usable {} tracks {} err {:+.3} icp {:?} visual {:?} used {} chi2 {:?} older {}",
                         engine.alignment().map(|h| (h.d, h.phi, h.o.x, h.o.y)),
@@ -189,7 +188,7 @@ pub fn compare_scenario(
                     );
                 }
             }
-            if engine.planar_step().is_some_and(|s| s.visual_used) {
+            if engine.engine().planar_step().is_some_and(|s| s.visual_used) {
                 fused_count[e] += 1;
             }
         }
@@ -202,8 +201,11 @@ pub fn compare_scenario(
         .iter()
         .map(|s| s.transformed(&w0.inverse()))
         .collect();
-    let outcome = |e: usize, engine: &Option<KeyframeEngine>| {
-        let plan = engine.as_ref().map(|en| en.plan(false)).unwrap_or_default();
+    let outcome = |e: usize, engine: &Option<KeyframeStage>| {
+        let plan = engine
+            .as_ref()
+            .map(|en| en.engine().plan(false))
+            .unwrap_or_default();
         let walls: Vec<Segment2> = plan.walls.iter().map(|w| to_world(&w.segment)).collect();
         let segs: Vec<Segment2> = plan.walls.iter().map(|w| w.segment).collect();
         let reg = register_plans(&segs, &truth_map);

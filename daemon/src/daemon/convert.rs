@@ -6,7 +6,7 @@ use layoutd_fusion::align::{AlignmentState as EngineState, AlignmentStatus as En
 use layoutd_fusion::align::{EpipolarTest, HandednessMode};
 use layoutd_fusion::camera::Intrinsics;
 use layoutd_fusion::dataset::Return;
-use layoutd_fusion::engine::{EngineParams, FloorPlan, PoseOutput};
+use layoutd_fusion::engine::{EngineParams, FloorPlan};
 use layoutd_fusion::geometry::Se2;
 use layoutd_ipc::{
     AlignedPose, AlignmentState, AlignmentStatus, Handedness, LabelsHeader, Layout, LidarSample,
@@ -174,24 +174,6 @@ pub fn pose_message(
         m.camera_valid = 1;
     }
     m
-}
-
-/// The aligned pose of a processed keyframe.
-pub fn pose_from_output(keyframe_id: u64, out: &PoseOutput, epoch_offset: u64) -> AlignedPose {
-    let camera = if out.status.usable {
-        out.camera_pose.as_ref()
-    } else {
-        None
-    };
-    pose_message(
-        keyframe_id,
-        out.stamp_ns,
-        out.status.epoch + epoch_offset,
-        state_code(out.status.state),
-        &out.lidar_pose,
-        &out.lidar_covariance,
-        camera,
-    )
 }
 
 /// Fills a (loaned, default-initialised) layout message from the floor plan,

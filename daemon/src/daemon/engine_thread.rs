@@ -1,8 +1,10 @@
-//! The engine thread: runs [`KeyframeEngine::process`] on each keyframe
-//! candidate, publishes the pose, layout, alignment status (and labels when
-//! enabled) from the same thread (iceoryx2 ports are not `Send`), answers
-//! control requests between keyframes, reports stale sensors, and persists
-//! the state at each alignment change and on shutdown.
+//! The engine thread: the IPC adapter and the persistence around the
+//! pipeline's keyframe stage ([`KeyframeStage::process`], which owns the
+//! engine, the frame size, the restored prior and the epochs). It publishes
+//! the pose, layout, alignment status (and labels when enabled) from the
+//! same thread (iceoryx2 ports are not `Send`), answers control requests
+//! between keyframes, reports stale sensors, and persists the state at each
+//! alignment change and on shutdown.
 //!
 //! It waits on the candidate channel with a short timeout (25 ms) and serves
 //! the control service after every wait, so a control request is answered
@@ -16,23 +18,23 @@ use std::time::Duration;
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 use layoutd_config::Config;
-use layoutd_fusion::align::extrinsic::unmirror_se2;
-use layoutd_fusion::align::{AlignmentState as EngineAlignState, Hypothesis};
-use layoutd_fusion::engine::{EngineState, KeyframeData, KeyframeEngine, LayoutOutput, PoseOutput};
-use layoutd_fusion::vision::GrayView;
+use layoutd_fusion::align::AlignmentState as EngineAlignState;
+use layoutd_fusion::engine::FloorPlan;
+use layoutd_fusion::pipeline::{
+    FrameRef, KeyframeReport, KeyframeStage, PipelineEvent, PoseReport, PoseSource,
+};
 use layoutd_ipc::transport::{
     AlignmentPublisher, ControlServer, Ipc, IpcError, IpcOptions, IpcService, LabelsPublisher,
     LayoutPublisher, PosePublisher,
 };
 use layoutd_ipc::{
-    monotonic_now_ns, AlignmentState, AlignmentStatus, ControlCommand, ControlRequest,
-    ControlResponse, CONTROL_FAILED, CONTROL_OK, CONTROL_UNKNOWN_COMMAND, STALE_CAMERA,
-    STALE_LIDAR,
+    monotonic_now_ns, AlignedPose, AlignmentState, AlignmentStatus, ControlCommand,
+    ControlRequest, ControlResponse, CONTROL_FAILED, CONTROL_OK, CONTROL_UNKNOWN_COMMAND,
+    STALE_CAMERA, STALE_LIDAR,
 };
-use nalgebra::Matrix3;
 
 use super::convert::{
-    engine_params, fill_layout, labels_header, pose_from_output, pose_message, status_message,
+    engine_params, fill_layout, labels_header, pose_message, state_code, status_message,
     StatusExtras,
 };
 use super::frame_pool::FramePool;
@@ -55,8 +57,8 @@ pub struct EngineSetup {
     pub config: Config,
     /// `state_dir/state.json`.
     pub state_path: PathBuf,
-    /// A restored state, used as the engine's prior.
-    pub prior: Option<EngineState>,
+    /// The pipeline's keyframe stage (from the restored state when there was one).
+    pub pipeline: KeyframeStage,
     /// Shared counters and flags.
     pub shared: Arc<Shared>,
     /// Keyframe candidates from ingest.
@@ -81,23 +83,9 @@ struct EngineLoop {
     config: Config,
     shared: Arc<Shared>,
     state_path: PathBuf,
-    engine: KeyframeEngine,
-    /// Frame size the engine's intrinsics are scaled to.
-    frame_size: Option<(u32, u32)>,
-    /// Processed keyframes of this engine (its size can change only before the first).
-    processed: u64,
-    /// The restored state while it is still the best knowledge (not yet
-    /// replaced by a new alignment, not dropped by a realign request).
-    prior: Option<EngineState>,
-    epoch_offset: u64,
-    /// The restored alignment is the best again but not yet tracked.
-    restored_pending: bool,
-    next_keyframe_id: u64,
+    pipeline: KeyframeStage,
     last_stamp_ns: u64,
-    last_state: EngineAlignState,
-    last_epoch: u64,
     stale_bits: u32,
-    engine_errors: u64,
 }
 
 /// Runs the engine thread until a stop is requested (or ingest is gone);
@@ -132,28 +120,13 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), String>>) -> Result<(), 
             return Err(e.into());
         }
     };
-    let params = engine_params(&setup.config, None);
-    let engine = match &setup.prior {
-        Some(p) => KeyframeEngine::with_prior(params, p),
-        None => KeyframeEngine::new(params),
-    };
-    let epoch_offset = setup.prior.as_ref().map_or(0, |p| p.epoch);
     let mut lp = EngineLoop {
         config: setup.config,
         shared: setup.shared,
         state_path: setup.state_path,
-        engine,
-        frame_size: None,
-        processed: 0,
-        prior: setup.prior,
-        epoch_offset,
-        restored_pending: false,
-        next_keyframe_id: 0,
+        pipeline: setup.pipeline,
         last_stamp_ns: 0,
-        last_state: EngineAlignState::Searching,
-        last_epoch: 0,
         stale_bits: 0,
-        engine_errors: 0,
     };
     // A late subscriber gets the current status at once (history 1).
     lp.publish_status(&out);
@@ -193,14 +166,14 @@ impl EngineLoop {
                             "daemon.alignment.handedness changes apply at the next restart"
                         );
                     }
-                    let tuning = engine_params(&c, self.frame_size).align;
+                    let tuning = engine_params(&c, self.pipeline.frame_size()).align;
                     tracing::info!(
                         ransac_iterations = tuning.ransac_iterations,
                         max_hypotheses = tuning.max_hypotheses,
                         min_pair_rotation = tuning.min_pair_rotation,
                         "alignment tuning reloaded"
                     );
-                    self.engine.set_align_tuning(tuning);
+                    self.pipeline.set_align_tuning(tuning);
                 }
                 self.config = c;
             }
@@ -225,16 +198,16 @@ impl EngineLoop {
 
     fn extras(&self) -> StatusExtras {
         StatusExtras {
-            keyframe_id: self.next_keyframe_id.saturating_sub(1),
+            keyframe_id: self.pipeline.next_keyframe_id().saturating_sub(1),
             stamp_ns: self.last_stamp_ns,
-            epoch_offset: self.epoch_offset,
+            epoch_offset: self.pipeline.epoch_offset(),
             dropped_keyframes: self.shared.dropped_keyframes.load(Ordering::Relaxed),
             stale_sensors: self.stale_bits,
         }
     }
 
     fn status(&self) -> AlignmentStatus {
-        let mut s = status_message(self.engine.status(), &self.extras());
+        let mut s = status_message(self.pipeline.status(), &self.extras());
         if self.stale_bits & STALE_LIDAR != 0 {
             // No scans: no poses, whatever the alignment.
             s.state = AlignmentState::Lost as u32;
@@ -296,7 +269,7 @@ impl EngineLoop {
                     "state {}, epoch {}, keyframes {}, hypotheses {}, dropped {}",
                     state_name(s.state),
                     s.epoch,
-                    self.next_keyframe_id,
+                    self.pipeline.next_keyframe_id(),
                     s.live_hypotheses,
                     s.dropped_keyframes
                 );
@@ -304,8 +277,7 @@ impl EngineLoop {
             }
             Some(ControlCommand::Realign) => {
                 tracing::info!("re-alignment requested over the control service");
-                self.engine.force_realign();
-                self.prior = None;
+                self.pipeline.force_realign();
                 self.publish_status(out);
                 ControlResponse::new(id, CONTROL_OK, self.status(), "re-alignment started")
             }
@@ -327,27 +299,8 @@ impl EngineLoop {
         }
     }
 
-    /// The state to persist: the engine's, with the restored prior standing
-    /// in for what the engine has not re-established yet.
-    fn persisted_state(&self) -> EngineState {
-        let mut s = self.engine.state();
-        s.epoch += self.epoch_offset;
-        if let Some(p) = &self.prior {
-            if s.alignment.is_none() {
-                s.alignment = p.alignment.clone();
-                s.alignment_evidence = p.alignment_evidence.clone();
-                s.epoch = s.epoch.max(p.epoch);
-            }
-            if s.walls.is_empty() {
-                s.walls = p.walls.clone();
-            }
-            s.keyframes += p.keyframes;
-        }
-        s
-    }
-
     fn save(&self, why: &str) -> Result<(), String> {
-        let s = self.persisted_state();
+        let s = self.pipeline.persisted_state();
         match save_atomic(&self.state_path, &s) {
             Ok(()) => {
                 tracing::info!(
@@ -366,185 +319,73 @@ impl EngineLoop {
         }
     }
 
+    /// One keyframe: down into the pipeline once (the pose comes back
+    /// first, published at once; then the layout and labels), then the rest
+    /// published, and the state saved when the alignment changed.
     fn keyframe(&mut self, c: &Candidate, out: &mut Outputs) {
-        let id = self.next_keyframe_id;
-        self.next_keyframe_id += 1;
-        self.last_stamp_ns = c.stamp_ns;
-        let Some(frame) = &c.frame else {
-            self.lidar_only(id, c, out);
+        self.last_stamp_ns = c.keyframe.stamp_ns;
+        let frame = c.frame.as_ref().map(|f| FrameRef {
+            pixels: &f.pixels,
+            width: f.width,
+            height: f.height,
+        });
+        let labels = self.config.daemon.publish.segmentation;
+        let t0 = std::time::Instant::now();
+        let mut pose_ms = 0.0;
+        let stale_lidar = self.stale_bits & STALE_LIDAR != 0;
+        let report = self.pipeline.process(&c.keyframe, frame, labels, |p| {
+            pose_ms = t0.elapsed().as_secs_f64() * 1e3;
+            log_events(&p.events);
+            let m = pose_message_of(p, stale_lidar);
+            if let Err(e) = out.pose.publish(&m) {
+                tracing::warn!("cannot publish the pose: {e}");
+            }
+        });
+        let p = &report.pose;
+        let Some(plan) = &report.plan else {
+            // LiDAR-only: no map update, the status only.
+            self.publish_status(out);
             return;
         };
-        let size = (frame.width, frame.height);
-        if self.frame_size != Some(size) {
-            if self.processed > 0 {
-                tracing::warn!(
-                    width = size.0,
-                    height = size.1,
-                    "the frame size changed mid-run: keyframe without image"
-                );
-                self.lidar_only(id, c, out);
-                return;
-            }
-            // Scale the intrinsics to the frames actually received.
-            let params = engine_params(&self.config, Some(size));
-            self.engine = match &self.prior {
-                Some(p) => KeyframeEngine::with_prior(params, p),
-                None => KeyframeEngine::new(params),
-            };
-            self.frame_size = Some(size);
-        }
-        let image = match GrayView::new(
-            &frame.pixels,
-            frame.width as usize,
-            frame.height as usize,
-            frame.width as usize,
-        ) {
-            Ok(v) => v,
-            Err(e) => {
-                tracing::warn!("keyframe {id}: unusable frame: {e}");
-                self.lidar_only(id, c, out);
-                return;
-            }
-        };
-        let data = KeyframeData {
-            id,
-            stamp_ns: c.stamp_ns,
-            pose: c.pose,
-            pose_information: c.pose_information,
-            points: &c.points,
-            image,
-        };
-        let t0 = std::time::Instant::now();
-        let result = self.engine.process_pose(&data);
-        let pose_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let output = match result {
-            Ok(o) => o,
-            Err(e) => {
-                self.engine_errors += 1;
-                tracing::warn!(
-                    errors = self.engine_errors,
-                    "keyframe {id} not processed: {e}"
-                );
-                self.lidar_only(id, c, out);
-                return;
-            }
-        };
-        self.processed += 1;
-        // The pose first: the map, the floor plan and the labels take longer
-        // and nothing that follows the robot should wait for them.
-        let changed = self.follow_alignment(&output);
-        if let Err(e) = out
-            .pose
-            .publish(&pose_from_output(id, &output, self.epoch_offset))
-        {
-            tracing::warn!("cannot publish the pose: {e}");
-        }
-        let layout = self.engine.update_layout(&data);
         let total_ms = t0.elapsed().as_secs_f64() * 1e3;
         tracing::debug!(
-            keyframe = id,
-            tracks = output.tracks,
-            state = ?output.status.state,
-            hypotheses = output.status.hypotheses,
-            walls = layout.plan.walls.len(),
+            keyframe = p.id,
+            tracks = p.tracks,
+            state = ?p.status.state,
+            hypotheses = p.status.hypotheses,
+            walls = plan.walls.len(),
             pose_ms,
-            vision_ms = output.timings.vision_s * 1e3,
-            localisation_ms = output.timings.localisation_s * 1e3,
-            alignment_ms = output.timings.alignment_s * 1e3,
+            vision_ms = p.timings.vision_s * 1e3,
+            localisation_ms = p.timings.localisation_s * 1e3,
+            alignment_ms = p.timings.alignment_s * 1e3,
             total_ms,
             "keyframe"
         );
-        if self.processed.is_multiple_of(100) {
+        let processed = self.pipeline.processed();
+        if processed.is_multiple_of(100) {
             tracing::info!(
-                keyframes = self.processed,
-                state = ?output.status.state,
-                epoch = output.status.epoch + self.epoch_offset,
-                walls = layout.plan.walls.len(),
+                keyframes = processed,
+                state = ?p.status.state,
+                epoch = p.epoch,
+                walls = plan.walls.len(),
                 dropped = self.shared.dropped_keyframes.load(Ordering::Relaxed),
                 unpaired = self.shared.unpaired_keyframes.load(Ordering::Relaxed),
                 "progress"
             );
         }
-        self.publish_layout(id, &output, &layout, out);
-        if changed {
+        self.publish_layout(&report, plan, out);
+        if p.alignment_changed {
             // After the layout: the state holds the map too.
             let _ = self.save("alignment changed");
         }
     }
 
-    /// Logs state changes and recognises a confirmed prior; true when the
-    /// alignment changed and must be persisted.
-    fn follow_alignment(&mut self, o: &PoseOutput) -> bool {
-        let s = &o.status;
-        if s.state != self.last_state {
-            match s.state {
-                EngineAlignState::Realigning => tracing::warn!(
-                    keyframe = s.keyframe,
-                    "the best alignment lost its support (a bump?): realigning, poses from the LiDAR alone"
-                ),
-                EngineAlignState::Lost => {
-                    tracing::warn!("no alignment explains the data: lost")
-                }
-                other => tracing::info!(state = ?other, "alignment state"),
-            }
-            self.last_state = s.state;
-        }
-        if self.restored_pending && s.state == EngineAlignState::Tracking && s.usable {
-            self.restored_pending = false;
-            tracing::info!(
-                epoch = s.epoch + self.epoch_offset,
-                keyframe = s.keyframe,
-                "restored alignment confirmed by new keyframes"
-            );
-        }
-        if s.epoch != self.last_epoch {
-            self.last_epoch = s.epoch;
-            if let (Some(p), Some(best)) = (&self.prior, &s.best) {
-                if p.alignment
-                    .as_ref()
-                    .is_some_and(|a| same_alignment(a, best))
-                {
-                    // The restored alignment is the best again: keep its
-                    // epoch; it is confirmed once new keyframes track it.
-                    self.epoch_offset = p.epoch.saturating_sub(s.epoch);
-                    self.restored_pending = true;
-                    tracing::info!(
-                        epoch = p.epoch,
-                        "restored alignment selected; waiting for new keyframes to confirm it"
-                    );
-                }
-            } else {
-                self.restored_pending = false;
-            }
-            if let Some(h) = &s.best {
-                tracing::info!(
-                    epoch = s.epoch + self.epoch_offset,
-                    d = h.d,
-                    phi = h.phi,
-                    o_x = h.o.x,
-                    o_y = h.o.y,
-                    mirrored = h.mirrored,
-                    "new alignment"
-                );
-            }
-            self.prior = None;
-            return true;
-        }
-        false
-    }
-
     /// Publishes what follows the pose: the layout, the status and the labels.
-    fn publish_layout(
-        &mut self,
-        id: u64,
-        o: &PoseOutput,
-        layout: &LayoutOutput,
-        out: &mut Outputs,
-    ) {
-        let epoch = o.status.epoch + self.epoch_offset;
+    fn publish_layout(&mut self, r: &KeyframeReport, plan: &FloorPlan, out: &mut Outputs) {
+        let (id, stamp, epoch) = (r.pose.id, r.pose.stamp_ns, r.pose.epoch);
         match out.layout.loan_default() {
             Ok(mut sample) => {
-                if fill_layout(sample.payload_mut(), &layout.plan, id, o.stamp_ns, epoch) {
+                if fill_layout(sample.payload_mut(), plan, id, stamp, epoch) {
                     tracing::debug!(
                         keyframe = id,
                         "floor plan larger than a Layout message: cut"
@@ -557,34 +398,79 @@ impl EngineLoop {
             Err(e) => tracing::warn!("cannot publish the layout: {e}"),
         }
         self.publish_status(out);
-        if self.config.daemon.publish.segmentation && o.status.usable {
-            if let (Some(t), Some((w, h))) = (&o.camera_pose, self.frame_size) {
-                if let Some(labels) = self.engine.render_labels(&layout.plan, t, w, h) {
-                    publish_labels(out, id, o.stamp_ns, epoch, w, h, &labels);
-                }
-            }
+        if let Some(l) = &r.labels {
+            publish_labels(out, id, stamp, epoch, l.width, l.height, &l.data);
         }
     }
+}
 
-    /// A keyframe without a usable image: the pose from the LiDAR alone.
-    fn lidar_only(&mut self, id: u64, c: &Candidate, out: &Outputs) {
-        let mirrored = self.engine.alignment().is_some_and(|h| h.mirrored);
-        let pose = unmirror_se2(&c.pose, mirrored);
-        let cov = covariance(&c.pose_information, mirrored);
-        let s = self.status();
-        let m = pose_message(
-            id,
-            c.stamp_ns,
-            s.epoch,
-            AlignmentState::from_code(s.state).unwrap_or(AlignmentState::Lost),
-            &pose,
-            &cov,
-            None,
-        );
-        if let Err(e) = out.pose.publish(&m) {
-            tracing::warn!("cannot publish the pose: {e}");
+/// The pose message of a keyframe's report. The camera pose is in it only
+/// while the alignment is usable (the pipeline leaves it out otherwise); a
+/// LiDAR-only pose carries the published state, `Lost` while the LiDAR is
+/// stale.
+fn pose_message_of(p: &PoseReport, stale_lidar: bool) -> AlignedPose {
+    let state = match p.source {
+        PoseSource::Fused => state_code(p.status.state),
+        PoseSource::LidarOnly(_) if stale_lidar => AlignmentState::Lost,
+        PoseSource::LidarOnly(_) => state_code(p.status.state),
+    };
+    pose_message(
+        p.id,
+        p.stamp_ns,
+        p.epoch,
+        state,
+        &p.lidar_pose,
+        &p.lidar_covariance,
+        p.camera_pose.as_ref(),
+    )
+}
+
+/// Logs what the pipeline reports happened at a keyframe.
+fn log_events(events: &[PipelineEvent]) {
+    for e in events {
+        match e {
+            PipelineEvent::StateChanged { state, keyframe } => match state {
+                EngineAlignState::Realigning => tracing::warn!(
+                    keyframe,
+                    "the best alignment lost its support (a bump?): realigning, poses from the LiDAR alone"
+                ),
+                EngineAlignState::Lost => {
+                    tracing::warn!("no alignment explains the data: lost")
+                }
+                other => tracing::info!(state = ?other, "alignment state"),
+            },
+            PipelineEvent::RestoredConfirmed { epoch, keyframe } => tracing::info!(
+                epoch,
+                keyframe,
+                "restored alignment confirmed by new keyframes"
+            ),
+            PipelineEvent::RestoredSelected { epoch } => tracing::info!(
+                epoch,
+                "restored alignment selected; waiting for new keyframes to confirm it"
+            ),
+            PipelineEvent::NewAlignment { epoch, hypothesis: h } => tracing::info!(
+                epoch,
+                d = h.d,
+                phi = h.phi,
+                o_x = h.o.x,
+                o_y = h.o.y,
+                mirrored = h.mirrored,
+                "new alignment"
+            ),
+            PipelineEvent::FrameSizeChanged { width, height } => tracing::warn!(
+                width,
+                height,
+                "the frame size changed mid-run: keyframe without image"
+            ),
+            PipelineEvent::UnusableFrame { keyframe, message } => {
+                tracing::warn!("keyframe {keyframe}: unusable frame: {message}")
+            }
+            PipelineEvent::EngineError {
+                errors,
+                keyframe,
+                message,
+            } => tracing::warn!(errors, "keyframe {keyframe} not processed: {message}"),
         }
-        self.publish_status(out);
     }
 }
 
@@ -616,28 +502,6 @@ fn publish_labels(
             tracing::warn!("cannot publish the labels: {e}");
         }
     }
-}
-
-/// Two hypotheses describe the same mounting (a restored prior re-won).
-fn same_alignment(a: &Hypothesis, b: &Hypothesis) -> bool {
-    a.mirrored == b.mirrored
-        && (a.d - b.d).abs() <= 0.05 * a.d.abs().max(0.1)
-        && layoutd_fusion::geometry::wrap_angle(a.phi - b.phi).abs() <= 2f64.to_radians()
-        && (a.o - b.o).norm() <= 0.05
-}
-
-/// Covariance from the odometry's information, regularised (a degenerate
-/// direction gets a large finite variance) and un-mirrored like the pose.
-fn covariance(info: &Matrix3<f64>, mirrored: bool) -> Matrix3<f64> {
-    let reg = info + Matrix3::identity() * 1e-6;
-    let mut c = reg
-        .try_inverse()
-        .unwrap_or_else(|| Matrix3::identity() * 1e6);
-    if mirrored {
-        let s = Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, -1.0));
-        c = s * c * s;
-    }
-    c
 }
 
 /// A readable name of a state code.

@@ -1,7 +1,8 @@
 //! The ingest thread: sleeps in one WaitSet on the scan and frame services
 //! (no busy waiting; a 100 ms timeout bounds the reaction to a stop or a
-//! reload), runs the LiDAR odometry ([`ScanTracker`]) on every revolution,
-//! and pairs each keyframe scan with the frame nearest in time.
+//! reload), runs the pipeline's scan stage ([`ScanStage`]: the LiDAR
+//! odometry and the keyframe selection) on every revolution, and pairs each
+//! keyframe scan with the frame nearest in time.
 //!
 //! Frames are read in place in shared memory. At most two are borrowed at a
 //! time (the frame service's `subscriber_borrowed`): the newest, and the one
@@ -24,13 +25,12 @@ use iceoryx2::prelude::CallbackProgression;
 use iceoryx2::waitset::WaitSetRunResult;
 use layoutd_config::Config;
 use layoutd_fusion::dataset::Return;
-use layoutd_fusion::engine::{EngineError, ScanTracker};
-use layoutd_fusion::geometry::Se2;
+use layoutd_fusion::engine::EngineError;
+use layoutd_fusion::pipeline::{Keyframe, ScanStage};
 use layoutd_ipc::transport::{FrameSubscriber, Ipc, IpcOptions, Sample};
 use layoutd_ipc::{FrameHeader, FOURCC_GREY, FOURCC_YUYV};
-use nalgebra::{Matrix3, Point2};
 
-use super::convert::{engine_params, returns_from_samples};
+use super::convert::returns_from_samples;
 use super::frame_pool::FramePool;
 use super::lockstep::LockstepAcks;
 use super::shared::Shared;
@@ -58,14 +58,8 @@ pub struct OwnedFrame {
 pub struct Candidate {
     /// The scan's header `sequence` (acknowledged in lockstep once processed).
     pub sequence: u64,
-    /// Stamp of the scan (middle of the revolution), ns.
-    pub stamp_ns: u64,
-    /// LiDAR pose in the map from the odometry.
-    pub pose: Se2,
-    /// Its information (x, y, theta).
-    pub pose_information: Matrix3<f64>,
-    /// Filtered points, LiDAR frame.
-    pub points: Vec<Point2<f64>>,
+    /// The keyframe scan (stamped with the middle of its revolution).
+    pub keyframe: Keyframe,
     /// The paired frame; `None` when no frame was within the tolerance
     /// (camera stale): the engine thread then publishes a LiDAR-only pose.
     pub frame: Option<OwnedFrame>,
@@ -79,6 +73,8 @@ pub struct IngestSetup {
     pub iceoryx2_config: Option<std::path::PathBuf>,
     /// The config at start.
     pub config: Config,
+    /// The pipeline's scan stage.
+    pub scans: ScanStage,
     /// Shared counters and flags.
     pub shared: Arc<Shared>,
     /// Candidates to the engine.
@@ -102,7 +98,7 @@ struct Ingest {
     shared: Arc<Shared>,
     tx: Sender<Candidate>,
     oldest: Receiver<Candidate>,
-    tracker: ScanTracker,
+    tracker: ScanStage,
     pairer: FramePairer<FrameSample>,
     tolerance: Duration,
     stale_timeout: Duration,
@@ -157,13 +153,12 @@ pub fn run(setup: IngestSetup, ready: Sender<Result<(), String>>) -> Result<(), 
         .map_err(|e| wait_err(format!("attach frame listener: {e:?}")))?;
 
     let cfg = &setup.config;
-    let params = engine_params(cfg, None);
     let tolerance = cfg.daemon.pairing.tolerance();
     let mut ing = Ingest {
         shared: setup.shared.clone(),
         tx: setup.candidates.clone(),
         oldest: setup.candidates_oldest.clone(),
-        tracker: ScanTracker::new(&params),
+        tracker: setup.scans,
         // Two borrowed frames at most (see the module doc).
         pairer: FramePairer::new(tolerance.as_nanos() as u64, 2),
         tolerance,
@@ -242,7 +237,7 @@ impl Ingest {
             let stamp = sample.user_header().stamp_ns;
             drop(self.pairer.push(stamp, sample));
             if let Some(p) = self.pending.take() {
-                if stamp >= p.candidate.stamp_ns {
+                if stamp >= p.candidate.keyframe.stamp_ns {
                     // The frame after the scan is here: the nearest is one of the two held.
                     self.resolve(p.candidate);
                 } else {
@@ -254,26 +249,21 @@ impl Ingest {
 
     /// Runs the odometry on a scan; true when it became a keyframe candidate.
     fn on_scan(&mut self, stamp_ns: u64, sequence: u64) -> bool {
-        let tracked = match self.tracker.track(&self.returns) {
-            Ok(t) => t,
+        let keyframe = match self.tracker.track(&self.returns, stamp_ns) {
+            Ok(Some(k)) => k,
+            Ok(None) => return false,
             Err(e) => {
                 self.odometry_failures += 1;
                 log_odometry_failure(&e, self.odometry_failures);
                 return false;
             }
         };
-        if !tracked.is_keyframe() {
-            return false;
-        }
         if let Some(p) = self.pending.take() {
             self.resolve(p.candidate);
         }
         let candidate = Candidate {
             sequence,
-            stamp_ns,
-            pose: tracked.update.pose,
-            pose_information: tracked.update.pose_information,
-            points: tracked.points,
+            keyframe,
             frame: None,
         };
         let newest_after = self.pairer.newest_stamp().is_some_and(|s| s >= stamp_ns);
@@ -306,7 +296,7 @@ impl Ingest {
     /// Pairs the candidate with the nearest held frame (copied out, then
     /// released) and hands it to the engine.
     fn resolve(&mut self, mut candidate: Candidate) {
-        if let Some((stamp, sample)) = self.pairer.take_nearest(candidate.stamp_ns) {
+        if let Some((stamp, sample)) = self.pairer.take_nearest(candidate.keyframe.stamp_ns) {
             candidate.frame = self.copy_frame(stamp, &sample);
         }
         if candidate.frame.is_none() {

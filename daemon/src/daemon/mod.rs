@@ -4,12 +4,12 @@
 //!
 //! ```text
 //!  scan svc ─┐  ingest thread (WaitSet on scan+frame listeners, 100 ms tick)
-//! frame svc ─┴─> ScanTracker on every scan; FramePairer holds <= 2 frame samples
+//! frame svc ─┴─> pipeline ScanStage on every scan; FramePairer holds <= 2 frame samples
 //!                 in shared memory; a keyframe's frame is copied out once
 //!                      │ bounded crossbeam channel (daemon.queues.keyframes),
 //!                      │ oldest dropped and counted when full
 //!                      v
-//!               engine thread: KeyframeEngine::process; publishes pose, layout,
+//!               engine thread: pipeline KeyframeStage::process; publishes pose, layout,
 //!               status, labels; serves control; stale sensors; saves state
 //!                      ^ config reloads (crossbeam)
 //!  main thread: signals (signal-hook), sd-notify READY/WATCHDOG/STOPPING, SIGHUP reload
@@ -34,12 +34,14 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{bounded, unbounded, RecvTimeoutError, Sender};
 use layoutd_config::{Config, ConfigErrors, Process};
+use layoutd_fusion::align::AlignParams;
 use layoutd_fusion::engine::EngineState;
+use layoutd_fusion::pipeline::{check_restored, Pipeline, Selection};
 use sd_notify::NotifyState;
 use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
 use thiserror::Error;
 
-use crate::state::{load, LoadOutcome};
+use crate::state::{load_checked, LoadOutcome};
 use logging::LogHandle;
 use shared::Shared;
 
@@ -97,10 +99,14 @@ impl Overrides {
     }
 }
 
-/// Loads the persisted state; an untrustworthy file is logged with the
-/// reason and where it was moved (never deleted).
-pub fn restore_state(path: &Path) -> Option<EngineState> {
-    match load::<EngineState>(path) {
+/// Loads the persisted state; an untrustworthy file (corrupt, or with a
+/// value outside the mount's plausible ranges in `align` or the map's
+/// extent: [`check_restored`]) is logged with the reason and where it was
+/// moved (never deleted).
+pub fn restore_state(path: &Path, align: &AlignParams) -> Option<EngineState> {
+    let plausible =
+        |s: &EngineState| check_restored(s, align).map_err(|e| format!("implausible state.{e}"));
+    match load_checked::<EngineState>(path, plausible) {
         LoadOutcome::Missing => {
             tracing::info!(path = %path.display(), "no saved state: starting fresh");
             None
@@ -186,7 +192,10 @@ pub fn run(
 
     let shared = Arc::new(Shared::new(stop));
     let state_path = config.daemon.state_dir.join(STATE_FILE);
-    let prior = restore_state(&state_path);
+    let params = convert::engine_params(&config, None);
+    let prior = restore_state(&state_path, &params.align);
+    // One pipeline, its two stages on two threads.
+    let (scans, keyframes) = Pipeline::new(params, prior, Selection::Odometry).split();
 
     let (cand_tx, cand_rx) = bounded(config.daemon.queues.keyframes);
     // Frame buffers for every place a keyframe's frame can be at once: the
@@ -202,7 +211,7 @@ pub fn run(
         iceoryx2_config: config.ipc.iceoryx2_config.clone(),
         config: config.clone(),
         state_path: state_path.clone(),
-        prior,
+        pipeline: keyframes,
         shared: shared.clone(),
         candidates: cand_rx.clone(),
         reloads: engine_reload_rx,
@@ -218,6 +227,7 @@ pub fn run(
             root: config.ipc.root.clone(),
             iceoryx2_config: config.ipc.iceoryx2_config.clone(),
             config: config.clone(),
+            scans,
             shared: shared.clone(),
             candidates: cand_tx,
             candidates_oldest: cand_rx,
@@ -469,6 +479,66 @@ mod tests {
         o.apply(&mut cur);
         let merged = reload(&cur, &path, &o).expect("applied");
         assert_eq!(merged.ipc.root, "cli-root");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// A state file whose values pass the schema but not the mount's
+    /// plausible ranges or the map's extent is set aside like a corrupt one
+    /// (never restored, so never saved again), with the key and why.
+    #[test]
+    fn implausible_state_is_set_aside() {
+        use layoutd_fusion::align::Hypothesis;
+        use layoutd_fusion::geometry::Segment2;
+        use nalgebra::{Matrix3, Point2, Vector2};
+        let d = tmp("implausible");
+        let path = d.join(STATE_FILE);
+        let align = convert::engine_params(&Config::default(), None).align;
+        let good = EngineState {
+            alignment: Some(Hypothesis {
+                d: 0.9,
+                phi: -1.5,
+                o: Vector2::new(0.08, 0.0),
+                mirrored: false,
+                r_g: Matrix3::identity(),
+            }),
+            alignment_evidence: None,
+            epoch: 3,
+            walls: vec![(1, Segment2::new(Point2::new(0.0, 0.0), Point2::new(2.0, 0.0)))],
+            keyframes: 40,
+        };
+        crate::state::save_atomic(&path, &good).expect("save");
+        assert_eq!(restore_state(&path, &align), Some(good.clone()));
+        type Edit = fn(&mut EngineState);
+        let cases: [(Edit, &str); 5] = [
+            (|s| s.alignment.as_mut().expect("a").d = 1e9, "implausible state.alignment.d"),
+            (|s| s.alignment.as_mut().expect("a").o = Vector2::new(1e9, 0.0), "implausible state.alignment.o"),
+            (|s| s.alignment.as_mut().expect("a").o = Vector2::new(0.0, -1e9), "implausible state.alignment.o"),
+            (|s| s.alignment.as_mut().expect("a").phi = 1e9, "implausible state.alignment.phi"),
+            (|s| s.walls[0].1.b.x = 1e300, "implausible state.walls[0]"),
+        ];
+        for (edit, key) in cases {
+            let _ = std::fs::remove_dir_all(&d);
+            let mut bad = good.clone();
+            edit(&mut bad);
+            crate::state::save_atomic(&path, &bad).expect("save");
+            let bytes = std::fs::read(&path).expect("read");
+            let plausible = |s: &EngineState| {
+                check_restored(s, &align).map_err(|e| format!("implausible state.{e}"))
+            };
+            match load_checked::<EngineState>(&path, plausible) {
+                LoadOutcome::SetAside { reason, moved_to } => {
+                    assert!(reason.starts_with(key), "{reason}");
+                    let m = moved_to.expect("moved aside");
+                    assert_eq!(std::fs::read(&m).expect("kept"), bytes, "kept as it was");
+                }
+                other => panic!("{key}: {other:?}"),
+            }
+            assert!(!path.exists(), "{key}: not left in place");
+            // Through the daemon's restore: a fresh start.
+            crate::state::save_atomic(&path, &bad).expect("save");
+            assert_eq!(restore_state(&path, &align), None, "{key}");
+            assert!(!path.exists());
+        }
         let _ = std::fs::remove_dir_all(&d);
     }
 }

@@ -19,8 +19,9 @@ use anyhow::{bail, Context, Result};
 use layoutd_drivers::replay::dataset::{load_keyframe, Dataset};
 use layoutd_fusion::align::extrinsic::unmirror_se2;
 use layoutd_fusion::align::Hypothesis;
-use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
+use layoutd_fusion::engine::EngineParams;
 use layoutd_fusion::geometry::Se2;
+use layoutd_fusion::pipeline::{FrameRef, LidarOnlyReason, Pipeline, PoseSource, Selection};
 use layoutd_fusion::vision::GrayView;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -170,8 +171,8 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     params.odometry.keyframe_distance = 0.0;
     params.odometry.keyframe_angle = 0.0;
     params.segmentation_size = None; // rendered at the end with the final alignment
-    let mut tracker = ScanTracker::new(&params);
-    let mut engine = KeyframeEngine::new(params.clone());
+    // The same pipeline as the daemon's, every scan a keyframe.
+    let mut pipeline = Pipeline::new(params.clone(), None, Selection::EveryScan);
     let (w, h) = (
         params.intrinsics.width as usize,
         params.intrinsics.height as usize,
@@ -203,33 +204,36 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
                 kf.image.height()
             );
         }
-        let tracked = match tracker.track(&kf.returns) {
-            Ok(t) => t,
+        let tracked = match pipeline.scans().track(&kf.returns, files.index) {
+            Ok(Some(t)) => t,
+            Ok(None) => continue, // not with `Selection::EveryScan`
             Err(e) => {
                 tracing::warn!("skipping keyframe {}: {e}", files.index);
                 skipped.push(format!("{}: {e}", files.index));
                 continue;
             }
         };
-        let image = GrayView::new(kf.image.as_raw(), w, h, w)
+        GrayView::new(kf.image.as_raw(), w, h, w)
             .map_err(|e| anyhow::anyhow!("keyframe {}: {e}", files.index))?;
-        let id = records.len() as u64;
-        let outk = engine.process(&KeyframeData {
-            id,
-            stamp_ns: files.index,
-            pose: tracked.update.pose,
-            pose_information: tracked.update.pose_information,
-            points: &tracked.points,
-            image,
-        });
-        let outk = match outk {
-            Ok(o) => o,
-            Err(e) => {
-                tracing::warn!("keyframe {}: {e}", files.index);
-                skipped.push(format!("{}: {e}", files.index));
-                continue;
-            }
+        let frame = FrameRef {
+            pixels: kf.image.as_raw(),
+            width: w as u32,
+            height: h as u32,
         };
+        let report = pipeline
+            .keyframes_mut()
+            .process(&tracked, Some(frame), false, |_| {});
+        let outk = report.pose;
+        if let PoseSource::LidarOnly(why) = &outk.source {
+            let e = match why {
+                LidarOnlyReason::Engine(e) | LidarOnlyReason::UnusableFrame(e) => e.clone(),
+                other => format!("{other:?}"),
+            };
+            tracing::warn!("keyframe {}: {e}", files.index);
+            skipped.push(format!("{}: {e}", files.index));
+            continue;
+        }
+        let id = outk.id;
         let st = &outk.status;
         let aligned = if st.usable {
             Aligned::Usable
@@ -271,7 +275,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
             scan: files.index,
             stem,
             // The fused pose when the camera is fused (the odometry's otherwise).
-            map_pose: engine.correct_pose(&tracked.update.pose),
+            map_pose: outk.map_pose,
             epoch: st.epoch,
             aligned,
         });
@@ -284,6 +288,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     }
 
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let engine = pipeline.keyframes();
     let best = engine.alignment().cloned();
     let last_epoch = engine.status().epoch;
     if let Some(b) = &best {
@@ -294,7 +299,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     }
     let mounts = mount_alignments(&epochs, best.as_ref().map(|_| last_epoch));
     let mirrored = best.as_ref().is_some_and(|b| b.mirrored);
-    let plan = engine.plan(mirrored);
+    let plan = engine.engine().plan(mirrored);
     let poses: Vec<(u64, Se2)> = records
         .iter()
         .map(|r| (r.scan, unmirror_se2(&r.map_pose, mirrored)))

@@ -1,7 +1,9 @@
-//! What the cross-process tests share (bump_process.rs, e2e_convergence.rs,
-//! daemon_process.rs): the replay child process, starting `layoutd` and the
-//! replay as children, the child-process guard, the test runner of their
-//! `main`, and reading a status' hypothesis.
+//! What the cross-process tests and the latency bench share
+//! (bump_process.rs, e2e_convergence.rs, daemon_process.rs,
+//! benches/latency.rs): each test's environment (its own service root and
+//! folder, the config it writes), the replay child process, starting
+//! `layoutd` and the replay as children, the child-process guard, the test
+//! runner of their `main`, and reading a status' hypothesis.
 
 // Each test binary uses its own subset of these.
 #![allow(dead_code)]
@@ -19,6 +21,139 @@ use layoutd_fusion::align::Hypothesis;
 use layoutd_ipc::transport::{Ipc, IpcOptions};
 use layoutd_ipc::{AlignmentState, AlignmentStatus, Handedness};
 use nalgebra::{Matrix3, Vector2};
+
+/// What a test's `layoutd.toml` sets (everything else is the default).
+#[derive(Debug, Clone)]
+pub struct DaemonConfig {
+    /// `log.level`.
+    pub log_level: &'static str,
+    /// `replay.lockstep`: the replay waits for layoutd's ack of each scan,
+    /// so nothing is dropped however loaded the machine is.
+    pub lockstep: bool,
+    /// `daemon.stale_sensor_timeout_s`.
+    pub stale_sensor_timeout_s: f64,
+    /// `daemon.keyframe.distance_m`.
+    pub keyframe_distance_m: f64,
+    /// `daemon.keyframe.rotation_rad`, when not the default.
+    pub keyframe_rotation_rad: Option<f64>,
+    /// Lines of `[daemon.alignment]`, when any.
+    pub alignment: &'static str,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self {
+            log_level: "info",
+            lockstep: false,
+            stale_sensor_timeout_s: 60.0,
+            keyframe_distance_m: 0.15,
+            keyframe_rotation_rad: None,
+            alignment: "",
+        }
+    }
+}
+
+/// A test's environment: its own iceoryx2 root (`layoutd-KIND/NAME-PID`)
+/// and folder (`$TMP/layoutd-KIND-NAME-PID`, with `state/`), removed at the
+/// end unless the test failed (or `LAYOUTD_BENCH_KEEP` is set).
+pub struct Env {
+    /// The test's name.
+    pub name: String,
+    /// The service root.
+    pub root: String,
+    /// The folder.
+    pub dir: PathBuf,
+}
+
+impl Env {
+    /// A fresh environment; `kind` names the test binary.
+    pub fn new(kind: &str, name: &str) -> Self {
+        let pid = std::process::id();
+        let dir = std::env::temp_dir().join(format!("layoutd-{kind}-{name}-{pid}"));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(dir.join("state")).expect("tmp dir");
+        Self {
+            name: name.to_string(),
+            root: format!("layoutd-{kind}/{name}-{pid}"),
+            dir,
+        }
+    }
+
+    /// Writes `layoutd.toml` (the state in `state/`).
+    pub fn write_config(&self, c: &DaemonConfig) {
+        let mut text = format!(
+            "[ipc]\nroot = \"{}\"\n\n[log]\nlevel = \"{}\"\n\n",
+            self.root, c.log_level
+        );
+        if c.lockstep {
+            text.push_str("[replay]\nlockstep = true\n\n");
+        }
+        text.push_str(&format!(
+            "[daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = {:?}\n\n\
+             [daemon.keyframe]\ndistance_m = {:?}\n",
+            c.stale_sensor_timeout_s, c.keyframe_distance_m
+        ));
+        if let Some(r) = c.keyframe_rotation_rad {
+            text.push_str(&format!("rotation_rad = {r:?}\n"));
+        }
+        if !c.alignment.is_empty() {
+            text.push_str("\n[daemon.alignment]\n");
+            text.push_str(c.alignment);
+        }
+        fs::write(self.config_path(), text).expect("config");
+    }
+
+    /// `layoutd.toml`.
+    pub fn config_path(&self) -> PathBuf {
+        self.dir.join("layoutd.toml")
+    }
+
+    /// `state/state.json`.
+    pub fn state_path(&self) -> PathBuf {
+        self.dir.join("state").join("state.json")
+    }
+
+    /// The log of the `n`-th layoutd of the test.
+    pub fn log_path(&self, n: u32) -> PathBuf {
+        self.dir.join(format!("layoutd-{n}.log"))
+    }
+
+    /// Starts the `n`-th layoutd with this config.
+    pub fn layoutd(&self, n: u32) -> Proc {
+        spawn_layoutd(&self.config_path(), &self.log_path(n))
+    }
+
+    /// Starts the replay process on `dataset`.
+    pub fn replay(&self, dataset: &Path) -> Proc {
+        spawn_replay(&self.root, dataset)
+    }
+
+    /// This test's node on the root.
+    pub fn ipc(&self) -> Ipc {
+        Ipc::open_with(&self.root, &IpcOptions::new(&format!("test-{}", self.name))).expect("ipc")
+    }
+
+    /// The log of the `n`-th layoutd as it stands.
+    pub fn log(&self, n: u32) -> String {
+        read_log(&self.log_path(n))
+    }
+
+    /// Waits until the log of the `n`-th layoutd contains `needle`.
+    pub fn wait_log(&self, n: u32, needle: &str, limit: Duration) {
+        wait_log(&self.log_path(n), needle, limit)
+    }
+}
+
+impl Drop for Env {
+    fn drop(&mut self) {
+        let keep = std::thread::panicking() || std::env::var_os("LAYOUTD_BENCH_KEEP").is_some();
+        if keep {
+            eprintln!("test folder kept: {}", self.dir.display());
+        } else {
+            let _ = fs::remove_dir_all(&self.dir);
+        }
+    }
+}
 
 /// The replay process (`<test binary> --replay ROOT DATASET`): the
 /// `replay-driver` code (`Replayer`) in lockstep, so nothing is dropped.

@@ -632,8 +632,9 @@ impl KeyframeEngine {
 }
 
 /// Covariance from information, regularised so a degenerate direction gets a
-/// large but finite variance; un-mirrored like the pose.
-fn covariance(info: &Matrix3<f64>, mirrored: bool) -> Matrix3<f64> {
+/// large but finite variance; un-mirrored like the pose. The one definition:
+/// [`crate::pipeline`] gives a LiDAR-only pose the same.
+pub(crate) fn covariance(info: &Matrix3<f64>, mirrored: bool) -> Matrix3<f64> {
     let reg = info + Matrix3::identity() * 1e-6;
     let mut c = reg
         .try_inverse()

@@ -462,62 +462,13 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use std::f64::consts::PI;
 
-    /// A camera 0.73 m up at (x, y), pitched down 25 degrees, looking along `yaw`.
-    fn camera(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
-        camera_rolled(x, y, yaw, 25f64.to_radians(), 0.0)
-    }
-
-    /// A camera 0.73 m up at (x, y) looking along `yaw`, pitched down by
-    /// `pitch` and rolled by `roll` about its optical axis.
-    fn camera_rolled(x: f64, y: f64, yaw: f64, pitch: f64, roll: f64) -> Isometry3<f64> {
-        let z = Vector3::new(
-            yaw.cos() * pitch.cos(),
-            yaw.sin() * pitch.cos(),
-            -pitch.sin(),
-        );
-        let xc = Vector3::new(yaw.sin(), -yaw.cos(), 0.0);
-        let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[xc, z.cross(&xc), z]))
-            * Rotation3::from_axis_angle(&Vector3::z_axis(), roll);
-        Isometry3::from_parts(
-            Translation3::new(x, y, 0.73),
-            UnitQuaternion::from_rotation_matrix(&r),
-        )
-    }
+    // `camera`, `camera_rolled`, `room_with_door`: shared with the render bench.
+    include!("../../tests/render_fixtures/mod.rs");
 
     /// An 8 x 5 m room with a 1.4 m door at x = 8, y in [1.8, 3.2], and the
     /// explored floor a little inside it (a concave outline: an alcove).
     fn room() -> FloorPlan {
-        let p = Point2::new;
-        let outline = [
-            p(0.0, 0.0),
-            p(8.0, 0.0),
-            p(8.0, 1.8),
-            p(8.0, 3.2),
-            p(8.0, 5.0),
-            p(4.0, 5.0),
-            p(4.0, 5.6),
-            p(2.5, 5.6),
-            p(2.5, 5.0),
-            p(0.0, 5.0),
-        ];
-        let walls = (0..outline.len())
-            .filter(|&i| i != 2)
-            .enumerate()
-            .map(|(k, i)| PlanWall {
-                id: k as u32 + 1,
-                segment: Segment2::new(outline[i], outline[(i + 1) % outline.len()]),
-                support: 5,
-            })
-            .collect();
-        let region = outline
-            .iter()
-            .map(|q| p(q.x.clamp(0.1, 7.9), q.y.clamp(0.1, 5.5)))
-            .collect();
-        FloorPlan {
-            walls,
-            corners: outline.to_vec(),
-            region,
-        }
+        room_with_door((1.8, 3.2), 5)
     }
 
     /// Whether the square of half-width `m` around `q` meets segment `ab`

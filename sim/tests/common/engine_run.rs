@@ -1,16 +1,14 @@
 //! The simulator's keyframes through the whole engine, fed as the offline
-//! runner and the daemon feed them (`ScanTracker` per scan, `KeyframeEngine`
-//! per keyframe, full-size frames), with the alignment's errors against the
-//! simulator's truth. Shared by `bump_pipeline.rs` and
+//! runner and the daemon feed them (the same `fusion::pipeline`: its scan
+//! stage per scan, its keyframe stage per keyframe, full-size frames), with
+//! the alignment's errors against the simulator's truth. Shared by `bump_pipeline.rs` and
 //! `examples/bump_bias.rs`.
 #![allow(dead_code)]
 
 use layoutd_fusion::align::Hypothesis;
 use layoutd_fusion::dataset::parse_scan;
-use layoutd_fusion::engine::{
-    EngineParams, KeyframeData, KeyframeEngine, KeyframeOutput, ScanTracker,
-};
-use layoutd_fusion::vision::GrayView;
+use layoutd_fusion::engine::{EngineParams, KeyframeEngine, KeyframeOutput};
+use layoutd_fusion::pipeline::{FrameRef, Pipeline, PoseSource, Selection};
 use layoutd_sim::simulator::{Extrinsic, Simulator};
 use layoutd_sim::trajectory::Keyframe;
 use layoutd_sim::Frame;
@@ -68,45 +66,56 @@ pub fn run_engine_selecting(
     select: Option<(f64, f64)>,
     mut on_keyframe: impl FnMut(&Step<'_>),
 ) {
-    let mut tracker = ScanTracker::new(&params);
+    let selection = match select {
+        Some(_) => Selection::Odometry,
+        None => Selection::EveryScan,
+    };
+    let mut pipeline = Pipeline::new(params, None, selection);
     if let Some((distance, angle)) = select {
-        tracker.set_keyframe_thresholds(distance, angle);
+        pipeline.scans().set_keyframe_thresholds(distance, angle);
     }
-    let mut next_id = 0u64;
-    let mut engine = KeyframeEngine::new(params);
     for (index, kf) in sim.keyframes().iter().enumerate() {
         let text = sim.scan_at(kf.scan_start_ns).to_dataset_text();
         let returns = parse_scan("sim", &text).expect("simulated scan parses");
-        let tracked = tracker.track(&returns).expect("scan registers");
-        if select.is_some() && !tracked.is_keyframe() {
+        let tracked = pipeline
+            .scans()
+            .track(&returns, kf.frame_ns)
+            .expect("scan registers");
+        let Some(mut tracked) = tracked else {
             continue;
-        }
-        let pose = if true_poses {
-            sim.map_pose_at(kf.scan_start_ns)
-        } else {
-            tracked.update.pose
         };
+        if true_poses {
+            tracked.pose = sim.map_pose_at(kf.scan_start_ns);
+        }
         let frame = sim.frame_at(kf.frame_ns);
-        let (w, h) = (frame.width as usize, frame.height as usize);
-        let image = GrayView::new(&frame.pixels, w, h, w).expect("gray frame");
-        let output = engine
-            .process(&KeyframeData {
-                id: next_id,
-                stamp_ns: kf.frame_ns,
-                pose,
-                pose_information: tracked.update.pose_information,
-                points: &tracked.points,
-                image,
-            })
-            .expect("keyframe");
-        next_id += 1;
+        let image = FrameRef {
+            pixels: &frame.pixels,
+            width: frame.width,
+            height: frame.height,
+        };
+        let report = pipeline
+            .keyframes_mut()
+            .process(&tracked, Some(image), false, |_| {});
+        assert_eq!(report.pose.source, PoseSource::Fused, "keyframe");
+        let p = report.pose;
+        let output = KeyframeOutput {
+            id: p.id,
+            stamp_ns: p.stamp_ns,
+            lidar_pose: p.lidar_pose,
+            lidar_covariance: p.lidar_covariance,
+            camera_pose: p.camera_pose,
+            status: p.status,
+            plan: report.plan.expect("a fused keyframe has a plan"),
+            labels: report.labels.map(|l| l.data),
+            tracks: p.tracks,
+        };
         let truth = sim.extrinsic_at(kf.frame_ns);
         on_keyframe(&Step {
             index,
             keyframe: kf,
             frame: &frame,
             output: &output,
-            engine: &engine,
+            engine: pipeline.keyframes().engine(),
             truth: &truth,
         });
     }

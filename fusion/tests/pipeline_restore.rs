@@ -1,0 +1,91 @@
+//! A restart through the pipeline on the paper's non-cluttered scene: the
+//! state saved after the first keyframes is restored as a prior; until an
+//! alignment is confirmed by new keyframes, the state to save keeps the
+//! restored map (the few walls of the first keyframes after a restart must
+//! not overwrite the map of the whole first run), and once one is, the new
+//! map is saved.
+
+use layoutd_fusion::camera::Intrinsics;
+use layoutd_fusion::dataset::parse_scan;
+use layoutd_fusion::engine::EngineParams;
+use layoutd_fusion::pipeline::{check_restored, FrameRef, Pipeline, PoseSource, Selection};
+use std::path::{Path, PathBuf};
+
+fn scene() -> Option<PathBuf> {
+    let p = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/lidar-camera-dataset/noncluttered-scene"
+    ));
+    if p.is_dir() {
+        Some(p)
+    } else {
+        println!("skipped: dataset not found at {}", p.display());
+        None
+    }
+}
+
+fn params() -> EngineParams {
+    let mut params = EngineParams::new(Intrinsics::paper_dataset());
+    params.segmentation_size = None;
+    params
+}
+
+/// Feeds dataset keyframe `n` (1-based) to `pipeline`.
+fn feed(pipeline: &mut Pipeline, scene: &Path, n: usize) {
+    let scan_path = scene.join("lidar").join(format!("{n}.txt"));
+    let text = std::fs::read_to_string(&scan_path).expect("scan file");
+    let returns = parse_scan(&scan_path.display().to_string(), &text).expect("scan parses");
+    let img = image::open(scene.join("images").join(format!("undist{n}.jpg")))
+        .expect("image decodes")
+        .to_luma8();
+    let (width, height) = (img.width(), img.height());
+    let raw = img.into_raw();
+    let frame = FrameRef {
+        pixels: &raw,
+        width,
+        height,
+    };
+    let report = pipeline
+        .push(&returns, n as u64, Some(frame), false)
+        .expect("scan registers")
+        .expect("every scan is a keyframe");
+    assert_eq!(report.pose.source, PoseSource::Fused, "keyframe {n}");
+}
+
+#[test]
+fn saves_keep_the_restored_map_until_an_alignment_is_confirmed() {
+    let Some(scene) = scene() else { return };
+    let mut first = Pipeline::new(params(), None, Selection::EveryScan);
+    for n in 1..=20 {
+        feed(&mut first, &scene, n);
+    }
+    let saved = first.keyframes().persisted_state();
+    assert!(saved.alignment.is_some(), "aligned within 20 keyframes");
+    assert!(!saved.walls.is_empty(), "a map");
+    check_restored(&saved, &params().align).expect("a real state is plausible");
+
+    // The restart: new keyframes (the scene from keyframe 21 on).
+    let mut second = Pipeline::new(params(), Some(saved.clone()), Selection::EveryScan);
+    let mut confirmed_at = None;
+    for n in 21..=60 {
+        feed(&mut second, &scene, n);
+        let stage = second.keyframes();
+        let engine_walls = stage.engine().state().walls;
+        let persisted = stage.persisted_state();
+        let s = stage.status();
+        if s.usable && s.state == layoutd_fusion::align::AlignmentState::Tracking {
+            // Confirmed: the new map is the one saved.
+            assert_eq!(persisted.walls, engine_walls, "keyframe {n}");
+            confirmed_at = Some(n);
+            break;
+        }
+        assert!(!engine_walls.is_empty(), "keyframe {n}: the new map has walls");
+        assert_eq!(
+            persisted.walls, saved.walls,
+            "keyframe {n}: unconfirmed, the restored map is what is saved"
+        );
+        assert!(persisted.epoch >= saved.epoch, "epochs never go back");
+    }
+    let n = confirmed_at.expect("an alignment confirmed within 40 keyframes of the restart");
+    println!("confirmed at keyframe {n} (restart at 21)");
+}
