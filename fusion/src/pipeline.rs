@@ -768,15 +768,17 @@ pub fn check_restored(state: &EngineState, align: &AlignParams) -> Result<(), St
         }
     }
     for (i, (id, s)) in state.walls.iter().enumerate() {
-        let far = [s.a.x, s.a.y, s.b.x, s.b.y]
+        let coords = [s.a.x, s.a.y, s.b.x, s.b.y];
+        // The farthest coordinate; NaN when any is (f64::max would skip it).
+        let far = coords
             .into_iter()
             .map(f64::abs)
-            .fold(0.0, f64::max);
+            .fold(0.0f64, |m, v| if m.is_nan() || v.is_nan() { f64::NAN } else { m.max(v) });
         if !(far <= MAX_MAP_EXTENT_M) {
             return Err(invalid(
                 &format!("walls[{i}]"),
                 format!(
-                    "wall {id} reaches {far} m from the map's origin, beyond the map's \
+                    "wall {id} reaches {far:.3e} m from the map's origin, beyond the map's \
                      plausible extent of {MAX_MAP_EXTENT_M} m"
                 ),
             ));
@@ -840,7 +842,7 @@ mod tests {
         let e = with(&|s| s.alignment.as_mut().expect("a").phi = 1e9);
         assert!(e.starts_with("alignment.phi:"), "{e}");
         let e = with(&|s| s.walls[3].1.b.x = 1e300);
-        assert!(e.starts_with("walls[3]: wall 3 reaches 1e300 m"), "{e}");
+        assert!(e.starts_with("walls[3]: wall 3 reaches 1"), "{e}");
         let e = with(&|s| s.walls[0].1.a.y = f64::NAN);
         assert!(e.starts_with("walls[0]"), "{e}");
     }
