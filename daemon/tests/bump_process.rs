@@ -164,7 +164,11 @@ fn collect(env: &Env, subs: &Subs, replay: &mut Proc, limit: Duration) -> Seen {
         }
         if !done {
             if let Some(status) = replay.exited() {
-                assert!(status.success(), "replay failed: {status:?}\n{}", env.log(1));
+                assert!(
+                    status.success(),
+                    "replay failed: {status:?}\n{}",
+                    env.log(1)
+                );
                 done = true;
             }
         }

@@ -468,7 +468,8 @@ fn notify_ready_watchdog_stopping() {
     let env = test_env("notify");
     let sock_path = env.dir.join("notify.sock");
     let sock = UnixDatagram::bind(&sock_path).expect("bind notify socket");
-    let mut daemon = layoutd_with(&env, 
+    let mut daemon = layoutd_with(
+        &env,
         1,
         &[
             ("NOTIFY_SOCKET", sock_path.to_str().expect("utf-8 path")),

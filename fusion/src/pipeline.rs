@@ -524,14 +524,15 @@ impl KeyframeStage {
                 data,
             }),
             _ if labels && pose.status.usable => match (&pose.camera_pose, self.frame_size) {
-                (Some(t), Some((w, h))) => self
-                    .engine
-                    .render_labels(&layout.plan, t, w, h)
-                    .map(|data| Labels {
-                        width: w,
-                        height: h,
-                        data,
-                    }),
+                (Some(t), Some((w, h))) => {
+                    self.engine
+                        .render_labels(&layout.plan, t, w, h)
+                        .map(|data| Labels {
+                            width: w,
+                            height: h,
+                            data,
+                        })
+                }
                 _ => None,
             },
             _ => None,
@@ -770,10 +771,13 @@ pub fn check_restored(state: &EngineState, align: &AlignParams) -> Result<(), St
     for (i, (id, s)) in state.walls.iter().enumerate() {
         let coords = [s.a.x, s.a.y, s.b.x, s.b.y];
         // The farthest coordinate; NaN when any is (f64::max would skip it).
-        let far = coords
-            .into_iter()
-            .map(f64::abs)
-            .fold(0.0f64, |m, v| if m.is_nan() || v.is_nan() { f64::NAN } else { m.max(v) });
+        let far = coords.into_iter().map(f64::abs).fold(0.0f64, |m, v| {
+            if m.is_nan() || v.is_nan() {
+                f64::NAN
+            } else {
+                m.max(v)
+            }
+        });
         if !(far <= MAX_MAP_EXTENT_M) {
             return Err(invalid(
                 &format!("walls[{i}]"),
@@ -836,7 +840,10 @@ mod tests {
             check_restored(&s, &a).expect_err("implausible").to_string()
         };
         let e = with(&|s| s.alignment.as_mut().expect("a").d = 1e9);
-        assert!(e.starts_with("alignment.d: camera height 1000000000 m"), "{e}");
+        assert!(
+            e.starts_with("alignment.d: camera height 1000000000 m"),
+            "{e}"
+        );
         let e = with(&|s| s.alignment.as_mut().expect("a").o = Vector2::new(1e9, -1e9));
         assert!(e.starts_with("alignment.o:"), "{e}");
         let e = with(&|s| s.alignment.as_mut().expect("a").phi = 1e9);

@@ -79,7 +79,10 @@ fn saves_keep_the_restored_map_until_an_alignment_is_confirmed() {
             confirmed_at = Some(n);
             break;
         }
-        assert!(!engine_walls.is_empty(), "keyframe {n}: the new map has walls");
+        assert!(
+            !engine_walls.is_empty(),
+            "keyframe {n}: the new map has walls"
+        );
         assert_eq!(
             persisted.walls, saved.walls,
             "keyframe {n}: unconfirmed, the restored map is what is saved"

@@ -20,9 +20,9 @@
 
 use layoutd_fusion::dataset::parse_scan;
 use layoutd_fusion::engine::EngineParams;
-use layoutd_fusion::pipeline::{FrameRef, KeyframeStage, PoseSource, ScanStage, Selection};
 use layoutd_fusion::eval::{corner_rmse, f_score, register_plans, truth_corners, truth_region};
 use layoutd_fusion::geometry::{Se2, Segment2};
+use layoutd_fusion::pipeline::{FrameRef, KeyframeStage, PoseSource, ScanStage, Selection};
 use layoutd_sim::scenario::{IntrinsicsSpec, Scenario};
 use layoutd_sim::simulator::Simulator;
 use nalgebra::Vector2;

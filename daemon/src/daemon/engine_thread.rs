@@ -28,9 +28,9 @@ use layoutd_ipc::transport::{
     LayoutPublisher, PosePublisher,
 };
 use layoutd_ipc::{
-    monotonic_now_ns, AlignedPose, AlignmentState, AlignmentStatus, ControlCommand,
-    ControlRequest, ControlResponse, CONTROL_FAILED, CONTROL_OK, CONTROL_UNKNOWN_COMMAND,
-    STALE_CAMERA, STALE_LIDAR,
+    monotonic_now_ns, AlignedPose, AlignmentState, AlignmentStatus, ControlCommand, ControlRequest,
+    ControlResponse, CONTROL_FAILED, CONTROL_OK, CONTROL_UNKNOWN_COMMAND, STALE_CAMERA,
+    STALE_LIDAR,
 };
 
 use super::convert::{

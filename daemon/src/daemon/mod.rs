@@ -503,17 +503,32 @@ mod tests {
             }),
             alignment_evidence: None,
             epoch: 3,
-            walls: vec![(1, Segment2::new(Point2::new(0.0, 0.0), Point2::new(2.0, 0.0)))],
+            walls: vec![(
+                1,
+                Segment2::new(Point2::new(0.0, 0.0), Point2::new(2.0, 0.0)),
+            )],
             keyframes: 40,
         };
         crate::state::save_atomic(&path, &good).expect("save");
         assert_eq!(restore_state(&path, &align), Some(good.clone()));
         type Edit = fn(&mut EngineState);
         let cases: [(Edit, &str); 5] = [
-            (|s| s.alignment.as_mut().expect("a").d = 1e9, "implausible state.alignment.d"),
-            (|s| s.alignment.as_mut().expect("a").o = Vector2::new(1e9, 0.0), "implausible state.alignment.o"),
-            (|s| s.alignment.as_mut().expect("a").o = Vector2::new(0.0, -1e9), "implausible state.alignment.o"),
-            (|s| s.alignment.as_mut().expect("a").phi = 1e9, "implausible state.alignment.phi"),
+            (
+                |s| s.alignment.as_mut().expect("a").d = 1e9,
+                "implausible state.alignment.d",
+            ),
+            (
+                |s| s.alignment.as_mut().expect("a").o = Vector2::new(1e9, 0.0),
+                "implausible state.alignment.o",
+            ),
+            (
+                |s| s.alignment.as_mut().expect("a").o = Vector2::new(0.0, -1e9),
+                "implausible state.alignment.o",
+            ),
+            (
+                |s| s.alignment.as_mut().expect("a").phi = 1e9,
+                "implausible state.alignment.phi",
+            ),
             (|s| s.walls[0].1.b.x = 1e300, "implausible state.walls[0]"),
         ];
         for (edit, key) in cases {

@@ -171,7 +171,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     params.odometry.keyframe_distance = 0.0;
     params.odometry.keyframe_angle = 0.0;
     params.segmentation_size = None; // rendered at the end with the final alignment
-    // The same pipeline as the daemon's, every scan a keyframe.
+                                     // The same pipeline as the daemon's, every scan a keyframe.
     let mut pipeline = Pipeline::new(params.clone(), None, Selection::EveryScan);
     let (w, h) = (
         params.intrinsics.width as usize,
