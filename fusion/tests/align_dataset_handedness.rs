@@ -20,27 +20,20 @@
 //! LiDAR's (mirrored) handedness too, which is why it cannot tell the
 //! handedness relative to the camera apart.
 
+mod paper_scene;
+
 use layoutd_fusion::align::HandednessMode;
 use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::{parse_poses, parse_scan};
+use layoutd_fusion::dataset::parse_poses;
 use layoutd_fusion::engine::EngineParams;
-use layoutd_fusion::pipeline::{FrameRef, KeyframeStage, Pipeline, PoseSource, Selection};
+use layoutd_fusion::pipeline::{KeyframeStage, Pipeline, Selection};
 use std::path::PathBuf;
 
 /// Keyframes used (keeps the test within a few seconds).
 const KEYFRAMES: usize = 15;
 
 fn scene() -> Option<PathBuf> {
-    let p = PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/lidar-camera-dataset/noncluttered-scene"
-    ));
-    if p.is_dir() {
-        Some(p)
-    } else {
-        println!("skipped: dataset not found at {}", p.display());
-        None
-    }
+    paper_scene::scene("noncluttered-scene")
 }
 
 /// Runs the pipeline over the first keyframes; returns its keyframe stage.
@@ -50,24 +43,7 @@ fn run(scene: &std::path::Path, mode: HandednessMode) -> KeyframeStage {
     params.align.handedness = mode;
     let mut pipeline = Pipeline::new(params, None, Selection::EveryScan);
     for n in 1..=KEYFRAMES {
-        let scan_path = scene.join("lidar").join(format!("{n}.txt"));
-        let text = std::fs::read_to_string(&scan_path).expect("scan file");
-        let returns = parse_scan(&scan_path.display().to_string(), &text).expect("scan parses");
-        let img = image::open(scene.join("images").join(format!("undist{n}.jpg")))
-            .expect("image decodes")
-            .to_luma8();
-        let (width, height) = (img.width(), img.height());
-        let raw = img.into_raw();
-        let frame = FrameRef {
-            pixels: &raw,
-            width,
-            height,
-        };
-        let report = pipeline
-            .push(&returns, n as u64, Some(frame), false)
-            .expect("scan registers")
-            .expect("every scan is a keyframe");
-        assert_eq!(report.pose.source, PoseSource::Fused, "keyframe");
+        paper_scene::feed(&mut pipeline, scene, n);
     }
     pipeline.split().1
 }

@@ -5,24 +5,12 @@
 //! not overwrite the map of the whole first run), and once one is, the new
 //! map is saved.
 
-use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::parse_scan;
-use layoutd_fusion::engine::EngineParams;
-use layoutd_fusion::pipeline::{check_restored, FrameRef, Pipeline, PoseSource, Selection};
-use std::path::{Path, PathBuf};
+mod paper_scene;
 
-fn scene() -> Option<PathBuf> {
-    let p = PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/lidar-camera-dataset/noncluttered-scene"
-    ));
-    if p.is_dir() {
-        Some(p)
-    } else {
-        println!("skipped: dataset not found at {}", p.display());
-        None
-    }
-}
+use layoutd_fusion::camera::Intrinsics;
+use layoutd_fusion::engine::EngineParams;
+use layoutd_fusion::pipeline::{check_restored, Pipeline, Selection};
+use paper_scene::feed;
 
 fn params() -> EngineParams {
     let mut params = EngineParams::new(Intrinsics::paper_dataset());
@@ -30,31 +18,11 @@ fn params() -> EngineParams {
     params
 }
 
-/// Feeds dataset keyframe `n` (1-based) to `pipeline`.
-fn feed(pipeline: &mut Pipeline, scene: &Path, n: usize) {
-    let scan_path = scene.join("lidar").join(format!("{n}.txt"));
-    let text = std::fs::read_to_string(&scan_path).expect("scan file");
-    let returns = parse_scan(&scan_path.display().to_string(), &text).expect("scan parses");
-    let img = image::open(scene.join("images").join(format!("undist{n}.jpg")))
-        .expect("image decodes")
-        .to_luma8();
-    let (width, height) = (img.width(), img.height());
-    let raw = img.into_raw();
-    let frame = FrameRef {
-        pixels: &raw,
-        width,
-        height,
-    };
-    let report = pipeline
-        .push(&returns, n as u64, Some(frame), false)
-        .expect("scan registers")
-        .expect("every scan is a keyframe");
-    assert_eq!(report.pose.source, PoseSource::Fused, "keyframe {n}");
-}
-
 #[test]
 fn saves_keep_the_restored_map_until_an_alignment_is_confirmed() {
-    let Some(scene) = scene() else { return };
+    let Some(scene) = paper_scene::scene("noncluttered-scene") else {
+        return;
+    };
     let mut first = Pipeline::new(params(), None, Selection::EveryScan);
     for n in 1..=20 {
         feed(&mut first, &scene, n);
