@@ -751,14 +751,14 @@ pub fn check_restored(state: &EngineState, align: &AlignParams) -> Result<(), St
                 ),
             ));
         }
-        if !(h.phi.abs() <= std::f64::consts::PI + 1e-9) {
+        if !(..=std::f64::consts::PI + 1e-9).contains(&h.phi.abs()) {
             return Err(invalid(
                 "alignment.phi",
                 format!("heading {} rad is outside -pi..=pi", h.phi),
             ));
         }
         let o = h.o.norm();
-        if !(o <= align.max_offset) {
+        if !(..=align.max_offset).contains(&o) {
             return Err(invalid(
                 "alignment.o",
                 format!(
@@ -778,7 +778,7 @@ pub fn check_restored(state: &EngineState, align: &AlignParams) -> Result<(), St
                 m.max(v)
             }
         });
-        if !(far <= MAX_MAP_EXTENT_M) {
+        if !(..=MAX_MAP_EXTENT_M).contains(&far) {
             return Err(invalid(
                 &format!("walls[{i}]"),
                 format!(
