@@ -36,7 +36,7 @@ bench: deps
 
 # The paper's three scenes through `layoutctl run` and `layoutctl eval`.
 eval: deps
-	$(CARGO) build --release -p layoutd --bin layoutctl
+	$(CARGO) build --release -p layoutctl --bin layoutctl
 	@for s in noncluttered-scene cluttered-scene long-corridor; do \
 		echo "== $$s"; \
 		target/release/layoutctl run --quiet --dataset $(DATA)/$$s --out $(OUT)/$$s || exit 1; \
@@ -57,7 +57,7 @@ soak: deps
 # Installs binaries, units, config and snippets on a robot (as root).
 PREFIX ?= /usr
 install:
-	$(CARGO) build --release -p layoutd -p layoutd-drivers --bins
+	$(CARGO) build --release -p layoutd -p layoutctl -p layoutd-drivers --bins
 	install -Dm755 target/release/layoutd target/release/layoutctl target/release/rplidar-driver target/release/camera-driver target/release/replay-driver -t $(DESTDIR)$(PREFIX)/bin
 	install -Dm644 systemd/layoutd.target systemd/layoutd.service systemd/layoutd-rplidar.service systemd/layoutd-camera.service -t $(DESTDIR)/lib/systemd/system
 	install -Dm644 systemd/layoutd.sysusers.conf $(DESTDIR)/usr/lib/sysusers.d/layoutd.conf

@@ -12,7 +12,7 @@ OUT=${OUT:-out/demo}
 SCENARIO=${SCENARIO:-room}
 ROOT="demo$$"
 mkdir -p "$OUT"
-cargo build --release -p layoutd -p layoutd-drivers --bins
+cargo build --release -p layoutd -p layoutctl -p layoutd-drivers --bins
 
 if [ -n "${DATA:-}" ]; then
     DATASET="$DATA"

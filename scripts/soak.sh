@@ -37,7 +37,7 @@ SOAK_SAMPLE_S=${SOAK_SAMPLE_S:-5}
 ROOT="soak$$"
 mkdir -p "$OUT"
 command -v jq >/dev/null || { echo "soak: needs jq" >&2; exit 2; }
-[ "${SOAK_NO_BUILD:-0}" = 1 ] || cargo build --release -p layoutd -p layoutd-drivers --bins
+[ "${SOAK_NO_BUILD:-0}" = 1 ] || cargo build --release -p layoutd -p layoutctl -p layoutd-drivers --bins
 
 # 1. The dataset (regenerated only when the scenario changed).
 DATASET="$OUT/dataset"

@@ -88,7 +88,7 @@ impl fmt::Display for ConfigError {
         }
         f.write_str(": ")?;
         match (&self.key, &self.value) {
-            (Some(k), Some(v)) => write!(f, "{k} = {v}: ")?,
+            (Some(k), Some(v)) => write!(f, "{k} = {}: ", shorten(v))?,
             (Some(k), None) => write!(f, "{k}: ")?,
             (None, _) => {}
         }
@@ -99,6 +99,20 @@ impl fmt::Display for ConfigError {
             n => write!(f, " (and {n} more problems)"),
         }
     }
+}
+
+/// The longest value shown in an error, in characters.
+const VALUE_SHOWN: usize = 60;
+
+/// `v` as shown in an error: in full up to [`VALUE_SHOWN`] characters, else
+/// its start, an ellipsis and its full length (a 1 MB value would drown the
+/// message and the log).
+fn shorten(v: &str) -> std::borrow::Cow<'_, str> {
+    if v.chars().count() <= VALUE_SHOWN {
+        return v.into();
+    }
+    let head: String = v.chars().take(VALUE_SHOWN).collect();
+    format!("{head}... ({} bytes)", v.len()).into()
 }
 
 /// Every problem found in one config, in file order. Never empty when

@@ -341,9 +341,15 @@ fn serde_error(
     }
     if let Some(rest) = msg.strip_prefix("invalid value: ") {
         let expected = rest.split_once(", expected ").map_or("", |(_, x)| x);
-        let message = match integer_range(expected) {
-            Some(range) => format!("must be an integer within {range}"),
-            None => format!("must be {}", describe_expected(expected)),
+        // The key's documented range (what its validation allows) when it
+        // has one, else the type's.
+        let message = match (
+            key.as_deref().and_then(|k| documented_range(k, expected)),
+            integer_range(expected),
+        ) {
+            (Some(documented), _) => documented,
+            (None, Some(range)) => format!("must be an integer within {range}"),
+            (None, None) => format!("must be {}", describe_expected(expected)),
         };
         return (
             ctx.error(at, key, value, ErrorKind::OutOfRange, message),
@@ -361,6 +367,42 @@ fn serde_error(
 fn backticked(s: Option<&str>) -> Option<String> {
     let s = s?.strip_prefix('`')?;
     Some(s[..s.find('`')?].to_string())
+}
+
+/// What validation says about integer key `key` (e.g. `must be within
+/// 1..=4096`), found by validating the defaults with the key set to its
+/// type's largest, then smallest value: the documented range, taken from the
+/// one place that enforces it so the two cannot drift. None when the key
+/// takes its type's whole range.
+fn documented_range(key: &str, expected: &str) -> Option<String> {
+    let (lo, hi): (i64, i64) = match expected {
+        "u8" => (0, u8::MAX.into()),
+        "u16" => (0, u16::MAX.into()),
+        "u32" => (0, u32::MAX.into()),
+        "u64" | "usize" => (0, i64::MAX),
+        _ => return None,
+    };
+    let segments: Vec<&str> = key.split('.').collect();
+    let (last, tables) = segments.split_last()?;
+    for probe in [hi, lo] {
+        let mut root = toml::Table::try_from(Config::default()).ok()?;
+        let mut t = &mut root;
+        for seg in tables {
+            t = t.get_mut(*seg)?.as_table_mut()?;
+        }
+        t.insert((*last).to_string(), toml::Value::Integer(probe));
+        let Ok(cfg) = root.try_into::<Config>() else {
+            continue;
+        };
+        if let Some(v) = cfg
+            .violations()
+            .into_iter()
+            .find(|v| v.key == key && v.kind == ErrorKind::OutOfRange)
+        {
+            return Some(v.message);
+        }
+    }
+    None
 }
 
 fn integer_range(expected: &str) -> Option<String> {

@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{bail, Context, Result};
 use layoutd::daemon::convert::engine_params;
-use layoutd_drivers::replay::{load_keyframe, Dataset};
+use layoutd_dataset::{load_keyframe, Dataset};
 use layoutd_fusion::engine::{KeyframeData, KeyframeEngine, ScanTracker};
 use layoutd_fusion::vision::GrayView;
 

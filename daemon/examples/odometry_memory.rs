@@ -15,8 +15,8 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use layoutd::daemon::convert::engine_params;
-use layoutd_drivers::replay::Dataset;
-use layoutd_fusion::dataset::parse_scan;
+use layoutd_dataset::parse_scan;
+use layoutd_dataset::Dataset;
 use layoutd_fusion::engine::layout::PlanBuilder;
 use layoutd_fusion::engine::ScanTracker;
 use layoutd_fusion::lidar::lines::extract_lines;

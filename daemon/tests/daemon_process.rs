@@ -499,6 +499,16 @@ fn corrupt_state_and_reload() {
         "{}",
         env.log(1)
     );
+    // An empty file (truncated, half-written): refused with a clear line,
+    // the running config kept (no second "config reloaded", no reset).
+    fs::write(env.config_path(), "\n# nothing here\n").expect("config");
+    daemon.signal(libc::SIGHUP);
+    env.wait_log(1, "the file is empty", Duration::from_secs(5));
+    let log = env.log(1);
+    assert_eq!(log.matches("config reloaded").count(), 1, "{log}");
+    assert!(daemon.alive());
+    // Log files carry no colour codes when stderr is not a terminal.
+    assert!(!log.contains('\x1b'), "ANSI codes in a log file: {log:?}");
     daemon.signal(libc::SIGINT);
     let (status, _) = daemon.wait_exit_timed(Duration::from_secs(2));
     assert!(status.success());
@@ -506,6 +516,73 @@ fn corrupt_state_and_reload() {
         env.state_path().exists(),
         "a fresh state written at shutdown"
     );
+}
+
+/// One daemon per root (issue 16, defect 3): a second `layoutd` on the same
+/// root and state directory refuses to start and names the first's pid; the
+/// lock dies with its holder, so a SIGKILLed daemon is restarted at once.
+fn one_daemon_per_root() {
+    let env = Env::new("single");
+    let mut first = env.layoutd(1);
+    env.wait_log(1, "layoutd ready", Duration::from_secs(10));
+    let mut second = env.layoutd(2);
+    let status = second.wait_exit(Duration::from_secs(10));
+    assert_eq!(status.code(), Some(1), "{}", env.log(2));
+    let log = env.log(2);
+    assert!(
+        log.contains("refusing to start")
+            && log.contains(&format!("already taken by pid {}", first.pid())),
+        "{log}"
+    );
+    assert!(!log.contains("layoutd ready"), "{log}");
+    assert!(first.alive());
+    // The first's state file is its own: the refused one wrote nothing.
+    first.signal(libc::SIGKILL);
+    first.wait_exit(Duration::from_secs(5));
+    let mut third = env.layoutd(3);
+    env.wait_log(3, "layoutd ready", Duration::from_secs(10));
+    assert!(third.alive());
+    third.signal(libc::SIGINT);
+    let (status, _) = third.wait_exit_timed(Duration::from_secs(5));
+    assert!(status.success());
+}
+
+/// `layoutctl status` into a pipe whose reader is gone (`layoutctl status |
+/// true`) ends quietly: killed by SIGPIPE like `echo`, no panic, nothing on
+/// stderr (it used to panic: "failed printing to stdout: Broken pipe", rc 101).
+fn layoutctl_closed_pipe() {
+    use std::os::fd::{FromRawFd, OwnedFd};
+    use std::os::unix::process::ExitStatusExt;
+    let env = Env::new("pipe");
+    let mut daemon = env.layoutd(1);
+    env.wait_log(1, "layoutd ready", Duration::from_secs(10));
+    for args in [&["status"][..], &["status", "--json"], &["services"]] {
+        let mut fds = [0i32; 2];
+        // SAFETY: pipe(2) into a two-element array.
+        assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
+        // SAFETY: both descriptors are fresh and owned here.
+        let (read_end, write_end) =
+            unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+        drop(read_end); // the reader is gone before layoutctl writes
+        let out = Command::new(std::env::current_exe().expect("test exe"))
+            .arg("--layoutctl")
+            .args(["--root", &env.root])
+            .args(args)
+            .stdout(Stdio::from(write_end))
+            .stderr(Stdio::piped())
+            .output()
+            .expect("layoutctl");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(
+            out.status.signal(),
+            Some(libc::SIGPIPE),
+            "layoutctl {args:?}: {:?} {stderr}",
+            out.status
+        );
+        assert!(stderr.is_empty(), "layoutctl {args:?}: {stderr}");
+    }
+    daemon.signal(libc::SIGINT);
+    daemon.wait_exit(Duration::from_secs(5));
 }
 
 /// systemd's side of `Type=notify` with a watchdog: READY=1 once the
@@ -543,8 +620,8 @@ fn notify_ready_watchdog_stopping() {
         ("status", "\"ok\":true"),
         ("realign", "re-alignment started"),
     ] {
-        let out = Command::new(env!("CARGO_BIN_EXE_layoutctl"))
-            .args(["--root", &env.root, cmd, "--json"])
+        let out = Command::new(std::env::current_exe().expect("test exe"))
+            .args(["--layoutctl", "--root", &env.root, cmd, "--json"])
             .output()
             .expect("layoutctl");
         let text = String::from_utf8_lossy(&out.stdout);
@@ -582,8 +659,15 @@ fn main() -> ExitCode {
     if args.get(1).map(String::as_str) == Some("--feeder") {
         return feeder(&args[2..]);
     }
+    // `layoutctl` (its own crate, so no CARGO_BIN_EXE here): this binary
+    // runs its code as a process of its own.
+    if args.get(1).map(String::as_str) == Some("--layoutctl") {
+        return layoutctl::main_from(
+            std::iter::once("layoutctl".to_string()).chain(args[2..].iter().cloned()),
+        );
+    }
     let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
-    let tests: [(&str, fn()); 4] = [
+    let tests: [(&str, fn()); 6] = [
         (
             "notify_ready_watchdog_stopping",
             notify_ready_watchdog_stopping,
@@ -594,6 +678,8 @@ fn main() -> ExitCode {
         ),
         ("stale_sensor_and_resume", stale_sensor_and_resume),
         ("corrupt_state_and_reload", corrupt_state_and_reload),
+        ("one_daemon_per_root", one_daemon_per_root),
+        ("layoutctl_closed_pipe", layoutctl_closed_pipe),
     ];
     support::run_tests(&tests, filter.as_deref())
 }

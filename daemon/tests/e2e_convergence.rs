@@ -35,7 +35,7 @@ use std::time::{Duration, Instant};
 
 use layoutd::daemon::convert::engine_params;
 use layoutd::offline::{run_dataset, RunOptions};
-use layoutd_drivers::replay::dataset::{load_keyframe, Dataset};
+use layoutd_dataset::{load_keyframe, Dataset};
 use layoutd_fusion::align::Hypothesis;
 use layoutd_fusion::engine::{EngineState, KeyframeData, KeyframeEngine, ScanTracker};
 use layoutd_fusion::vision::GrayView;
@@ -635,7 +635,7 @@ fn restore_in_process() {
     // engine is deterministic, so the run through serves as the killed one).
     let run = |engine: &mut KeyframeEngine,
                tracker: &mut ScanTracker,
-               files: &[layoutd_drivers::replay::dataset::KeyframeFiles]| {
+               files: &[layoutd_dataset::KeyframeFiles]| {
         let mut out = Vec::new();
         let mut saved = None;
         let mut epoch = engine.status().epoch;

@@ -6,8 +6,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+use layoutd_dataset::parse_scan;
 use layoutd_drivers::replay::Acker;
-use layoutd_fusion::dataset::parse_scan;
 use layoutd_ipc::transport::{FrameSubscriber, Ipc, IpcOptions, ScanSubscriber};
 use layoutd_ipc::{FrameHeader, ScanHeader, ScanMode, FOURCC_GREY, SAMPLE_FLAG_SYNC};
 

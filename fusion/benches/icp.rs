@@ -7,7 +7,7 @@
 //! against the local map does.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use layoutd_fusion::dataset::Return;
+use layoutd_dataset::Return;
 use layoutd_fusion::geometry::Se2;
 use layoutd_fusion::lidar::filter::{filter_scan, FilterParams};
 use layoutd_fusion::lidar::icp::{align, align_to, IcpParams, IcpTarget};

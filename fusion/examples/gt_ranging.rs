@@ -29,7 +29,7 @@
 
 use std::path::PathBuf;
 
-use layoutd_fusion::dataset::{parse_floorplan, parse_poses, parse_scan};
+use layoutd_dataset::{parse_floorplan, parse_poses, parse_scan};
 use layoutd_fusion::geometry::Segment2;
 use nalgebra::{Point2, Rotation2, Vector2};
 
@@ -64,9 +64,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Ok((p.display().to_string(), text))
     };
     let (src, text) = read(dir.join("floorPlan.txt"))?;
-    let walls = parse_floorplan(&src, &text)?;
+    let walls: Vec<_> = parse_floorplan(&src, &text)?
+        .into_iter()
+        .map(layoutd_fusion::geometry::Segment2::from)
+        .collect();
     let (src, text) = read(dir.join("pose.txt"))?;
-    let poses = parse_poses(&src, &text)?;
+    let poses: Vec<_> = parse_poses(&src, &text)?
+        .into_iter()
+        .map(layoutd_fusion::geometry::Se2::from)
+        .collect();
     let (src, text) = read(PathBuf::from(out).join("eval.json"))?;
     let eval: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{src}: {e}"))?;
     let reg = eval["registration"]

@@ -13,8 +13,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use layoutd_dataset::parse_poses;
 use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::parse_poses;
 use layoutd_fusion::geometry::Se2;
 use layoutd_fusion::vision::corners::{self, CornerParams};
 use layoutd_fusion::vision::klt::{self, KltParams};
@@ -77,7 +77,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             continue;
         }
         let poses: Vec<Se2> = match &height {
-            Some(_) => parse_poses("pose.txt", &std::fs::read_to_string(dir.join("pose.txt"))?)?,
+            Some(_) => parse_poses("pose.txt", &std::fs::read_to_string(dir.join("pose.txt"))?)?
+                .into_iter()
+                .map(layoutd_fusion::geometry::Se2::from)
+                .collect(),
             None => Vec::new(),
         };
         // Vertical direction for the prior: accumulated over the scene.

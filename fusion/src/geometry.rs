@@ -14,6 +14,20 @@ pub struct Se2 {
     pub theta: f64,
 }
 
+/// A `pose.txt` row (metres, radians) as a pose, its angle normalised.
+impl From<layoutd_dataset::PlanarPose> for Se2 {
+    fn from(p: layoutd_dataset::PlanarPose) -> Self {
+        Se2::new(p.x, p.y, p.theta)
+    }
+}
+
+/// A `floorPlan.txt` row as a segment.
+impl From<layoutd_dataset::Wall> for Segment2 {
+    fn from(w: layoutd_dataset::Wall) -> Self {
+        Segment2::new(w.a, w.b)
+    }
+}
+
 impl Default for Se2 {
     fn default() -> Self {
         Self::identity()

@@ -13,7 +13,6 @@
 
 pub mod align;
 pub mod camera;
-pub mod dataset;
 pub mod engine;
 pub mod eval;
 pub mod flood;

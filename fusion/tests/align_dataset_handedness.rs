@@ -20,9 +20,9 @@
 //! LiDAR's (mirrored) handedness too, which is why it cannot tell the
 //! handedness relative to the camera apart.
 
+use layoutd_dataset::{parse_poses, parse_scan};
 use layoutd_fusion::align::HandednessMode;
 use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::{parse_poses, parse_scan};
 use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
 use layoutd_fusion::vision::GrayView;
 use std::path::PathBuf;
@@ -97,7 +97,11 @@ fn noncluttered_scene_lidar_is_mirrored_relative_to_its_camera() {
     // camera would mean a wrong phi.
     let poses_path = scene.join("pose.txt");
     let text = std::fs::read_to_string(&poses_path).expect("pose.txt");
-    let poses = parse_poses(&poses_path.display().to_string(), &text).expect("poses parse");
+    let poses: Vec<_> = parse_poses(&poses_path.display().to_string(), &text)
+        .expect("poses parse")
+        .into_iter()
+        .map(layoutd_fusion::geometry::Se2::from)
+        .collect();
     let mut dirs: Vec<f64> = poses
         .windows(2)
         .take(KEYFRAMES)

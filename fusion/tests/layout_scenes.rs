@@ -11,7 +11,7 @@
 
 mod scene_plan;
 
-use layoutd_fusion::dataset::parse_floorplan;
+use layoutd_dataset::parse_floorplan;
 use layoutd_fusion::eval::{corner_rmse, f_score, register_plans, truth_corners, truth_region};
 use scene_plan::{scene_plan, ScenePlan};
 use std::path::PathBuf;
@@ -34,7 +34,11 @@ fn scene(name: &str) -> Option<Scores> {
         println!("skipped: {} not found", fp.display());
         return None;
     };
-    let truth = parse_floorplan(name, &fp_text).expect("floor plan parses");
+    let truth: Vec<_> = parse_floorplan(name, &fp_text)
+        .expect("floor plan parses")
+        .into_iter()
+        .map(layoutd_fusion::geometry::Segment2::from)
+        .collect();
     let ScenePlan {
         plan,
         walls,

@@ -2,7 +2,7 @@
 //! (their own ICP): per-step relative motion, median and p90 (issue 6).
 //! Skips with a message when the dataset is absent.
 
-use layoutd_fusion::dataset::{parse_poses, parse_scan};
+use layoutd_dataset::{parse_poses, parse_scan};
 use layoutd_fusion::geometry::{wrap_angle, Se2};
 use layoutd_fusion::lidar::filter::{filter_scan, FilterParams};
 use layoutd_fusion::lidar::motion_between;
@@ -22,7 +22,11 @@ struct Scene {
 
 fn load(dir: &Path) -> Option<Scene> {
     let poses_text = std::fs::read_to_string(dir.join("pose.txt")).ok()?;
-    let poses = parse_poses("pose.txt", &poses_text).expect("pose.txt parses");
+    let poses: Vec<_> = parse_poses("pose.txt", &poses_text)
+        .expect("pose.txt parses")
+        .into_iter()
+        .map(layoutd_fusion::geometry::Se2::from)
+        .collect();
     let mut scans = Vec::new();
     for n in 1.. {
         let p = dir.join("lidar").join(format!("{n}.txt"));

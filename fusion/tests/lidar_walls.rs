@@ -3,7 +3,7 @@
 
 mod lidar_common;
 
-use layoutd_fusion::dataset::parse_scan;
+use layoutd_dataset::parse_scan;
 use layoutd_fusion::lidar::corners::{find_corners, CornerParams};
 use layoutd_fusion::lidar::filter::{filter_scan, FilterParams};
 use layoutd_fusion::lidar::lines::{extract_lines, LineParams};

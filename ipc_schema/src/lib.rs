@@ -3,6 +3,8 @@
 //! transport that opens every service with the same settings.
 #![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
+pub mod lock;
+pub mod lockstep;
 mod messages;
 mod names;
 pub mod transport;

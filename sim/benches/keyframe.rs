@@ -23,7 +23,7 @@
 use std::time::{Duration, Instant};
 
 use criterion::Criterion;
-use layoutd_fusion::dataset::parse_scan;
+use layoutd_dataset::parse_scan;
 use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
 use layoutd_fusion::geometry::Se2;
 use layoutd_fusion::vision::frontend::FrontEnd;

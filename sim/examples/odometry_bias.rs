@@ -28,7 +28,7 @@
 //! [--keyframes N] [--verbose] [--only SOURCE] [--variant SUBSTRING]`
 //! (about 5 s for `room`).
 
-use layoutd_fusion::dataset::{parse_scan, Return};
+use layoutd_dataset::{parse_scan, Return};
 use layoutd_fusion::engine::{EngineParams, ScanTracker};
 use layoutd_fusion::geometry::{wrap_angle, Se2};
 use layoutd_sim::lidar::{exact_range, Scan};

@@ -16,13 +16,12 @@ use crate::truth::{
     CameraTruth, EpochTruth, FurnitureTruth, GlassTruth, KeyframeTruth, LidarTruth, Truth,
     WallTruth, CONVENTIONS,
 };
-use image::codecs::jpeg::JpegEncoder;
-use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-use image::{ExtendedColorType, ImageEncoder};
+use layoutd_dataset::{
+    format_pose_line, format_wall_line, write_gray_image, ImageEncoding, PlanarPose, Wall,
+    WriteError,
+};
 use layoutd_fusion::geometry::Se2;
 use nalgebra::Point2;
-use std::fmt::Write as _;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// What a dataset write produced.
@@ -55,23 +54,13 @@ fn write_gray(
     format: ImageFormat,
     quality: u8,
 ) -> Result<(), SimError> {
-    let file = std::fs::File::create(path).map_err(io_err(path))?;
-    let out = BufWriter::new(file);
-    let res = match format {
-        ImageFormat::Png => {
-            PngEncoder::new_with_quality(out, CompressionType::Fast, FilterType::Adaptive)
-                .write_image(data, w, h, ExtendedColorType::L8)
-        }
-        ImageFormat::Jpg => JpegEncoder::new_with_quality(out, quality).write_image(
-            data,
-            w,
-            h,
-            ExtendedColorType::L8,
-        ),
+    let encoding = match format {
+        ImageFormat::Png => ImageEncoding::Png,
+        ImageFormat::Jpg => ImageEncoding::Jpeg { quality },
     };
-    res.map_err(|source| SimError::Image {
-        path: path.to_path_buf(),
-        source,
+    write_gray_image(path, w, h, data, encoding).map_err(|e| match e {
+        WriteError::Io { path, source } => SimError::Io { path, source },
+        WriteError::Encode { path, source } => SimError::Image { path, source },
     })
 }
 
@@ -137,13 +126,11 @@ pub fn write_simulation(sim: &Simulator, out_dir: &Path) -> Result<DatasetSummar
         } else {
             pose_map
         };
-        let _ = writeln!(
-            pose_txt,
-            "{:.4} {:.4} {:.6}",
-            pose_file.x * 100.0,
-            pose_file.y * 100.0,
-            pose_file.theta
-        );
+        pose_txt.push_str(&format_pose_line(&PlanarPose {
+            x: pose_file.x,
+            y: pose_file.y,
+            theta: pose_file.theta,
+        }));
         let ext_t = sim.extrinsic_at(kf.frame_ns);
         keyframes.push(KeyframeTruth {
             number: n,
@@ -180,14 +167,10 @@ pub fn write_simulation(sim: &Simulator, out_dir: &Path) -> Result<DatasetSummar
         })
         .collect();
     for w in &walls {
-        let _ = writeln!(
-            plan,
-            "{:.2} {:.2} {:.2} {:.2}",
-            w.a[0] * 100.0,
-            w.a[1] * 100.0,
-            w.b[0] * 100.0,
-            w.b[1] * 100.0
-        );
+        plan.push_str(&format_wall_line(&Wall {
+            a: Point2::new(w.a[0], w.a[1]),
+            b: Point2::new(w.b[0], w.b[1]),
+        }));
     }
     write_text(&out_dir.join("floorPlan.txt"), &plan)?;
 

@@ -23,7 +23,6 @@ use nalgebra::{Point2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::TAU;
-use std::fmt::Write as _;
 
 const BINS: usize = 2048;
 
@@ -67,26 +66,20 @@ impl Scan {
     /// The dataset's `lidar/N.txt` text: `#` comments, then
     /// `angle_deg range_mm quality` per sample, acquisition order, no returns
     /// as range 0 with quality 0.
+    /// Written by [`layoutd_dataset::format_scan`], the format's one home.
     pub fn to_dataset_text(&self) -> String {
-        let mut s = String::with_capacity(self.samples.len() * 24 + 200);
-        s.push_str("#RPLIDAR SCAN DATA (layoutd-sim)\n");
-        let _ = writeln!(s, "#COUNT={}", self.samples.len());
-        let _ = writeln!(
-            s,
-            "#START_NS={} END_NS={} MIRRORED={}",
-            self.start_ns, self.end_ns, self.mirrored
-        );
-        s.push_str("#Angule\tDistance\tQuality\n");
-        for p in &self.samples {
-            let _ = writeln!(
-                s,
-                "{:.4} {:.1} {}",
-                p.angle.to_degrees(),
-                p.range * 1000.0,
-                p.quality
-            );
-        }
-        s
+        layoutd_dataset::format_scan(
+            " (layoutd-sim)",
+            &[format!(
+                "START_NS={} END_NS={} MIRRORED={}",
+                self.start_ns, self.end_ns, self.mirrored
+            )],
+            self.samples.iter().map(|p| layoutd_dataset::Return {
+                angle: p.angle,
+                range: p.range,
+                quality: p.quality,
+            }),
+        )
     }
 }
 

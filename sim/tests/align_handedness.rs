@@ -7,8 +7,8 @@
 //! this checks the alignment's frame conventions against a second model of
 //! the physics, not against its own synthetic generator.
 
+use layoutd_dataset::parse_scan;
 use layoutd_fusion::align::HandednessMode;
-use layoutd_fusion::dataset::parse_scan;
 use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
 use layoutd_fusion::vision::GrayView;
 use layoutd_sim::scenario::Scenario;

@@ -18,7 +18,7 @@
 //! (`CORRIDOR_DEBUG=1` prints what the fusion did per keyframe).
 #![allow(dead_code)]
 
-use layoutd_fusion::dataset::parse_scan;
+use layoutd_dataset::parse_scan;
 use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
 use layoutd_fusion::eval::{corner_rmse, f_score, register_plans, truth_corners, truth_region};
 use layoutd_fusion::geometry::{Se2, Segment2};

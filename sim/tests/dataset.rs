@@ -4,7 +4,7 @@
 mod common;
 
 use common::{box_room, scratch, CLEAN_CAMERA, CLEAN_LIDAR};
-use layoutd_fusion::dataset::{parse_floorplan, parse_poses, parse_scan};
+use layoutd_dataset::{parse_floorplan, parse_poses, parse_scan};
 use layoutd_sim::{write_dataset, Scenario, Simulator};
 
 const BUMPED: &str =
@@ -22,11 +22,20 @@ fn layout_parses_and_truth_matches() {
     assert_eq!(summary.keyframes, 4);
     assert_eq!(summary.epochs, 2);
     let read = |p: &str| std::fs::read_to_string(out.join(p)).expect(p);
-    let poses = parse_poses("pose.txt", &read("pose.txt")).expect("poses parse");
+    let poses: Vec<layoutd_fusion::geometry::Se2> = parse_poses("pose.txt", &read("pose.txt"))
+        .expect("poses parse")
+        .into_iter()
+        .map(Into::into)
+        .collect();
     assert_eq!(poses.len(), 4);
     assert_eq!((poses[0].x, poses[0].y, poses[0].theta), (0.0, 0.0, 0.0));
     assert!((poses[1].x - 0.2).abs() < 1e-6 && (poses[1].theta - 10f64.to_radians()).abs() < 1e-6);
-    let plan = parse_floorplan("floorPlan.txt", &read("floorPlan.txt")).expect("plan parses");
+    let plan: Vec<layoutd_fusion::geometry::Segment2> =
+        parse_floorplan("floorPlan.txt", &read("floorPlan.txt"))
+            .expect("plan parses")
+            .into_iter()
+            .map(Into::into)
+            .collect();
     assert_eq!(plan.len(), 4);
     for n in 1..=4 {
         let scan = parse_scan("scan", &read(&format!("lidar/{n}.txt"))).expect("scan parses");

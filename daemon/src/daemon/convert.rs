@@ -2,10 +2,10 @@
 //! Pure functions, so they are unit-tested without any IPC.
 
 use layoutd_config::{Config, Handedness as ConfigHandedness};
+use layoutd_dataset::Return;
 use layoutd_fusion::align::{AlignmentState as EngineState, AlignmentStatus as EngineStatus};
 use layoutd_fusion::align::{EpipolarTest, HandednessMode};
 use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::Return;
 use layoutd_fusion::engine::{EngineParams, FloorPlan, PoseOutput};
 use layoutd_fusion::geometry::Se2;
 use layoutd_ipc::{

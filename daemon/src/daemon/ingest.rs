@@ -23,7 +23,7 @@ use crossbeam_channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::CallbackProgression;
 use iceoryx2::waitset::WaitSetRunResult;
 use layoutd_config::Config;
-use layoutd_fusion::dataset::Return;
+use layoutd_dataset::Return;
 use layoutd_fusion::engine::{EngineError, ScanTracker};
 use layoutd_fusion::geometry::Se2;
 use layoutd_ipc::transport::{FrameSubscriber, Ipc, IpcOptions, Sample};

@@ -2,7 +2,7 @@
 //! in the shared config): layoutd acknowledges every replayed scan once it is
 //! done with it, so a replay runs as fast as the daemon and drops nothing.
 //!
-//! Protocol: `layoutd_drivers::replay::lockstep`. A scan that does not become
+//! Protocol: `layoutd_ipc::lockstep`. A scan that does not become
 //! a keyframe is acknowledged by the ingest thread at once; a keyframe
 //! candidate carries its scan's sequence to the engine thread, which
 //! acknowledges it after processing and publishing it. Each thread has its
@@ -12,7 +12,7 @@
 //! before the daemon listens; the engine thread opens its own at its first
 //! keyframe, when the subscribers surely exist.
 
-use layoutd_drivers::replay::Acker;
+use layoutd_ipc::lockstep::Acker;
 use layoutd_ipc::transport::Ipc;
 
 /// Lazily opened acknowledgements; a no-op when lockstep is off.

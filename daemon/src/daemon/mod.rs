@@ -74,6 +74,9 @@ pub enum DaemonError {
     /// A thread panicked.
     #[error("the {0} thread panicked")]
     Panicked(&'static str),
+    /// Another layoutd runs on the same root or state directory.
+    #[error("refusing to start: {0}")]
+    Lock(#[from] layoutd_ipc::lock::LockError),
 }
 
 /// Command-line overrides that win over the config file (and over reloads).
@@ -160,6 +163,20 @@ pub fn run(
     overrides: &Overrides,
     log: &LogHandle,
 ) -> Result<(), DaemonError> {
+    // One daemon per service root and per state directory: a second one
+    // would interleave its poses with the first's and write the same
+    // state.json. Held until `run` returns; the kernel releases them if the
+    // process dies, so a killed daemon never blocks its restart.
+    let mut _locks = layoutd_ipc::lock::take_instance_locks(
+        config.ipc.iceoryx2_config_path(),
+        &config.ipc.root,
+        &["daemon"],
+        None,
+    )?;
+    _locks.push(layoutd_ipc::lock::InstanceLock::acquire(
+        &config.daemon.state_dir.join("layoutd.lock"),
+        &format!("state directory {}", config.daemon.state_dir.display()),
+    )?);
     let stop = Arc::new(AtomicBool::new(false));
     // The flag is set inside the signal handler itself, so the waiting
     // loops see it even if the main thread is busy.
@@ -368,6 +385,19 @@ fn main_loop(
 /// stays), restart-only changes are warned about, live ones applied.
 pub fn reload(current: &Config, path: &Path, overrides: &Overrides) -> Option<Config> {
     tracing::info!(path = %path.display(), "SIGHUP: reloading the config");
+    // A file with no keys parses as all defaults: taken as it is, a
+    // truncated or half-written file would silently reset every live key.
+    if std::fs::read_to_string(path).is_ok_and(|text| {
+        text.lines()
+            .map(str::trim)
+            .all(|l| l.is_empty() || l.starts_with('#'))
+    }) {
+        tracing::error!(
+            path = %path.display(),
+            "config reload refused: the file is empty (no keys; it would reset every live key to its default); the running config stays"
+        );
+        return None;
+    }
     let mut new = match layoutd_config::check_file(path) {
         Ok(c) => c,
         Err(errors) => {

@@ -4,8 +4,8 @@
 //! extrinsic (`truth.json`).
 
 use anyhow::{bail, Context, Result};
+use layoutd_dataset::parse_floorplan;
 use layoutd_fusion::align::Hypothesis;
-use layoutd_fusion::dataset::parse_floorplan;
 use layoutd_fusion::eval::{
     corner_rmse, f_score, region_plane_accuracy, register_plans, score_segmentation, truth_corners,
     truth_region, SegmentationScore,
@@ -277,7 +277,10 @@ pub fn evaluate(dataset: &Path, out: &Path) -> Result<EvalReport> {
 
     let fp_path = dataset.join("floorPlan.txt");
     if let Ok(text) = std::fs::read_to_string(&fp_path) {
-        let truth = parse_floorplan(&fp_path.display().to_string(), &text)?;
+        let truth: Vec<Segment2> = parse_floorplan(&fp_path.display().to_string(), &text)?
+            .into_iter()
+            .map(Segment2::from)
+            .collect();
         report.plan_frame = Some(if !simulated && mirrored_ours {
             "lidar".to_string()
         } else {

@@ -4,6 +4,7 @@
 //! contract of DESIGN.md.
 
 mod eval;
+mod history;
 mod outputs;
 mod run;
 

@@ -2,7 +2,7 @@
 //! trajectory.csv, alignment.json, segmentation/<stem>.png, overlays/,
 //! floorplan.svg. Graders read exactly these files: keep them stable.
 
-use super::run::HistoryEntry;
+use super::history::HistoryEntry;
 use anyhow::{Context, Result};
 use layoutd_fusion::align::{AlignmentStatus, Hypothesis};
 use layoutd_fusion::engine::FloorPlan;

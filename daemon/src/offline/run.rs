@@ -14,15 +14,15 @@
 //! alignment throughout. The per-keyframe history of the online state is
 //! kept in alignment.json.
 
+use super::history::HistoryEntry;
 use super::outputs;
 use anyhow::{bail, Context, Result};
-use layoutd_drivers::replay::dataset::{load_keyframe, Dataset};
+use layoutd_dataset::{load_keyframe, Dataset};
 use layoutd_fusion::align::extrinsic::unmirror_se2;
 use layoutd_fusion::align::Hypothesis;
 use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
 use layoutd_fusion::geometry::Se2;
 use layoutd_fusion::vision::GrayView;
-use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -37,37 +37,6 @@ pub struct RunOptions {
     pub overlays: bool,
     /// Print a progress bar on stderr.
     pub progress: bool,
-}
-
-/// One keyframe's record in alignment.json's history.
-#[derive(Debug, Clone, Serialize)]
-pub struct HistoryEntry {
-    /// Dataset index N.
-    pub scan: u64,
-    /// Keyframe id.
-    pub keyframe: u64,
-    /// Alignment state name.
-    pub state: String,
-    /// Alignment epoch.
-    pub epoch: u64,
-    /// Live hypotheses.
-    pub hypotheses: usize,
-    /// RANSAC iterations spent at this keyframe.
-    pub iterations: usize,
-    /// Inlier ratio of the best on this pair.
-    pub inlier_ratio: f64,
-    /// Support of the best.
-    pub support: f64,
-    /// Confidence of the best.
-    pub confidence: f64,
-    /// The best hypothesis (d, phi, o, mirrored), if any.
-    pub best: Option<(f64, f64, [f64; 2], bool)>,
-    /// KLT tracks that passed the forward-backward check.
-    pub tracks: usize,
-    /// What the best hypothesis was assessed on at this pair (floor
-    /// inliers, floor turn and `w` against the prediction, epipolar inlier
-    /// ratio): why a pair did or did not support it.
-    pub verdict: Option<layoutd_fusion::align::ransac::PairVerdict>,
 }
 
 /// What a run produced.
@@ -196,12 +165,16 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
             }
         };
         if kf.image.width() as usize != w || kf.image.height() as usize != h {
-            bail!(
+            // One bad image loses its keyframe, not the run.
+            let e = format!(
                 "{}: image is {}x{}, the camera intrinsics are for {w}x{h}",
                 files.image.as_deref().unwrap_or(Path::new("?")).display(),
                 kf.image.width(),
                 kf.image.height()
             );
+            tracing::warn!("skipping keyframe {}: {e}", files.index);
+            skipped.push(format!("{}: {e}", files.index));
+            continue;
         }
         let tracked = match tracker.track(&kf.returns) {
             Ok(t) => t,

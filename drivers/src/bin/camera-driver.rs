@@ -89,6 +89,13 @@ fn load(args: &Args) -> anyhow::Result<Config> {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = load(&args)?;
+    // One driver per device and per root's frame service (until exit).
+    let _locks = layoutd_ipc::lock::take_instance_locks(
+        cfg.ipc.iceoryx2_config_path(),
+        &cfg.ipc.root,
+        &["frame"],
+        Some(&cfg.camera.device),
+    )?;
     layoutd_drivers::cli::init_logging(&cfg);
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

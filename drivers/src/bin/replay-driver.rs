@@ -89,6 +89,13 @@ fn load(args: &Args) -> anyhow::Result<Config> {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = load(&args)?;
+    // One publisher per root's scan and frame services (until exit).
+    let _locks = layoutd_ipc::lock::take_instance_locks(
+        cfg.ipc.iceoryx2_config_path(),
+        &cfg.ipc.root,
+        &["scan", "frame"],
+        None,
+    )?;
     layoutd_drivers::cli::init_logging(&cfg);
     let Some(dataset) = cfg.replay.dataset.clone() else {
         anyhow::bail!("no dataset: pass --dataset DIR or set replay.dataset");

@@ -57,6 +57,24 @@ struct Args {
 
 fn main() {
     let args = Args::parse();
+    // One driver per serial device and per root's scan service, held until
+    // the process ends (the kernel releases them however it ends).
+    let _locks = match load_config(&args).and_then(|cfg| {
+        let roles: &[&str] = if args.probe { &[] } else { &["scan"] };
+        layoutd_ipc::lock::take_instance_locks(
+            cfg.ipc.iceoryx2_config.as_deref(),
+            &cfg.ipc.root,
+            roles,
+            Some(&cfg.rplidar.port),
+        )
+        .map_err(anyhow::Error::from)
+    }) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("rplidar-driver: {e:#}");
+            std::process::exit(1);
+        }
+    };
     let code = match run(args) {
         Ok(()) => 0,
         Err(e) => {

@@ -1,179 +1,31 @@
-//! A dataset folder in the paper's layout (the simulator writes the same):
-//! `lidar/N.txt`, `images/undistN.jpg` (or `.png`), `pose.txt`, optional
-//! ground truth (`floorPlan.txt`, `segmentGT/`, not used here). N = 1, 2, ...
-//! in numeric order, not lexical.
-
-use std::path::{Path, PathBuf};
-
-use image::GrayImage;
-use layoutd_fusion::dataset::{parse_poses, parse_scan, Return};
+//! The dataset folder, from `layoutd-dataset` (the format's one home, shared
+//! with the simulator and the offline runner), with its errors as
+//! [`ReplayError`]s.
 
 use super::ReplayError;
 
-/// The files of one keyframe.
-#[derive(Debug, Clone, PartialEq)]
-pub struct KeyframeFiles {
-    /// N.
-    pub index: u64,
-    /// `lidar/N.txt`.
-    pub scan: PathBuf,
-    /// `images/...N.jpg|png`, when there is one.
-    pub image: Option<PathBuf>,
-}
+pub use layoutd_dataset::{trailing_number, Dataset, DatasetError, Keyframe, KeyframeFiles};
 
-/// A loaded keyframe: the whole scan and the whole image, or nothing.
-#[derive(Debug, Clone)]
-pub struct Keyframe {
-    /// N.
-    pub index: u64,
-    /// Returns in file order; angle rad CCW in [0, 2 pi), range m.
-    pub returns: Vec<Return>,
-    /// The image as 8-bit gray (`image`'s `to_luma8`, as the offline runner reads it).
-    pub image: GrayImage,
-}
-
-/// A dataset folder.
-#[derive(Debug, Clone)]
-pub struct Dataset {
-    /// The folder.
-    pub dir: PathBuf,
-    /// Keyframes in numeric order.
-    pub keyframes: Vec<KeyframeFiles>,
-    /// Rows of `pose.txt` (None: no such file).
-    pub poses: Option<usize>,
-}
-
-/// The trailing number of a file stem: `undist12` -> 12, `7` -> 7.
-pub fn trailing_number(stem: &str) -> Option<u64> {
-    let digits: String = stem
-        .chars()
-        .rev()
-        .take_while(char::is_ascii_digit)
-        .collect();
-    let digits: String = digits.chars().rev().collect();
-    digits.parse().ok()
-}
-
-fn numbered(dir: &Path, exts: &[&str]) -> Result<Vec<(u64, PathBuf)>, std::io::Error> {
-    let mut v: Vec<(u64, PathBuf)> = std::fs::read_dir(dir)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension()
-                .map(|e| e.to_string_lossy().to_ascii_lowercase())
-                .is_some_and(|e| exts.contains(&e.as_str()))
-        })
-        .filter_map(|p| {
-            let n = trailing_number(&p.file_stem()?.to_string_lossy())?;
-            Some((n, p))
-        })
-        .collect();
-    v.sort();
-    Ok(v)
-}
-
-impl Dataset {
-    /// Lists the keyframes of `dir`.
-    pub fn open(dir: &Path) -> Result<Dataset, ReplayError> {
-        let bad = |reason: String| ReplayError::Dataset {
-            dir: dir.to_path_buf(),
-            reason,
-        };
-        let lidar = dir.join("lidar");
-        let scans = numbered(&lidar, &["txt"]).map_err(|e| {
-            bad(format!(
-                "cannot list {}: {e} (expected lidar/N.txt)",
-                lidar.display()
-            ))
-        })?;
-        if scans.is_empty() {
-            return Err(bad(format!("{} holds no N.txt scans", lidar.display())));
+impl From<DatasetError> for ReplayError {
+    fn from(e: DatasetError) -> Self {
+        match e {
+            DatasetError::Dataset { dir, reason } => ReplayError::Dataset { dir, reason },
+            DatasetError::Malformed {
+                path,
+                line,
+                message,
+            } => ReplayError::Malformed {
+                path,
+                line,
+                message,
+            },
         }
-        let images_dir = dir.join("images");
-        let images = numbered(&images_dir, &["jpg", "jpeg", "png"]).unwrap_or_default();
-        let keyframes = scans
-            .into_iter()
-            .map(|(index, scan)| {
-                let image = images
-                    .iter()
-                    .find(|(n, _)| *n == index)
-                    .map(|(_, p)| p.clone());
-                KeyframeFiles { index, scan, image }
-            })
-            .collect::<Vec<_>>();
-        let pose_path = dir.join("pose.txt");
-        let poses = match std::fs::read_to_string(&pose_path) {
-            Ok(text) => Some(
-                parse_poses(&pose_path.display().to_string(), &text)
-                    .map_err(|e| ReplayError::Malformed {
-                        path: pose_path.clone(),
-                        line: Some(e.line),
-                        message: e.message,
-                    })?
-                    .len(),
-            ),
-            Err(_) => None,
-        };
-        if let Some(p) = poses {
-            if p != keyframes.len() {
-                tracing::warn!(
-                    poses = p,
-                    scans = keyframes.len(),
-                    "pose.txt and lidar/ disagree in count"
-                );
-            }
-        }
-        Ok(Dataset {
-            dir: dir.to_path_buf(),
-            keyframes,
-            poses,
-        })
     }
 }
 
-/// Loads one keyframe whole: a malformed scan or image is an error naming
-/// the file (and the line for a scan); nothing half-parsed comes out.
+/// Loads one keyframe whole ([`layoutd_dataset::load_keyframe`]): a
+/// malformed scan or image is an error naming the file (and the line for a
+/// scan); nothing half-parsed comes out.
 pub fn load_keyframe(files: &KeyframeFiles) -> Result<Keyframe, ReplayError> {
-    let text = std::fs::read_to_string(&files.scan).map_err(|e| ReplayError::Malformed {
-        path: files.scan.clone(),
-        line: None,
-        message: format!("cannot read: {e}"),
-    })?;
-    let returns = parse_scan(&files.scan.display().to_string(), &text).map_err(|e| {
-        ReplayError::Malformed {
-            path: files.scan.clone(),
-            line: Some(e.line),
-            message: e.message,
-        }
-    })?;
-    let Some(image_path) = &files.image else {
-        return Err(ReplayError::Malformed {
-            path: files.scan.clone(),
-            line: None,
-            message: format!("no image for keyframe {} in images/", files.index),
-        });
-    };
-    let image = image::open(image_path)
-        .map_err(|e| ReplayError::Malformed {
-            path: image_path.clone(),
-            line: None,
-            message: e.to_string(),
-        })?
-        .to_luma8();
-    Ok(Keyframe {
-        index: files.index,
-        returns,
-        image,
-    })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn numbers() {
-        assert_eq!(trailing_number("undist12"), Some(12));
-        assert_eq!(trailing_number("7"), Some(7));
-        assert_eq!(trailing_number("gt"), None);
-    }
+    layoutd_dataset::load_keyframe(files).map_err(ReplayError::from)
 }

@@ -3,7 +3,8 @@
 //! simulator's output.
 //!
 //! - [`dataset`]: the folder layout and loading a keyframe whole.
-//! - [`lockstep`]: the ack protocol for deterministic runs.
+//! - [`lockstep`]: the ack protocol for deterministic runs (in `layoutd-ipc`,
+//!   which the daemon shares).
 //!
 //! Keyframe N is published as a scan and a gray frame, both with
 //! `sequence = N` (plus `lap * last N` when looping) and the same
@@ -16,7 +17,7 @@
 //! scan is stamped as one instant (start = end, sample offsets 0).
 
 pub mod dataset;
-pub mod lockstep;
+pub use layoutd_ipc::lockstep;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -32,7 +32,6 @@ use crate::align::{
     self, rransac::BoundaryInput, AlignParams, Aligner, AlignmentStatus, Hypothesis, KeyframeInput,
 };
 use crate::camera::Intrinsics;
-use crate::dataset::Return;
 use crate::geometry::{Se2, Segment2};
 use crate::lidar::filter::{filter_scan, FilterParams};
 use crate::lidar::lines::{extract_lines, LineParams as LidarLineParams};
@@ -42,6 +41,7 @@ use crate::planar::{OdometryKeyframe, PlanarParams, PlanarStep, PlanarTracker, V
 use crate::vision::frontend::{Frame, FrontEnd, FrontEndParams};
 use crate::vision::topdown::floor_homography;
 use crate::vision::GrayView;
+use layoutd_dataset::Return;
 use nalgebra::{Isometry3, Matrix2, Matrix3, Point2};
 use std::time::Instant;
 use thiserror::Error;

@@ -5,7 +5,7 @@
 //! depth discontinuities, dust, glass reflections), then optionally thins the
 //! scan. The output stays in angular order, which line extraction relies on.
 
-use crate::dataset::Return;
+use layoutd_dataset::Return;
 use nalgebra::Point2;
 use std::collections::HashMap;
 

@@ -4,7 +4,7 @@
 //! odometry tests do not depend on its progress.
 #![allow(dead_code)]
 
-use layoutd_fusion::dataset::Return;
+use layoutd_dataset::Return;
 use layoutd_fusion::geometry::{Se2, Segment2};
 use nalgebra::{Point2, Vector2};
 use rand::Rng;

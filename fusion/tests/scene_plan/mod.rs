@@ -5,8 +5,8 @@
 
 #![allow(dead_code)] // each user takes what it needs
 
+use layoutd_dataset::parse_scan;
 use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::parse_scan;
 use layoutd_fusion::engine::layout::{FloorPlan, PlanBuilder};
 use layoutd_fusion::engine::{EngineParams, ScanTracker};
 use layoutd_fusion::geometry::Se2;

@@ -145,6 +145,24 @@ pub(crate) fn services<S: Service>(
     Ok(out)
 }
 
+/// The names of every service of this config, whatever its root, sorted
+/// and without repeats (a topic's publish-subscribe and event services share
+/// a name).
+pub(crate) fn service_names<S: Service>(config: &Config) -> Result<Vec<String>, IpcError> {
+    let mut out = Vec::new();
+    S::list(config, |d| {
+        out.push(d.static_details.name().to_string());
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::List {
+        what: "services",
+        reason: format!("{e:?}"),
+    })?;
+    out.sort();
+    out.dedup();
+    Ok(out)
+}
+
 /// Every node of this config.
 pub(crate) fn nodes<S: Service>(config: &Config) -> Result<Vec<NodeInfo>, IpcError> {
     let mut out = Vec::new();

@@ -768,6 +768,12 @@ pub fn list_services(config: &Config, root: &str) -> Result<Vec<ServiceInfo>, Ip
     inspect::services::<IpcService>(config, root)
 }
 
+/// The names of every service of an iceoryx2 config, under any root (to
+/// say what is there when the expected root is empty).
+pub fn list_service_names(config: &Config) -> Result<Vec<String>, IpcError> {
+    inspect::service_names::<IpcService>(config)
+}
+
 /// Every iceoryx2 node (alive and dead) of an iceoryx2 config.
 pub fn list_nodes(config: &Config) -> Result<Vec<NodeInfo>, IpcError> {
     inspect::nodes::<IpcService>(config)

@@ -5,8 +5,8 @@
 //! `examples/bump_bias.rs`.
 #![allow(dead_code)]
 
+use layoutd_dataset::parse_scan;
 use layoutd_fusion::align::Hypothesis;
-use layoutd_fusion::dataset::parse_scan;
 use layoutd_fusion::engine::{
     EngineParams, KeyframeData, KeyframeEngine, KeyframeOutput, ScanTracker,
 };

@@ -1,5 +1,5 @@
-//! `layoutctl` built inside the tests crate (identical code: `layoutd::ctl`)
+//! `layoutctl` built inside the tests crate (identical code: `layoutctl`)
 //! so the tests can spawn it by path.
 fn main() -> std::process::ExitCode {
-    layoutd::ctl::main()
+    layoutctl::main()
 }

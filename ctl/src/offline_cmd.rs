@@ -1,7 +1,7 @@
 //! `layoutctl run`, `layoutctl eval` and `layoutctl sim`: the offline side.
 
-use crate::offline::{evaluate, run_dataset, RunOptions};
 use anyhow::{Context, Result};
+use layoutd::offline::{evaluate, run_dataset, RunOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -75,7 +75,7 @@ pub fn run(config: Option<&PathBuf>, a: &RunArgs) -> Result<ExitCode> {
     if a.lidar_only {
         cfg.daemon.localization.fuse_camera = false;
     }
-    let params = crate::daemon::convert::engine_params(&cfg, None);
+    let params = layoutd::daemon::convert::engine_params(&cfg, None);
     let opts = RunOptions {
         params,
         segmentation: !a.no_segmentation,
@@ -85,10 +85,14 @@ pub fn run(config: Option<&PathBuf>, a: &RunArgs) -> Result<ExitCode> {
     let t = std::time::Instant::now();
     let s = run_dataset(&a.dataset, &a.out, &opts)?;
     eprintln!(
-        "{} keyframes in {:.1} s -> {}",
+        "{} keyframes in {:.1} s -> {}{}",
         s.keyframes,
         t.elapsed().as_secs_f64(),
-        s.out.display()
+        s.out.display(),
+        match s.skipped.len() {
+            0 => String::new(),
+            n => format!(" ({n} skipped)"),
+        }
     );
     for k in &s.skipped {
         eprintln!("skipped: {k}");

@@ -11,7 +11,7 @@ use layoutd_ipc::transport::{Ipc, IpcError, IpcOptions, SignalHandlingMode, Wait
 use layoutd_ipc::Topic;
 use serde_json::Value;
 
-use super::{json, Target};
+use super::{diagnose, json, Target};
 
 /// Arguments of `layoutctl echo`.
 #[derive(Debug, clap::Args)]
@@ -44,13 +44,26 @@ pub fn run(target: &Target, args: &EchoArgs) -> anyhow::Result<ExitCode> {
     let options = IpcOptions::new("layoutctl-echo")
         .iceoryx2_config(target.iceoryx2_config.as_deref())
         .signal_handling(SignalHandlingMode::HandleTerminationRequests);
-    let ipc = Ipc::open_with(&target.root, &options)?;
+    let ipc = Ipc::open_with(&target.root, &options)
+        .map_err(|e| anyhow::anyhow!("{e} ({})", diagnose::used(target)))?;
+    let service = layoutd_ipc::service_name(&target.root, args.topic);
+    if !matches!(
+        diagnose::find(target, &service),
+        diagnose::Finding::Silent { .. }
+    ) {
+        // Waiting is right (a publisher may start later); say why nothing
+        // comes yet.
+        eprintln!(
+            "layoutctl: {}; waiting for a publisher",
+            diagnose::explain(target, &service)
+        );
+    }
     let timeout = match args.timeout {
         Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
         Some(t) => anyhow::bail!("--timeout must be a positive number of seconds, got {t}"),
         None => None,
     };
-    match echo_loop(&ipc, args, timeout) {
+    match echo_loop(&ipc, target, args, timeout) {
         Err(e) if matches!(e.downcast_ref::<IpcError>(), Some(IpcError::Interrupted)) => {
             Ok(ExitCode::SUCCESS)
         }
@@ -58,7 +71,12 @@ pub fn run(target: &Target, args: &EchoArgs) -> anyhow::Result<ExitCode> {
     }
 }
 
-fn echo_loop(ipc: &Ipc, args: &EchoArgs, timeout: Option<Duration>) -> anyhow::Result<ExitCode> {
+fn echo_loop(
+    ipc: &Ipc,
+    target: &Target,
+    args: &EchoArgs,
+    timeout: Option<Duration>,
+) -> anyhow::Result<ExitCode> {
     let mut out = Printer {
         json: args.json,
         count: 0,
@@ -82,10 +100,11 @@ fn echo_loop(ipc: &Ipc, args: &EchoArgs, timeout: Option<Duration>) -> anyhow::R
                         let left = t.saturating_sub(last.elapsed());
                         if left.is_zero() {
                             anyhow::bail!(
-                                "no message on {} for {:.1} s ({} received)",
+                                "no message on {} for {:.1} s ({} received): {}",
                                 sub.service_name(),
                                 t.as_secs_f64(),
-                                out.count
+                                out.count,
+                                diagnose::explain(target, sub.service_name())
                             );
                         }
                         left

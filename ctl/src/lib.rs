@@ -1,9 +1,10 @@
-//! `layoutctl`: the command-line tool. Each subcommand lives in its own
-//! module; `status`, `realign`, `run`, `eval` and `sim` are added next to
-//! these as further [`Command`] variants.
+//! `layoutctl`: the command-line tool, a crate of its own so that the daemon
+//! (`layoutd`) links neither the simulator nor the drivers. Each subcommand
+//! lives in its own module.
 
 pub mod config_cmd;
 pub mod control_cmd;
+pub mod diagnose;
 pub mod echo;
 pub mod json;
 pub mod offline_cmd;
@@ -36,7 +37,10 @@ pub struct GlobalArgs {
     /// iceoryx2 config file (default: the config's `ipc.iceoryx2_config`).
     #[arg(long, global = true)]
     pub iceoryx2_config: Option<PathBuf>,
-    /// layoutd config file to take the root and iceoryx2 config from.
+    /// layoutd config file to take the root and iceoryx2 config from
+    /// (default: $LAYOUTD_CONFIG, else /etc/layoutd/layoutd.toml when it
+    /// exists, as the daemon; `run` reads only this flag, so an offline run
+    /// does not depend on the machine's config).
     #[arg(long, global = true)]
     pub config: Option<PathBuf>,
 }
@@ -48,13 +52,48 @@ pub struct Target {
     pub root: String,
     /// iceoryx2 config file.
     pub iceoryx2_config: Option<PathBuf>,
+    /// Where the root and iceoryx2 config came from, for messages
+    /// (`--config FILE`, `$LAYOUTD_CONFIG=FILE`, the installed file, or the
+    /// built-in defaults).
+    pub config_source: String,
 }
 
+/// The environment variable naming the layoutd config (after `--config`).
+pub const CONFIG_ENV: &str = "LAYOUTD_CONFIG";
+
 impl GlobalArgs {
+    /// The layoutd config file to read, as the daemon and the drivers find
+    /// it: `--config`, else `$LAYOUTD_CONFIG`, else the installed
+    /// `/etc/layoutd/layoutd.toml` when it exists; None: the built-in
+    /// defaults. With the words naming where it came from.
+    pub fn config_file(&self) -> (Option<PathBuf>, String) {
+        if let Some(p) = &self.config {
+            return (Some(p.clone()), format!("--config {}", p.display()));
+        }
+        if let Some(p) = std::env::var_os(CONFIG_ENV).filter(|v| !v.is_empty()) {
+            let p = PathBuf::from(p);
+            let words = format!("${CONFIG_ENV}={}", p.display());
+            return (Some(p), words);
+        }
+        let installed = PathBuf::from(layoutd_config::DEFAULT_CONFIG_PATH);
+        if installed.exists() {
+            let words = installed.display().to_string();
+            return (Some(installed), words);
+        }
+        (
+            None,
+            format!(
+                "built-in defaults (no --config, no ${CONFIG_ENV}, no {})",
+                layoutd_config::DEFAULT_CONFIG_PATH
+            ),
+        )
+    }
+
     /// Resolves flags over the config file over the defaults.
     pub fn target(&self) -> anyhow::Result<Target> {
         let (mut root, mut iox) = (DEFAULT_ROOT.to_string(), None);
-        if let Some(path) = &self.config {
+        let (file, config_source) = self.config_file();
+        if let Some(path) = &file {
             let cfg = layoutd_config::load_file(path)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             root = cfg.ipc.root.clone();
@@ -69,6 +108,7 @@ impl GlobalArgs {
         Ok(Target {
             root,
             iceoryx2_config: iox,
+            config_source,
         })
     }
 }
@@ -120,14 +160,37 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 /// The `layoutctl` entry point: parses the arguments, runs, maps errors to
 /// exit code 1 with the message (and its causes) on stderr.
 pub fn main() -> ExitCode {
+    main_from(std::env::args_os())
+}
+
+/// [`main`] over the given arguments (the first is the program name): for
+/// test binaries that run layoutctl as a process of their own.
+pub fn main_from<I, T>(args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    // Output to a closed pipe (`layoutctl status | head -1`, `| true`) ends
+    // the process quietly, as `echo` and `cat` do: the default action of
+    // SIGPIPE, which Rust's runtime sets to "ignore" (so that every print
+    // would panic with "failed printing to stdout: Broken pipe", rc 101).
+    // Restoring the default covers every print path at once (println!, the
+    // JSON writers, clap's help) where an EPIPE-aware writer would have to
+    // be used everywhere and forgotten nowhere; layoutctl writes to no
+    // socket whose EPIPE it would need to see.
+    // SAFETY: signal(2) with SIG_DFL, before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let _ = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("LAYOUTD_LOG")
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .try_init();
-    let cli = Cli::parse();
+    let cli = Cli::parse_from(args);
     match run(cli) {
         Ok(code) => code,
         Err(e) => {

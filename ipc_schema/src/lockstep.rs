@@ -17,14 +17,14 @@
 
 use std::time::{Duration, Instant};
 
+use crate::transport::{Ipc, IpcService};
+use crate::SCHEMA_VERSION;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use layoutd_ipc::transport::{Ipc, IpcService};
-use layoutd_ipc::SCHEMA_VERSION;
 use thiserror::Error;
 
 /// One acknowledgement: the consumer has consumed keyframe `sequence`.
@@ -32,7 +32,7 @@ use thiserror::Error;
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("layoutd.v1.ReplayAck")]
 pub struct ReplayAck {
-    /// `layoutd_ipc::SCHEMA_VERSION` of the writer.
+    /// `crate::SCHEMA_VERSION` of the writer.
     pub schema_version: u32,
     /// Reserved, zero.
     pub _reserved: u32,

@@ -4,11 +4,11 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
-use layoutd_ipc::transport::{Ipc, IpcOptions};
+use layoutd_ipc::transport::{Ipc, IpcError, IpcOptions};
 use layoutd_ipc::{ControlCommand, CONTROL_OK};
 use serde_json::json;
 
-use super::{json as j, Target};
+use super::{diagnose, json as j, Target};
 
 /// Arguments of `layoutctl status` / `layoutctl realign`.
 #[derive(Debug, clap::Args)]
@@ -31,10 +31,18 @@ pub fn run(
     let ipc = Ipc::open_with(
         &target.root,
         &IpcOptions::new("layoutctl").iceoryx2_config(target.iceoryx2_config.as_deref()),
-    )?;
+    )
+    .map_err(|e| anyhow::anyhow!("{e} ({})", diagnose::used(target)))?;
     let client = ipc.control_client()?;
     let timeout = Duration::from_secs_f64(args.timeout_s.clamp(0.01, 3600.0));
-    let r = client.request(command, timeout)?;
+    let r = match client.request(command, timeout) {
+        Ok(r) => r,
+        Err(e @ IpcError::ControlTimeout { .. }) => {
+            let service = layoutd_ipc::control_service_name(&target.root);
+            anyhow::bail!("{e}: {}", diagnose::explain(target, &service))
+        }
+        Err(e) => return Err(e.into()),
+    };
     let status = j::alignment(&r.status);
     if args.json {
         println!(

@@ -1,0 +1,4 @@
+//! `layoutctl`: see the `layoutctl` library.
+fn main() -> std::process::ExitCode {
+    layoutctl::main()
+}

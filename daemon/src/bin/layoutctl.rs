@@ -1,4 +1,0 @@
-//! `layoutctl`: see `layoutd::ctl`.
-fn main() -> std::process::ExitCode {
-    layoutd::ctl::main()
-}
