@@ -327,3 +327,45 @@ fn unreadable_file_is_an_io_error() {
         "{err}"
     );
 }
+
+/// A negative integer is reported against the key's documented range (what
+/// its validation allows), not the type's `0..=4294967295`.
+#[test]
+fn negative_integer_gets_the_documented_range() {
+    let e = layoutd_config::from_str("[camera]\nfps = -5\n", "neg.toml").expect_err("refused");
+    let text = e.to_string();
+    assert_eq!(e.kind, ErrorKind::OutOfRange);
+    assert!(
+        text.contains("camera.fps = -5: must be within 1..=240 frames/s"),
+        "{text}"
+    );
+    assert!(!text.contains("4294967295"), "{text}");
+    let e = layoutd_config::from_str("[daemon.queues]\nkeyframes = -1\n", "neg.toml")
+        .expect_err("refused");
+    assert!(
+        e.to_string().contains("must be within 1..=4096"),
+        "{e}"
+    );
+}
+
+/// A huge value is cut in the message: its start, an ellipsis and its length.
+#[test]
+fn huge_value_is_cut_in_the_error() {
+    let big = "x".repeat(1 << 20);
+    for text in [
+        format!("[ipc]\nroot = \"{big}\"\n"),
+        format!("[camera]\npixel_format = \"{big}\"\n"),
+        format!("[camera]\nfps = \"{big}\"\n"),
+    ] {
+        let errors = layoutd_config::check_str(&text, "big.toml").expect_err("refused");
+        let shown = errors.to_string();
+        assert!(shown.len() < 1000, "{} bytes: {}", shown.len(), &shown[..200]);
+        assert!(shown.contains("..."), "{shown}");
+    }
+    let errors = layoutd_config::check_str(&format!("[ipc]\nroot = \"{big}\"\n"), "big.toml")
+        .expect_err("refused");
+    assert!(
+        errors.to_string().contains(&format!("bytes)")),
+        "{errors}"
+    );
+}
