@@ -342,10 +342,7 @@ fn negative_integer_gets_the_documented_range() {
     assert!(!text.contains("4294967295"), "{text}");
     let e = layoutd_config::from_str("[daemon.queues]\nkeyframes = -1\n", "neg.toml")
         .expect_err("refused");
-    assert!(
-        e.to_string().contains("must be within 1..=4096"),
-        "{e}"
-    );
+    assert!(e.to_string().contains("must be within 1..=4096"), "{e}");
 }
 
 /// A huge value is cut in the message: its start, an ellipsis and its length.
@@ -359,13 +356,15 @@ fn huge_value_is_cut_in_the_error() {
     ] {
         let errors = layoutd_config::check_str(&text, "big.toml").expect_err("refused");
         let shown = errors.to_string();
-        assert!(shown.len() < 1000, "{} bytes: {}", shown.len(), &shown[..200]);
+        assert!(
+            shown.len() < 1000,
+            "{} bytes: {}",
+            shown.len(),
+            &shown[..200]
+        );
         assert!(shown.contains("..."), "{shown}");
     }
     let errors = layoutd_config::check_str(&format!("[ipc]\nroot = \"{big}\"\n"), "big.toml")
         .expect_err("refused");
-    assert!(
-        errors.to_string().contains(&format!("bytes)")),
-        "{errors}"
-    );
+    assert!(errors.to_string().contains(&format!("bytes)")), "{errors}");
 }

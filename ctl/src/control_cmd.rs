@@ -32,7 +32,7 @@ pub fn run(
         &target.root,
         &IpcOptions::new("layoutctl").iceoryx2_config(target.iceoryx2_config.as_deref()),
     )
-    .map_err(|e| anyhow::anyhow!("{e} ({})", diagnose::used(target)))?;
+    .map_err(|e| diagnose::open_error(target, e))?;
     let client = ipc.control_client()?;
     let timeout = Duration::from_secs_f64(args.timeout_s.clamp(0.01, 3600.0));
     let r = match client.request(command, timeout) {

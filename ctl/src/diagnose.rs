@@ -6,7 +6,7 @@
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
-use layoutd_ipc::transport::{list_service_names, list_services, load_iceoryx2_config};
+use layoutd_ipc::transport::{list_nodes, list_service_names, list_services, load_iceoryx2_config};
 
 use super::Target;
 
@@ -55,7 +55,7 @@ pub fn used(target: &Target) -> String {
 }
 
 /// The first file (three levels deep at most) under `dir` that this user
-/// cannot read, with its owner. iceoryx2 makes its files owner-only, so a
+/// cannot read (a folder: cannot read or write), with its owner. iceoryx2 makes its files owner-only, so a
 /// file of another user is the reason its services cannot be opened.
 fn unreadable(dir: &Path, depth: u32) -> Option<(PathBuf, u32)> {
     let entries = std::fs::read_dir(dir).ok()?;
@@ -67,8 +67,10 @@ fn unreadable(dir: &Path, depth: u32) -> Option<(PathBuf, u32)> {
         let Ok(c) = std::ffi::CString::new(path.as_os_str().as_encoded_bytes()) else {
             continue;
         };
+        // A folder must also be writable: iceoryx2 creates its node's
+        // files in the root path's folders.
         let mode = if meta.is_dir() {
-            libc::R_OK | libc::X_OK
+            libc::R_OK | libc::W_OK | libc::X_OK
         } else {
             libc::R_OK
         };
@@ -107,7 +109,13 @@ pub fn find(target: &Target, service: &str) -> Finding {
     // Not visible: another user's (owner-only) files hide their services.
     if let Some(c) = &config {
         let root_path = PathBuf::from(c.global.root_path().to_string());
-        if let Some((file, owner)) = unreadable(&root_path, 3) {
+        // iceoryx2 itself says so when it lists nodes it cannot open.
+        let denied = list_nodes(c)
+            .err()
+            .filter(|e| e.to_string().contains("Permission"))
+            .and_then(|_| std::fs::metadata(&root_path).ok())
+            .map(|m| (root_path.clone(), m.uid()));
+        if let Some((file, owner)) = denied.or_else(|| unreadable(&root_path, 3)) {
             return Finding::Permission {
                 file,
                 owner,
@@ -184,4 +192,19 @@ pub fn explain(target: &Target, service: &str) -> String {
         ),
     };
     format!("{why} ({})", used(target))
+}
+
+/// An iceoryx2 node that could not be created, explained: iceoryx2 says
+/// `InternalError` when another user's (owner-only) files are in the way.
+pub fn open_error(target: &Target, e: impl std::fmt::Display) -> anyhow::Error {
+    match find(target, "") {
+        Finding::Permission { file, owner, me } => {
+            anyhow::anyhow!(
+                "{e}: permission denied: {} belongs to uid {owner} and this is uid {me}; iceoryx2 grants access to the owner only: run layoutctl as the user that runs layoutd (or as root) ({})",
+                file.display(),
+                used(target)
+            )
+        }
+        _ => anyhow::anyhow!("{e} ({})", used(target)),
+    }
 }

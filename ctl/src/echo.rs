@@ -44,8 +44,8 @@ pub fn run(target: &Target, args: &EchoArgs) -> anyhow::Result<ExitCode> {
     let options = IpcOptions::new("layoutctl-echo")
         .iceoryx2_config(target.iceoryx2_config.as_deref())
         .signal_handling(SignalHandlingMode::HandleTerminationRequests);
-    let ipc = Ipc::open_with(&target.root, &options)
-        .map_err(|e| anyhow::anyhow!("{e} ({})", diagnose::used(target)))?;
+    let ipc =
+        Ipc::open_with(&target.root, &options).map_err(|e| diagnose::open_error(target, e))?;
     let service = layoutd_ipc::service_name(&target.root, args.topic);
     if !matches!(
         diagnose::find(target, &service),
