@@ -366,5 +366,5 @@ fn huge_value_is_cut_in_the_error() {
     }
     let errors = layoutd_config::check_str(&format!("[ipc]\nroot = \"{big}\"\n"), "big.toml")
         .expect_err("refused");
-    assert!(errors.to_string().contains(&format!("bytes)")), "{errors}");
+    assert!(errors.to_string().contains("bytes)"), "{errors}");
 }
