@@ -23,13 +23,13 @@
 
 use crate::align::extrinsic::unmirror_se2;
 use crate::align::{AlignParams, AlignmentState, AlignmentStatus, Hypothesis};
-use crate::dataset::Return;
 use crate::engine::{
     covariance, EngineError, EngineParams, EngineState, FloorPlan, KeyframeData, KeyframeEngine,
     PoseTimings, StateError, TrackedScan,
 };
 use crate::geometry::{wrap_angle, Se2, Segment2};
 use crate::vision::GrayView;
+use layoutd_dataset::Return;
 use nalgebra::{Isometry3, Matrix3, Point2};
 
 pub use crate::engine::ScanTracker;
@@ -635,7 +635,7 @@ impl KeyframeStage {
 ///
 /// ```
 /// use layoutd_fusion::camera::Intrinsics;
-/// use layoutd_fusion::dataset::Return;
+/// use layoutd_dataset::Return;
 /// use layoutd_fusion::engine::EngineParams;
 /// use layoutd_fusion::pipeline::{FrameRef, Pipeline, PoseSource, Selection};
 ///

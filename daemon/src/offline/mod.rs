@@ -4,6 +4,7 @@
 //! contract (docs/design.md §9.1).
 
 mod eval;
+mod history;
 mod outputs;
 mod run;
 

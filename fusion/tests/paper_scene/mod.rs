@@ -3,7 +3,7 @@
 //! `align_dataset_handedness.rs` and `pipeline_restore.rs`.
 #![allow(dead_code)]
 
-use layoutd_fusion::dataset::parse_scan;
+use layoutd_dataset::parse_scan;
 use layoutd_fusion::pipeline::{FrameRef, Pipeline, PoseSource};
 use std::path::{Path, PathBuf};
 
