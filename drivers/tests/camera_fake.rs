@@ -81,7 +81,16 @@ struct Driver {
 }
 
 impl Driver {
+    /// `device` `/dev/video42` stands for this test's own fake device: its
+    /// path is made unique per root, since tests run side by side and a
+    /// camera-driver takes a lock on its device path.
     fn spawn(root: &str, format: &str, device: &str, env: &[(&str, String)]) -> Driver {
+        let fake = format!("/dev/video42-{}", root.replace('/', "-"));
+        let device = if device == "/dev/video42" {
+            fake.as_str()
+        } else {
+            device
+        };
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_camera-driver"));
         cmd.args(["--root", root, "--format", format, "--device", device])
             .args([
@@ -93,7 +102,7 @@ impl Driver {
                 &FPS.to_string(),
             ])
             .env("LD_PRELOAD", shim())
-            .env("LAYOUTD_FAKEV4L2_PATH", "/dev/video42")
+            .env("LAYOUTD_FAKEV4L2_PATH", &fake)
             .env("RUST_LOG", "info")
             .stdout(Stdio::null())
             .stderr(Stdio::piped());
@@ -395,7 +404,9 @@ fn refused_format_is_a_clear_error() {
         Driver::spawn(&root, "MJPG", "/dev/video42", &env).wait_exit(Duration::from_secs(20));
     assert_eq!(code, Some(1), "{err}");
     assert!(
-        err.contains("/dev/video42 refused pixel format MJPG (S_FMT returned GREY); it lists GREY, YUYV, MJPG"),
+        err.contains(&format!(
+            "/dev/video42-{root} refused pixel format MJPG (S_FMT returned GREY); it lists GREY, YUYV, MJPG"
+        )),
         "{err}"
     );
     // A format it does not list at all.
