@@ -12,8 +12,8 @@ pub struct HistoryEntry {
     pub scan: u64,
     /// Keyframe id.
     pub keyframe: u64,
-    /// Alignment state name.
-    pub state: String,
+    /// Alignment state (serialised as its name, e.g. `"Tracking"`).
+    pub state: layoutd_fusion::align::AlignmentState,
     /// Alignment epoch.
     pub epoch: u64,
     /// Live hypotheses.

@@ -4,7 +4,7 @@
 
 use super::history::HistoryEntry;
 use anyhow::{Context, Result};
-use layoutd_fusion::align::{AlignmentStatus, Hypothesis};
+use layoutd_fusion::align::{AlignmentState, AlignmentStatus, Hypothesis};
 use layoutd_fusion::engine::FloorPlan;
 use layoutd_fusion::geometry::Se2;
 use nalgebra::UnitQuaternion;
@@ -116,7 +116,7 @@ pub struct Realignment {
 /// The epoch changes of a history: for each epoch, where it was first
 /// Tracking and where the alignment before it had stopped being Tracking.
 pub fn realignments(history: &[HistoryEntry]) -> Vec<Realignment> {
-    let tracking = |h: &HistoryEntry| h.state == "Tracking";
+    let tracking = |h: &HistoryEntry| h.state == AlignmentState::Tracking;
     let mut out: Vec<Realignment> = Vec::new();
     let mut current = 0;
     // Index of the last keyframe Tracking with the current epoch.
@@ -171,7 +171,7 @@ pub fn write_alignment(
     let total_iterations: usize = history.iter().map(|h| h.iterations).sum();
     let v = json!({
         "alignment": best_json,
-        "state": format!("{:?}", status.state),
+        "state": status.state,
         "epoch": status.epoch,
         "hypotheses": status.hypotheses,
         "confidence": status.confidence,
@@ -350,11 +350,11 @@ pub fn write_floorplan_svg(out: &Path, plan: &FloorPlan, poses: &[(u64, Se2)]) -
 mod tests {
     use super::*;
 
-    fn entry(scan: u64, state: &str, epoch: u64) -> HistoryEntry {
+    fn entry(scan: u64, state: AlignmentState, epoch: u64) -> HistoryEntry {
         HistoryEntry {
             scan,
             keyframe: scan - 1,
-            state: state.into(),
+            state,
             epoch,
             hypotheses: 1,
             iterations: 0,
@@ -373,15 +373,15 @@ mod tests {
     #[test]
     fn realignments_give_the_latency_of_each_epoch_change() {
         let mut h = vec![
-            entry(1, "Searching", 0),
-            entry(2, "Searching", 0),
-            entry(3, "Searching", 0),
+            entry(1, AlignmentState::Searching, 0),
+            entry(2, AlignmentState::Searching, 0),
+            entry(3, AlignmentState::Searching, 0),
         ];
-        h.extend((4..=46).map(|n| entry(n, "Tracking", 1)));
-        h.push(entry(47, "Realigning", 1));
-        h.extend((48..=49).map(|n| entry(n, "Tracking", 1)));
-        h.extend((50..=52).map(|n| entry(n, "Realigning", 1)));
-        h.extend((53..=62).map(|n| entry(n, "Tracking", 2)));
+        h.extend((4..=46).map(|n| entry(n, AlignmentState::Tracking, 1)));
+        h.push(entry(47, AlignmentState::Realigning, 1));
+        h.extend((48..=49).map(|n| entry(n, AlignmentState::Tracking, 1)));
+        h.extend((50..=52).map(|n| entry(n, AlignmentState::Realigning, 1)));
+        h.extend((53..=62).map(|n| entry(n, AlignmentState::Tracking, 2)));
         let r = realignments(&h);
         assert_eq!(
             r,
@@ -411,7 +411,10 @@ mod tests {
         write_trajectory(
             &dir,
             &poses,
-            &[entry(1, "Searching", 0), entry(2, "Tracking", 1)],
+            &[
+                entry(1, AlignmentState::Searching, 0),
+                entry(2, AlignmentState::Tracking, 1),
+            ],
         )
         .expect("written");
         let text = std::fs::read_to_string(dir.join("trajectory.csv")).expect("read");

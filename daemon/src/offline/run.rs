@@ -222,7 +222,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
         history.push(HistoryEntry {
             scan: files.index,
             keyframe: id,
-            state: format!("{:?}", st.state),
+            state: st.state,
             epoch: st.epoch,
             hypotheses: st.hypotheses,
             iterations: st.ransac_iterations,

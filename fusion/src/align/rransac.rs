@@ -38,6 +38,26 @@ pub enum AlignmentState {
     Lost,
 }
 
+impl AlignmentState {
+    /// The variant's name, as serde writes it and as trajectory.csv and the
+    /// logs show it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Searching => "Searching",
+            Self::Tracking => "Tracking",
+            Self::Realigning => "Realigning",
+            Self::Lost => "Lost",
+        }
+    }
+}
+
+impl std::fmt::Display for AlignmentState {
+    /// The variant's name; honours width and alignment (`{:12}`).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.as_str())
+    }
+}
+
 /// Ground-wall boundary evidence of a keyframe for the refinement.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct BoundaryInput {

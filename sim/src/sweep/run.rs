@@ -130,7 +130,7 @@ pub fn run_draw(draw: &Draw, opts: &SweepOptions) -> Result<DrawResult, SimError
         rows.push(KeyframeScore {
             index: step.index,
             truth_epoch: truth.epoch,
-            state: format!("{:?}", st.state),
+            state: st.state,
             epoch: st.epoch,
             usable: st.usable,
             handedness_right: st.best.as_ref().map(|b| b.mirrored == mirrored),

@@ -72,8 +72,8 @@ pub struct KeyframeScore {
     pub index: usize,
     /// The truth's mount epoch (0 before the first knock).
     pub truth_epoch: usize,
-    /// Alignment state name.
-    pub state: String,
+    /// Alignment state (serialised as its name, e.g. `"Tracking"`).
+    pub state: layoutd_fusion::align::AlignmentState,
     /// The engine's epoch.
     pub epoch: u64,
     /// Marked usable (what becomes `camera_valid`).
@@ -249,7 +249,7 @@ pub fn score_draw(facts: &DrawFacts, headings: &[f64], rows: &[KeyframeScore]) -
         sigma_reported: with_sigma.len(),
         sigma_inside: with_sigma.iter().filter(|(e, s)| within(e, s)).count(),
         final_error: last.and_then(|r| r.error),
-        final_state: last.map_or_else(String::new, |r| r.state.clone()),
+        final_state: last.map_or_else(String::new, |r| r.state.to_string()),
     }
 }
 
@@ -277,7 +277,7 @@ mod tests {
         KeyframeScore {
             index,
             truth_epoch: 0,
-            state: String::new(),
+            state: layoutd_fusion::align::AlignmentState::default(),
             epoch: 0,
             usable,
             handedness_right: Some(right),
