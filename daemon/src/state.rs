@@ -38,14 +38,53 @@ pub const OLDEST_STATE_VERSION: u32 = 1;
 /// Checks on a loaded state beyond its JSON schema (values in their
 /// domains); the error names the key and what is wrong with it.
 pub trait Validate {
+    /// What is wrong with a state that must not be trusted; its text names
+    /// the key below `state.` (e.g. `alignment.d: ...`).
+    type Error: std::error::Error + Send + Sync + 'static;
     /// `Err(reason)` when the state must not be trusted.
-    fn validate(&self) -> Result<(), String>;
+    fn validate(&self) -> Result<(), Self::Error>;
 }
 
 impl Validate for layoutd_fusion::engine::EngineState {
-    fn validate(&self) -> Result<(), String> {
-        layoutd_fusion::engine::EngineState::validate(self).map_err(|e| format!("state.{e}"))
+    type Error = layoutd_fusion::engine::StateError;
+    fn validate(&self) -> Result<(), Self::Error> {
+        layoutd_fusion::engine::EngineState::validate(self)
     }
+}
+
+/// Why a state file was not trusted (and set aside).
+#[derive(Debug, Error)]
+pub enum Untrusted {
+    /// The file exists but could not be read.
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        /// The state file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// Not JSON at all.
+    #[error("not valid JSON: {0}")]
+    Json(serde_json::Error),
+    /// JSON, but not a layoutd state file.
+    #[error("foreign file: format is {0:?}, expected \"{STATE_FORMAT}\"")]
+    Foreign(Option<String>),
+    /// A state file of a version this build does not read.
+    #[error(
+        "state version {}: this build reads versions {OLDEST_STATE_VERSION} to {STATE_VERSION}",
+        .0.map_or_else(|| "missing or not a number".to_string(), |n| n.to_string())
+    )]
+    Version(Option<u64>),
+    /// The envelope or the state does not have the expected shape (serde
+    /// says what and where).
+    #[error("state does not match the schema: {0}")]
+    Schema(serde_json::Error),
+    /// A value outside its domain ([`Validate`]).
+    #[error("state.{0}")]
+    Invalid(Box<dyn std::error::Error + Send + Sync>),
+    /// A value this run finds implausible (`load_checked`'s check).
+    #[error("implausible state.{0}")]
+    Implausible(Box<dyn std::error::Error + Send + Sync>),
 }
 
 /// Errors writing a state file.
@@ -76,7 +115,7 @@ pub enum LoadOutcome<T> {
     /// The file could not be trusted and was moved to `moved_to`.
     SetAside {
         /// Why it was not trusted.
-        reason: String,
+        reason: Untrusted,
         /// Where it is now (`None` if even the move failed; it stays in place).
         moved_to: Option<PathBuf>,
     },
@@ -139,27 +178,38 @@ pub fn save_atomic<T: Serialize>(path: &Path, state: &T) -> Result<(), SaveError
 
 /// Loads a state file; anything untrustworthy is set aside, not deleted.
 pub fn load<T: DeserializeOwned + Validate>(path: &Path) -> LoadOutcome<T> {
-    load_checked(path, |_| Ok(()))
+    load_checked(path, |_| Ok::<(), std::convert::Infallible>(()))
 }
 
 /// [`load`], with `plausible` checking the state against what this run
 /// knows (the mount's plausible ranges, the map's extent): a state it
-/// refuses is set aside like a corrupt one, with its reason.
-pub fn load_checked<T: DeserializeOwned + Validate>(
+/// refuses is set aside like a corrupt one, with its reason (its text
+/// names the key below `state.`).
+pub fn load_checked<T: DeserializeOwned + Validate, E>(
     path: &Path,
-    plausible: impl FnOnce(&T) -> Result<(), String>,
-) -> LoadOutcome<T> {
+    plausible: impl FnOnce(&T) -> Result<(), E>,
+) -> LoadOutcome<T>
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
     let bytes = match fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return LoadOutcome::Missing,
         Err(e) => {
             return LoadOutcome::SetAside {
-                reason: format!("cannot read {}: {e}", path.display()),
+                reason: Untrusted::Read {
+                    path: path.to_path_buf(),
+                    source: e,
+                },
                 moved_to: None,
             }
         }
     };
-    let reason = match check(&bytes).and_then(|s: T| plausible(&s).map(|()| s)) {
+    let reason = match check(&bytes).and_then(|s: T| {
+        plausible(&s)
+            .map(|()| s)
+            .map_err(|e| Untrusted::Implausible(Box::new(e)))
+    }) {
         Ok(state) => return LoadOutcome::Loaded(state),
         Err(r) => r,
     };
@@ -174,14 +224,11 @@ pub fn load_checked<T: DeserializeOwned + Validate>(
     LoadOutcome::SetAside { reason, moved_to }
 }
 
-fn check<T: DeserializeOwned + Validate>(bytes: &[u8]) -> Result<T, String> {
-    let v: serde_json::Value =
-        serde_json::from_slice(bytes).map_err(|e| format!("not valid JSON: {e}"))?;
+fn check<T: DeserializeOwned + Validate>(bytes: &[u8]) -> Result<T, Untrusted> {
+    let v: serde_json::Value = serde_json::from_slice(bytes).map_err(Untrusted::Json)?;
     let format = v.get("format").and_then(|f| f.as_str());
     if format != Some(STATE_FORMAT) {
-        return Err(format!(
-            "foreign file: format is {format:?}, expected \"{STATE_FORMAT}\""
-        ));
+        return Err(Untrusted::Foreign(format.map(str::to_string)));
     }
     let version = v.get("version").and_then(|f| f.as_u64());
     let readable = u64::from(OLDEST_STATE_VERSION)..=u64::from(STATE_VERSION);
@@ -196,18 +243,14 @@ fn check<T: DeserializeOwned + Validate>(bytes: &[u8]) -> Result<T, String> {
                 );
             }
         }
-        _ => {
-            return Err(format!(
-            "state version {}: this build reads versions {OLDEST_STATE_VERSION} to {STATE_VERSION}",
-            version.map_or_else(|| "missing or not a number".to_string(), |n| n.to_string())
-        ))
-        }
+        _ => return Err(Untrusted::Version(version)),
     }
     // From the bytes, not the parsed value, so a schema error says where
     // (line and column) as well as what (serde names the field or the type).
-    let env: Envelope<T> = serde_json::from_slice(bytes)
-        .map_err(|e| format!("state does not match the schema: {e}"))?;
-    env.state.validate()?;
+    let env: Envelope<T> = serde_json::from_slice(bytes).map_err(Untrusted::Schema)?;
+    env.state
+        .validate()
+        .map_err(|e| Untrusted::Invalid(Box::new(e)))?;
     Ok(env.state)
 }
 
@@ -221,12 +264,17 @@ mod tests {
         epoch: u64,
     }
 
+    #[derive(Debug, Error)]
+    #[error("d: must be positive, got {0}")]
+    struct NotPositive(f64);
+
     impl Validate for S {
-        fn validate(&self) -> Result<(), String> {
+        type Error = NotPositive;
+        fn validate(&self) -> Result<(), NotPositive> {
             if self.d > 0.0 {
                 Ok(())
             } else {
-                Err(format!("state.d: must be positive, got {}", self.d))
+                Err(NotPositive(self.d))
             }
         }
     }
@@ -260,7 +308,7 @@ mod tests {
         fs::write(&p, b"{\"format\": \"layoutd-state\", \"vers").expect("write");
         match load::<S>(&p) {
             LoadOutcome::SetAside { reason, moved_to } => {
-                assert!(reason.contains("not valid JSON"), "{reason}");
+                assert!(reason.to_string().contains("not valid JSON"), "{reason}");
                 let m = moved_to.expect("moved");
                 assert_eq!(
                     fs::read(&m).expect("kept"),
@@ -305,7 +353,7 @@ mod tests {
         let reason = |text: &str| {
             fs::write(&p, text).expect("w");
             match load::<EngineState>(&p) {
-                LoadOutcome::SetAside { reason, .. } => reason,
+                LoadOutcome::SetAside { reason, .. } => reason.to_string(),
                 other => panic!("unexpected {other:?}"),
             }
         };
@@ -352,7 +400,9 @@ mod tests {
         let p = d.join("state.json");
         fs::write(&p, br#"{"format":"something-else","version":1,"state":{}}"#).expect("w");
         match load::<S>(&p) {
-            LoadOutcome::SetAside { reason, .. } => assert!(reason.contains("foreign"), "{reason}"),
+            LoadOutcome::SetAside { reason, .. } => {
+                assert!(reason.to_string().contains("foreign"), "{reason}")
+            }
             other => panic!("unexpected {other:?}"),
         }
         fs::write(
@@ -361,7 +411,9 @@ mod tests {
         )
         .expect("w");
         match load::<S>(&p) {
-            LoadOutcome::SetAside { reason, .. } => assert!(reason.contains("version"), "{reason}"),
+            LoadOutcome::SetAside { reason, .. } => {
+                assert!(reason.to_string().contains("version"), "{reason}")
+            }
             other => panic!("unexpected {other:?}"),
         }
     }

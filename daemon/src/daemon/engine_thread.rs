@@ -41,8 +41,8 @@ use super::frame_pool::FramePool;
 use super::ingest::Candidate;
 use super::lockstep::LockstepAcks;
 use super::shared::Shared;
-use super::DaemonError;
-use crate::state::save_atomic;
+use super::{DaemonError, NotReady};
+use crate::state::{save_atomic, SaveError};
 
 /// The longest the thread sleeps before serving control and checking flags.
 const TICK: Duration = Duration::from_millis(25);
@@ -91,7 +91,7 @@ struct EngineLoop {
 /// Runs the engine thread until a stop is requested (or ingest is gone);
 /// saves the state before returning. `ready` gets `Ok` once every service
 /// is offered.
-pub fn run(setup: EngineSetup, ready: Sender<Result<(), String>>) -> Result<(), DaemonError> {
+pub fn run(setup: EngineSetup, ready: Sender<Result<(), NotReady>>) -> Result<(), DaemonError> {
     let opened = (|| {
         let ipc = Ipc::open_with(
             &setup.root,
@@ -116,8 +116,9 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), String>>) -> Result<(), 
     let (mut out, control) = match opened {
         Ok(o) => o,
         Err(e) => {
-            let _ = ready.send(Err(e.to_string()));
-            return Err(e.into());
+            let e = Arc::new(e);
+            let _ = ready.send(Err(NotReady::Ipc(e.clone())));
+            return Err(DaemonError::Ipc(e));
         }
     };
     let mut lp = EngineLoop {
@@ -288,7 +289,12 @@ impl EngineLoop {
                     self.status(),
                     &format!("state saved to {}", self.state_path.display()),
                 ),
-                Err(e) => ControlResponse::new(id, CONTROL_FAILED, self.status(), &e),
+                Err(e) => ControlResponse::new(
+                    id,
+                    CONTROL_FAILED,
+                    self.status(),
+                    &format!("cannot save the state: {e}"),
+                ),
             },
             None => ControlResponse::new(
                 id,
@@ -299,7 +305,7 @@ impl EngineLoop {
         }
     }
 
-    fn save(&self, why: &str) -> Result<(), String> {
+    fn save(&self, why: &str) -> Result<(), SaveError> {
         let s = self.pipeline.persisted_state();
         match save_atomic(&self.state_path, &s) {
             Ok(()) => {
@@ -314,7 +320,7 @@ impl EngineLoop {
             }
             Err(e) => {
                 tracing::error!(path = %self.state_path.display(), "cannot save the state ({why}): {e}");
-                Err(format!("cannot save the state: {e}"))
+                Err(e)
             }
         }
     }

@@ -34,7 +34,7 @@ use super::convert::returns_from_samples;
 use super::frame_pool::FramePool;
 use super::lockstep::LockstepAcks;
 use super::shared::Shared;
-use super::DaemonError;
+use super::{DaemonError, NotReady};
 use crate::keyframe::FramePairer;
 
 /// Wake at least this often to check the stop flag and reloads.
@@ -115,7 +115,7 @@ struct Ingest {
 
 /// Runs the ingest thread until a stop is requested. `ready` gets `Ok` once
 /// the subscribers exist.
-pub fn run(setup: IngestSetup, ready: Sender<Result<(), String>>) -> Result<(), DaemonError> {
+pub fn run(setup: IngestSetup, ready: Sender<Result<(), NotReady>>) -> Result<(), DaemonError> {
     let opened = (|| {
         let ipc = Ipc::open_with(
             &setup.root,
@@ -129,13 +129,15 @@ pub fn run(setup: IngestSetup, ready: Sender<Result<(), String>>) -> Result<(), 
     let (ipc, scans, frames, waitset) = match opened {
         Ok(o) => o,
         Err(e) => {
-            let _ = ready.send(Err(e.to_string()));
-            return Err(e.into());
+            let e = Arc::new(e);
+            let _ = ready.send(Err(NotReady::Ipc(e.clone())));
+            return Err(DaemonError::Ipc(e));
         }
     };
     // After the subscribers: a lockstep replay starts once this exists.
     let mut acks = LockstepAcks::new(setup.config.replay.lockstep);
-    if let Err(reason) = acks.open(&ipc) {
+    if let Err(e) = acks.open(&ipc) {
+        let reason = NotReady::Lockstep(Arc::new(e));
         let _ = ready.send(Err(reason.clone()));
         return Err(DaemonError::Setup {
             name: "ingest",
@@ -144,7 +146,7 @@ pub fn run(setup: IngestSetup, ready: Sender<Result<(), String>>) -> Result<(), 
     }
     let _ = ready.send(Ok(()));
     let wait_err =
-        |e: String| DaemonError::Ipc(layoutd_ipc::transport::IpcError::Wait { reason: e });
+        |e: String| DaemonError::from(layoutd_ipc::transport::IpcError::Wait { reason: e });
     let scan_guard = waitset
         .attach_notification(scans.listener())
         .map_err(|e| wait_err(format!("attach scan listener: {e:?}")))?;

@@ -12,7 +12,7 @@
 //! before the daemon listens; the engine thread opens its own at its first
 //! keyframe, when the subscribers surely exist.
 
-use layoutd_ipc::lockstep::Acker;
+use layoutd_ipc::lockstep::{Acker, LockstepError};
 use layoutd_ipc::transport::Ipc;
 
 /// Lazily opened acknowledgements; a no-op when lockstep is off.
@@ -39,9 +39,9 @@ impl LockstepAcks {
     }
 
     /// Opens the ack publisher now (call after the subscribers exist).
-    pub fn open(&mut self, ipc: &Ipc) -> Result<(), String> {
+    pub fn open(&mut self, ipc: &Ipc) -> Result<(), LockstepError> {
         if self.enabled && self.acker.is_none() {
-            self.acker = Some(Acker::open(ipc).map_err(|e| e.to_string())?);
+            self.acker = Some(Acker::open(ipc)?);
             tracing::info!("lockstep: acknowledging each replayed scan once consumed");
         }
         Ok(())

@@ -48,12 +48,34 @@ use shared::Shared;
 /// The state file's name in `daemon.state_dir`.
 pub const STATE_FILE: &str = "state.json";
 
+/// Why a service thread did not become ready: what it sends on its ready
+/// channel before it returns the same error.
+#[derive(Debug, Clone, Error)]
+pub enum NotReady {
+    /// Its node or services could not be opened.
+    #[error(transparent)]
+    Ipc(Arc<layoutd_ipc::transport::IpcError>),
+    /// The lockstep ack service could not be opened.
+    #[error(transparent)]
+    Lockstep(Arc<layoutd_ipc::lockstep::LockstepError>),
+    /// No thread reported within the wait.
+    #[error("a thread did not report readiness within 30 s")]
+    Timeout,
+}
+
+impl From<layoutd_ipc::transport::IpcError> for DaemonError {
+    fn from(e: layoutd_ipc::transport::IpcError) -> Self {
+        Self::Ipc(Arc::new(e))
+    }
+}
+
 /// Why the daemon could not start or had to stop.
 #[derive(Debug, Error)]
 pub enum DaemonError {
-    /// The transport failed.
+    /// The transport failed (shared: a thread that fails to set up sends
+    /// the same error on its ready channel, as [`NotReady::Ipc`]).
     #[error(transparent)]
-    Ipc(#[from] layoutd_ipc::transport::IpcError),
+    Ipc(Arc<layoutd_ipc::transport::IpcError>),
     /// Signal handlers could not be installed.
     #[error("cannot install signal handlers: {0}")]
     Signals(std::io::Error),
@@ -71,7 +93,7 @@ pub enum DaemonError {
         /// Which.
         name: &'static str,
         /// Why.
-        reason: String,
+        reason: NotReady,
     },
     /// A thread panicked.
     #[error("the {0} thread panicked")]
@@ -107,9 +129,8 @@ impl Overrides {
 /// extent: [`check_restored`]) is logged with the reason and where it was
 /// moved (never deleted).
 pub fn restore_state(path: &Path, align: &AlignParams) -> Option<EngineState> {
-    let plausible =
-        |s: &EngineState| check_restored(s, align).map_err(|e| format!("implausible state.{e}"));
-    match load_checked::<EngineState>(path, plausible) {
+    let plausible = |s: &EngineState| check_restored(s, align);
+    match load_checked::<EngineState, _>(path, plausible) {
         LoadOutcome::Missing => {
             tracing::info!(path = %path.display(), "no saved state: starting fresh");
             None
@@ -221,7 +242,7 @@ pub fn run(
     let frame_pool = frame_pool::FramePool::new(config.daemon.queues.keyframes + 3);
     let (ingest_reload_tx, ingest_reload_rx) = unbounded();
     let (engine_reload_tx, engine_reload_rx) = unbounded();
-    let (ready_tx, ready_rx) = bounded::<Result<(), String>>(2);
+    let (ready_tx, ready_rx) = bounded::<Result<(), NotReady>>(2);
 
     let engine_setup = engine_thread::EngineSetup {
         root: config.ipc.root.clone(),
@@ -305,7 +326,7 @@ pub fn run(
     }
 }
 
-fn wait_ready(ready: &crossbeam_channel::Receiver<Result<(), String>>) -> Option<DaemonError> {
+fn wait_ready(ready: &crossbeam_channel::Receiver<Result<(), NotReady>>) -> Option<DaemonError> {
     match ready.recv_timeout(Duration::from_secs(30)) {
         Ok(Ok(())) => None,
         Ok(Err(reason)) => Some(DaemonError::Setup {
@@ -314,7 +335,7 @@ fn wait_ready(ready: &crossbeam_channel::Receiver<Result<(), String>>) -> Option
         }),
         Err(_) => Some(DaemonError::Setup {
             name: "service",
-            reason: "a thread did not report readiness within 30 s".into(),
+            reason: NotReady::Timeout,
         }),
     }
 }
@@ -567,12 +588,10 @@ mod tests {
             edit(&mut bad);
             crate::state::save_atomic(&path, &bad).expect("save");
             let bytes = std::fs::read(&path).expect("read");
-            let plausible = |s: &EngineState| {
-                check_restored(s, &align).map_err(|e| format!("implausible state.{e}"))
-            };
-            match load_checked::<EngineState>(&path, plausible) {
+            let plausible = |s: &EngineState| check_restored(s, &align);
+            match load_checked::<EngineState, _>(&path, plausible) {
                 LoadOutcome::SetAside { reason, moved_to } => {
-                    assert!(reason.starts_with(key), "{reason}");
+                    assert!(reason.to_string().starts_with(key), "{reason}");
                     let m = moved_to.expect("moved aside");
                     assert_eq!(std::fs::read(&m).expect("kept"), bytes, "kept as it was");
                 }

@@ -32,14 +32,18 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum GenerateError {
     /// Every attempt gave a world the checks rejected (a generator bug).
-    #[error("draw seed {seed}: no valid world in {attempts} attempts (last: {last})")]
+    #[error(
+        "draw seed {seed}: no valid world in {attempts} attempts (last: {})",
+        last.as_ref().map_or_else(String::new, ToString::to_string)
+    )]
     NoValidWorld {
         /// The draw's seed.
         seed: u64,
         /// Attempts made.
         attempts: usize,
-        /// Why the last attempt was rejected.
-        last: String,
+        /// Why the last attempt was rejected (`None` only if no attempt
+        /// was made).
+        last: Option<Rejected>,
     },
     /// The generated text did not parse or validate (a generator bug).
     #[error("draw seed {seed}: generated scenario is invalid: {source}")]
@@ -213,7 +217,7 @@ fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
 /// Generates draw `index` from its seed (see [`draw_seed`]).
 pub fn draw(seed: u64, index: usize, opts: &GenerateOptions) -> Result<Draw, GenerateError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut last = String::new();
+    let mut last = None;
     for _ in 0..ATTEMPTS {
         match attempt(seed, &mut rng, opts)? {
             Ok((scenario, facts)) => {
@@ -224,7 +228,7 @@ pub fn draw(seed: u64, index: usize, opts: &GenerateOptions) -> Result<Draw, Gen
                     facts,
                 })
             }
-            Err(why) => last = why,
+            Err(why) => last = Some(why),
         }
     }
     Err(GenerateError::NoValidWorld {
@@ -232,6 +236,63 @@ pub fn draw(seed: u64, index: usize, opts: &GenerateOptions) -> Result<Draw, Gen
         attempts: ATTEMPTS,
         last,
     })
+}
+
+/// Why one drawn world was rejected (the generator draws again).
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum Rejected {
+    /// A path leg too short to drive.
+    #[error("path legs shorter than 0.3 m")]
+    ShortLeg,
+    /// A turn sharper than the fillets allow.
+    #[error("turn of {degrees:.0} deg at waypoint {waypoint}")]
+    SharpTurn {
+        /// The turn, degrees.
+        degrees: f64,
+        /// 1-based waypoint.
+        waypoint: usize,
+    },
+    /// The fillet's tangent does not fit in half of each leg.
+    #[error("legs too short for the fillet at waypoint {waypoint}")]
+    NoRoomForFillet {
+        /// 1-based waypoint.
+        waypoint: usize,
+    },
+    /// A keyframe's LiDAR centre outside the floor region.
+    #[error("keyframe {keyframe} at {at} is outside the floor")]
+    OutsideFloor {
+        /// The keyframe's number.
+        keyframe: usize,
+        /// Its LiDAR centre (m, world).
+        at: nalgebra::Point2<f64>,
+    },
+    /// A keyframe's LiDAR centre closer than [`CLEARANCE_M`] to a wall or box.
+    #[error("keyframe {keyframe} at {at} is {distance:.2} m from a wall or box")]
+    NearWall {
+        /// The keyframe's number.
+        keyframe: usize,
+        /// Its LiDAR centre (m, world).
+        at: nalgebra::Point2<f64>,
+        /// Its distance to the nearest segment, m.
+        distance: f64,
+    },
+    /// Too short a drive.
+    #[error("{keyframes} keyframes, fewer than {MIN_KEYFRAMES}")]
+    TooFewKeyframes {
+        /// Keyframes the path gave.
+        keyframes: usize,
+    },
+    /// The path never turns.
+    #[error("no turn")]
+    NoTurn,
+    /// The first turn leaves no room to align after it.
+    #[error("first turn at {turn} of {keyframes} keyframes")]
+    LateTurn {
+        /// Keyframe index of the first turn.
+        turn: usize,
+        /// Keyframes the path gave.
+        keyframes: usize,
+    },
 }
 
 /// The world's parts as drawn, before knocks (which need the keyframes).
@@ -246,7 +307,7 @@ fn attempt(
     seed: u64,
     rng: &mut ChaCha8Rng,
     opts: &GenerateOptions,
-) -> Result<Result<(Scenario, DrawFacts), String>, GenerateError> {
+) -> Result<Result<(Scenario, DrawFacts), Rejected>, GenerateError> {
     let sketch = match sketch(seed, rng, opts) {
         Ok(s) => s,
         Err(why) => return Ok(Err(why)),
@@ -259,13 +320,13 @@ fn attempt(
     let headings = headings(&sim);
     let n = headings.len();
     if n < MIN_KEYFRAMES {
-        return Ok(Err(format!("{n} keyframes, fewer than {MIN_KEYFRAMES}")));
+        return Ok(Err(Rejected::TooFewKeyframes { keyframes: n }));
     }
     let Some(turn) = first_turn(&headings, 0) else {
-        return Ok(Err("no turn".into()));
+        return Ok(Err(Rejected::NoTurn));
     };
     if turn + AFTER_TURN >= n {
-        return Ok(Err(format!("first turn at {turn} of {n} keyframes")));
+        return Ok(Err(Rejected::LateTurn { turn, keyframes: n }));
     }
     let mut facts = sketch.facts;
     facts.keyframes = n;
@@ -318,20 +379,24 @@ pub fn headings(sim: &Simulator) -> Vec<f64> {
 
 /// Every keyframe's LiDAR centre inside the floor region and at least
 /// [`CLEARANCE_M`] from every wall and piece of furniture.
-fn check_world(sim: &Simulator) -> Result<(), String> {
+fn check_world(sim: &Simulator) -> Result<(), Rejected> {
     let w = sim.world();
     for k in sim.keyframes() {
         let p = nalgebra::Point2::new(k.pose.x, k.pose.y);
         if !inside(&w.region, &p) {
-            return Err(format!("keyframe {} at {p} is outside the floor", k.number));
+            return Err(Rejected::OutsideFloor {
+                keyframe: k.number,
+                at: p,
+            });
         }
         for (s, _) in &w.lidar_segments {
             let d = segment_distance(&p, &s.a, &s.b);
             if d < CLEARANCE_M {
-                return Err(format!(
-                    "keyframe {} at {p} is {d:.2} m from a wall or box",
-                    k.number
-                ));
+                return Err(Rejected::NearWall {
+                    keyframe: k.number,
+                    at: p,
+                    distance: d,
+                });
             }
         }
     }
@@ -453,7 +518,7 @@ fn plain_wall(rng: &mut ChaCha8Rng) -> String {
 }
 
 /// Draws the rooms, the path, the furniture, the materials and the sensors.
-fn sketch(seed: u64, rng: &mut ChaCha8Rng, opts: &GenerateOptions) -> Result<Sketch, String> {
+fn sketch(seed: u64, rng: &mut ChaCha8Rng, opts: &GenerateOptions) -> Result<Sketch, Rejected> {
     // Rooms in a chain along x; consecutive ones overlap in y by enough for
     // a doorway with the path's margin on both sides.
     let n_rooms = rng.random_range(1..=3usize);
@@ -829,10 +894,10 @@ fn simplify(p: &[[f64; 2]]) -> Vec<[f64; 2]> {
 
 /// The path's turns stay gentle enough for its fillets: at most 135 deg at
 /// a waypoint, and the fillet's tangent length fits in half of each leg.
-fn check_path(wp: &[[f64; 2]]) -> Result<(), String> {
+fn check_path(wp: &[[f64; 2]]) -> Result<(), Rejected> {
     for w in wp.windows(2) {
         if (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) < 0.3 {
-            return Err("path legs shorter than 0.3 m".into());
+            return Err(Rejected::ShortLeg);
         }
     }
     for (i, w) in wp.windows(3).enumerate() {
@@ -843,18 +908,14 @@ fn check_path(wp: &[[f64; 2]]) -> Result<(), String> {
             .atan2(d1[0] * d2[0] + d1[1] * d2[1])
             .abs();
         if turn > 135f64.to_radians() {
-            return Err(format!(
-                "turn of {:.0} deg at waypoint {}",
-                turn.to_degrees(),
-                i + 1
-            ));
+            return Err(Rejected::SharpTurn {
+                degrees: turn.to_degrees(),
+                waypoint: i + 1,
+            });
         }
         let tangent = TURN_RADIUS_M * (turn / 2.0).tan();
         if tangent > 0.5 * l1.min(l2) {
-            return Err(format!(
-                "legs too short for the fillet at waypoint {}",
-                i + 1
-            ));
+            return Err(Rejected::NoRoomForFillet { waypoint: i + 1 });
         }
     }
     Ok(())

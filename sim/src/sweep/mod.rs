@@ -17,7 +17,7 @@ pub mod generate;
 pub mod run;
 pub mod score;
 
-pub use generate::{draw, draw_seed, Draw, DrawFacts, GenerateError, GenerateOptions};
+pub use generate::{draw, draw_seed, Draw, DrawFacts, GenerateError, GenerateOptions, Rejected};
 pub use run::{run_draw, run_engine, DrawResult};
 pub use score::{DrawScore, KeyframeScore};
 
