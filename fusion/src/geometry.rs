@@ -145,6 +145,61 @@ impl Segment2 {
     }
 }
 
+/// Where the lines through two segments cross, `None` when near parallel.
+pub(crate) fn line_crossing(a: &Segment2, b: &Segment2) -> Option<Point2<f64>> {
+    let (da, db) = (a.direction(), b.direction());
+    let den = da.x * db.y - da.y * db.x;
+    if den.abs() < 0.2 {
+        return None;
+    }
+    let w = b.a - a.a;
+    let t = (w.x * db.y - w.y * db.x) / den;
+    Some(a.a + da * t)
+}
+
+/// Douglas-Peucker simplification of a closed polygon.
+pub(crate) fn simplify_closed(poly: &[Point2<f64>], tol: f64) -> Vec<Point2<f64>> {
+    if poly.len() < 4 {
+        return poly.to_vec();
+    }
+    // Split at the point farthest from the first to make two open chains.
+    let far = (1..poly.len())
+        .max_by(|&a, &b| {
+            (poly[a] - poly[0])
+                .norm_squared()
+                .total_cmp(&(poly[b] - poly[0]).norm_squared())
+        })
+        .unwrap_or(poly.len() / 2);
+    let mut keep = vec![false; poly.len()];
+    keep[0] = true;
+    keep[far] = true;
+    fn dp(p: &[Point2<f64>], i: usize, j: usize, tol: f64, keep: &mut [bool]) {
+        if j <= i + 1 {
+            return;
+        }
+        let seg = Segment2::new(p[i], p[j % p.len()]);
+        let (mut best, mut bi) = (0.0, i);
+        for (k, q) in p.iter().enumerate().take(j).skip(i + 1) {
+            let d = seg.distance_to(*q);
+            if d > best {
+                best = d;
+                bi = k;
+            }
+        }
+        if best > tol {
+            keep[bi] = true;
+            dp(p, i, bi, tol, keep);
+            dp(p, bi, j, tol, keep);
+        }
+    }
+    dp(poly, 0, far, tol, &mut keep);
+    dp(poly, far, poly.len(), tol, &mut keep);
+    poly.iter()
+        .zip(keep)
+        .filter_map(|(p, k)| k.then_some(*p))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
