@@ -20,6 +20,16 @@
 //! # Ok::<(), layoutd_config::ConfigError>(())
 //! ```
 //!
+//! A key the schema does not know is refused with its place in the file and
+//! the nearest known key:
+//!
+//! ```
+//! let err = layoutd_config::from_str("[rplidar]\nbaudrate = 256000\n", "robot.toml").unwrap_err();
+//! let text = err.to_string();
+//! assert!(text.starts_with("robot.toml:2:1: rplidar.baudrate"), "{text}");
+//! assert!(text.contains("did you mean `baud`"), "{text}");
+//! ```
+//!
 //! Problems are reported with the key path, the value, what is allowed and
 //! the line and column: unknown keys (with a "did you mean"), wrong types,
 //! missing keys, duplicate keys, syntax errors, out-of-range and
