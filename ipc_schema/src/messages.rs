@@ -8,13 +8,20 @@
 //! `_reserved` fields) so C, C++ and Python (ctypes) mirrors are easy to keep
 //! byte-identical; `clients/` holds those mirrors and a test checks them.
 //!
-//! Units are SI: metres, radians, nanoseconds of CLOCK_MONOTONIC.
+//! Units are SI: metres, radians, nanoseconds of CLOCK_MONOTONIC. The pose
+//! and status messages carry `mono_to_unix_ns`, the offset the writer
+//! measured from CLOCK_MONOTONIC to Unix time (CLOCK_REALTIME) when it
+//! published: `unix_ns = stamp_ns + mono_to_unix_ns`.
+//!
+//! Schema 2 (from 1): the alignment state `Confirming`, the status' reason
+//! code and the 3-sigma rotation / position / height of the usability gate,
+//! `mono_to_unix_ns` in [`AlignedPose`] and [`AlignmentStatus`].
 
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this schema. Bump it on any change of a type's layout or meaning,
 /// together with the `vN` in every `type_name`.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Maximum walls in one [`Layout`] message.
 pub const MAX_WALLS: usize = 256;
@@ -28,7 +35,7 @@ pub const CONTROL_MESSAGE_LEN: usize = 192;
 /// Header of a LiDAR revolution; the payload is a slice of [`LidarSample`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.ScanHeader")]
+#[type_name("layoutd.v2.ScanHeader")]
 pub struct ScanHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -97,7 +104,7 @@ pub const SAMPLE_FLAG_NO_RETURN: u8 = 2;
 /// in [0, 2 pi): the RPLIDAR reports clockwise angles and its driver converts.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.LidarSample")]
+#[type_name("layoutd.v2.LidarSample")]
 pub struct LidarSample {
     /// Angle, radians, CCW, [0, 2 pi).
     pub angle_rad: f32,
@@ -129,7 +136,7 @@ pub const FOURCC_RGB3: u32 = fourcc(b"RGB3");
 /// `stride * height` bytes (the service's slice length may be larger).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.FrameHeader")]
+#[type_name("layoutd.v2.FrameHeader")]
 pub struct FrameHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -159,13 +166,18 @@ pub struct FrameHeader {
 pub enum AlignmentState {
     /// No hypothesis yet: collecting keyframes.
     Searching = 0,
-    /// The best hypothesis explains the data.
+    /// The best hypothesis explains the data and its own uncertainty is
+    /// within the tolerances: camera poses and labels are published.
     Tracking = 1,
     /// The best lost its support (a bump?): looking for a new one; poses
     /// continue from the LiDAR alone.
     Realigning = 2,
     /// Sensors stale or no usable data.
     Lost = 3,
+    /// A hypothesis explains the data but its evidence does not yet put it
+    /// within the tolerances (see [`AlignmentStatus::reason`]): not usable,
+    /// poses carry `camera_valid = 0`.
+    Confirming = 4,
 }
 
 impl AlignmentState {
@@ -176,6 +188,43 @@ impl AlignmentState {
             1 => Some(Self::Tracking),
             2 => Some(Self::Realigning),
             3 => Some(Self::Lost),
+            4 => Some(Self::Confirming),
+            _ => None,
+        }
+    }
+}
+
+/// Why the alignment is not usable yet, as in [`AlignmentStatus::reason`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConfirmReason {
+    /// Usable, or not confirming.
+    None = 0,
+    /// Too few keyframe pairs in the hypothesis' fit to judge it.
+    TooFewPairs = 1,
+    /// Its supporting motion turned about too few distinct centres.
+    TooFewDistinctTurns = 2,
+    /// A hypothesis of the other LiDAR handedness explains the data as well.
+    HandednessUndecided = 3,
+    /// 3 sigma of the camera rotation above the tolerance.
+    RotationSigma = 4,
+    /// 3 sigma of the horizontal camera position above the tolerance.
+    PositionSigma = 5,
+    /// 3 sigma of the camera height above the tolerance.
+    HeightSigma = 6,
+}
+
+impl ConfirmReason {
+    /// Decodes a published code.
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(Self::None),
+            1 => Some(Self::TooFewPairs),
+            2 => Some(Self::TooFewDistinctTurns),
+            3 => Some(Self::HandednessUndecided),
+            4 => Some(Self::RotationSigma),
+            5 => Some(Self::PositionSigma),
+            6 => Some(Self::HeightSigma),
             _ => None,
         }
     }
@@ -196,7 +245,7 @@ pub enum Handedness {
 /// Aligned pose at one keyframe.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.AlignedPose")]
+#[type_name("layoutd.v2.AlignedPose")]
 pub struct AlignedPose {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -217,16 +266,20 @@ pub struct AlignedPose {
     /// Camera orientation in the map as a unit quaternion (x, y, z, w), mapping
     /// OpenCV camera axes to the map (z up).
     pub camera_orientation: [f64; 4],
-    /// 1 when the camera pose is valid (an alignment exists), else 0.
+    /// 1 when the camera pose is valid (the alignment is usable: state
+    /// Tracking), else 0.
     pub camera_valid: u32,
     /// Reserved, zero.
     pub _reserved: u32,
+    /// CLOCK_REALTIME - CLOCK_MONOTONIC (ns) measured when published:
+    /// `stamp_ns + mono_to_unix_ns` is the Unix time of the keyframe.
+    pub mono_to_unix_ns: i64,
 }
 
 /// One wall of the floor plan.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.Wall")]
+#[type_name("layoutd.v2.Wall")]
 pub struct Wall {
     /// Stable wall id, 1..=254 (the segmentation label of that wall).
     pub id: u32,
@@ -241,7 +294,7 @@ pub struct Wall {
 /// The floor plan at a keyframe, in the map frame (un-mirrored, z up).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.Layout")]
+#[type_name("layoutd.v2.Layout")]
 pub struct Layout {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -285,7 +338,7 @@ impl Default for Layout {
 /// The alignment status, published at every keyframe and on change.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.AlignmentStatus")]
+#[type_name("layoutd.v2.AlignmentStatus")]
 pub struct AlignmentStatus {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -321,6 +374,19 @@ pub struct AlignmentStatus {
     pub stale_sensors: u32,
     /// 1 when a best hypothesis exists (the fields above are valid).
     pub has_hypothesis: u32,
+    /// 3 sigma of the best's camera rotation (rad) the usability gate
+    /// judged; NaN when it has none yet.
+    pub sigma3_rotation: f64,
+    /// 3 sigma of the best's horizontal camera position (m); NaN when none.
+    pub sigma3_position: f64,
+    /// 3 sigma of the best's camera height (m); NaN when none.
+    pub sigma3_height: f64,
+    /// CLOCK_REALTIME - CLOCK_MONOTONIC (ns) measured when published.
+    pub mono_to_unix_ns: i64,
+    /// [`ConfirmReason`] code: why the state is `Confirming` (0 otherwise).
+    pub reason: u32,
+    /// Reserved, zero.
+    pub _reserved: u32,
 }
 
 /// Stale bit for the LiDAR in [`AlignmentStatus::stale_sensors`].
@@ -332,7 +398,7 @@ pub const STALE_CAMERA: u32 = 2;
 /// pixel, row-major: 0 = floor, 1..=254 = wall id, 255 = unknown.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.LabelsHeader")]
+#[type_name("layoutd.v2.LabelsHeader")]
 pub struct LabelsHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -377,7 +443,7 @@ impl ControlCommand {
 /// A control request.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.ControlRequest")]
+#[type_name("layoutd.v2.ControlRequest")]
 pub struct ControlRequest {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -397,7 +463,7 @@ pub const CONTROL_FAILED: u32 = 2;
 /// A control response: a result code, the current status and a text message.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.ControlResponse")]
+#[type_name("layoutd.v2.ControlResponse")]
 pub struct ControlResponse {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,

@@ -89,7 +89,8 @@ fn rust_types() -> Described {
             camera_position,
             camera_orientation,
             camera_valid,
-            _reserved
+            _reserved,
+            mono_to_unix_ns
         }
     );
     describe!(d, Wall::default(), Wall { id, support, a, b });
@@ -129,7 +130,13 @@ fn rust_types() -> Described {
             live_hypotheses,
             handedness,
             stale_sensors,
-            has_hypothesis
+            has_hypothesis,
+            sigma3_rotation,
+            sigma3_position,
+            sigma3_height,
+            mono_to_unix_ns,
+            reason,
+            _reserved
         }
     );
     describe!(

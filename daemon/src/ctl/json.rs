@@ -2,7 +2,7 @@
 //! one-line text. Frames and labels carry a payload checksum, never pixels.
 
 use layoutd_ipc::{
-    fnv1a64, AlignedPose, AlignmentState, AlignmentStatus, FrameHeader, Handedness, LabelsHeader,
+    fnv1a64, AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, FrameHeader, Handedness, LabelsHeader,
     Layout, LidarSample, ScanHeader, ScanMode, MAX_CORNERS, MAX_REGION_VERTICES, MAX_WALLS,
 };
 use serde_json::{json, Value};
@@ -20,7 +20,30 @@ fn state_str(code: u32) -> &'static str {
         Some(AlignmentState::Tracking) => "tracking",
         Some(AlignmentState::Realigning) => "realigning",
         Some(AlignmentState::Lost) => "lost",
+        Some(AlignmentState::Confirming) => "confirming",
         None => "invalid",
+    }
+}
+
+fn reason_str(code: u32) -> &'static str {
+    match ConfirmReason::from_code(code) {
+        Some(ConfirmReason::None) => "none",
+        Some(ConfirmReason::TooFewPairs) => "too_few_pairs",
+        Some(ConfirmReason::TooFewDistinctTurns) => "too_few_distinct_turns",
+        Some(ConfirmReason::HandednessUndecided) => "handedness_undecided",
+        Some(ConfirmReason::RotationSigma) => "rotation_sigma",
+        Some(ConfirmReason::PositionSigma) => "position_sigma",
+        Some(ConfirmReason::HeightSigma) => "height_sigma",
+        None => "invalid",
+    }
+}
+
+/// A 3-sigma value: JSON has no NaN (none yet), so null.
+fn finite(x: f64) -> Value {
+    if x.is_finite() {
+        json!(x)
+    } else {
+        Value::Null
     }
 }
 
@@ -115,6 +138,7 @@ pub fn pose(p: &AlignedPose) -> Value {
         "camera_valid": p.camera_valid != 0,
         "camera_position": p.camera_position,
         "camera_orientation": p.camera_orientation,
+        "mono_to_unix_ns": p.mono_to_unix_ns,
     })
 }
 
@@ -158,6 +182,11 @@ pub fn alignment(a: &AlignmentStatus) -> Value {
         "handedness": handedness_str(a.handedness),
         "stale_lidar": a.stale_sensors & layoutd_ipc::STALE_LIDAR != 0,
         "stale_camera": a.stale_sensors & layoutd_ipc::STALE_CAMERA != 0,
+        "reason": reason_str(a.reason),
+        "sigma3_rotation": finite(a.sigma3_rotation),
+        "sigma3_position": finite(a.sigma3_position),
+        "sigma3_height": finite(a.sigma3_height),
+        "mono_to_unix_ns": a.mono_to_unix_ns,
     })
 }
 

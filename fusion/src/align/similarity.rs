@@ -78,6 +78,13 @@ pub struct MotionCueNormal {
     pub b: Vector4<f64>,
     /// Number of pairs accumulated.
     pub pairs: usize,
+    /// `sum t^T W t`: with `n` and `b` it gives the weighted residual sum of
+    /// squares of any solution (`x^T n x - 2 b^T x + c`), hence the
+    /// a-posteriori variance factor of the fit ([`Self::covariance`]).
+    /// Evidence saved before it existed has none: see
+    /// [`Self::assume_unit_variance_factor`].
+    #[serde(default)]
+    pub c: f64,
 }
 
 impl Default for MotionCueNormal {
@@ -86,6 +93,7 @@ impl Default for MotionCueNormal {
             n: Matrix4::zeros(),
             b: Vector4::zeros(),
             pairs: 0,
+            c: 0.0,
         }
     }
 }
@@ -102,6 +110,7 @@ impl MotionCueNormal {
         for (row, ti) in rows.iter().zip([t.x, t.y]) {
             self.n += row * row.transpose() * weight;
             self.b += row * ti * weight;
+            self.c += ti * ti * weight;
         }
         self.pairs += 1;
     }
@@ -110,7 +119,59 @@ impl MotionCueNormal {
     pub fn merge(&mut self, other: &MotionCueNormal) {
         self.n += other.n;
         self.b += other.b;
+        self.c += other.c;
         self.pairs += other.pairs;
+    }
+
+    /// Scales the accumulated information by `f` (0..1), keeping the
+    /// solution: fewer pairs' worth of the same evidence.
+    pub fn scale(&mut self, f: f64) {
+        self.n *= f;
+        self.b *= f;
+        self.c *= f;
+    }
+
+    /// Weighted residual sum of squares of the solution `x` (>= 0).
+    pub fn residual(&self, x: &Vector4<f64>) -> f64 {
+        ((x.transpose() * self.n * x)[(0, 0)] - 2.0 * self.b.dot(x) + self.c).max(0.0)
+    }
+
+    /// For evidence without `c` (saved before it existed): sets `c` so that
+    /// the residual at `x` is what the noise model expects (variance factor
+    /// 1 over its `2 pairs - 4` degrees of freedom).
+    pub fn assume_unit_variance_factor(&mut self, x: &Vector4<f64>) {
+        let dof = (2.0 * self.pairs as f64 - 4.0).max(0.0);
+        self.c = 0.0;
+        let r0 = (x.transpose() * self.n * x)[(0, 0)] - 2.0 * self.b.dot(x);
+        self.c = dof - r0;
+    }
+
+    /// Covariance of the solution `x = (a, b, o_x, o_y)`: the inverse
+    /// information scaled by the a-posteriori variance factor
+    /// `s^2 = (prior_dof + rss) / (prior_dof + 2 pairs - 4)`, so that the
+    /// uncertainty follows the residuals when the weights' noise model
+    /// (the LiDAR's translation noise, the floor's `w` variance) is off in
+    /// either direction; `prior_dof` degrees of freedom at the model's
+    /// `s^2 = 1` keep a fit of very few pairs from claiming a tiny residual
+    /// by chance. Returns the covariance and `s^2`; `None` with fewer than
+    /// three pairs or a singular information matrix.
+    pub fn covariance(&self, x: &Vector4<f64>, prior_dof: f64) -> Option<(Matrix4<f64>, f64)> {
+        if self.pairs < 3 {
+            return None;
+        }
+        let dof = 2.0 * self.pairs as f64 - 4.0;
+        let nu = prior_dof.max(0.0);
+        let s2 = (nu + self.residual(x)) / (nu + dof).max(1.0);
+        let scale = self.n.amax();
+        if !(scale > 0.0) || !s2.is_finite() {
+            return None;
+        }
+        let min_ev = self.n.symmetric_eigenvalues().min();
+        if min_ev <= 1e-12 * scale {
+            return None;
+        }
+        let inv = self.n.cholesky()?.inverse();
+        Some((inv * s2, s2))
     }
 
     /// Re-expresses the accumulator after the above-view axes turned so that

@@ -423,6 +423,9 @@ pub fn generate(cfg: &GenConfig) -> Scene {
                 lidar_points: lidar_points.clone(),
                 segments: segments.clone(),
             }),
+            // The usability gate takes the vertical's uncertainty from the
+            // scatter of these R_g (independent draws of `r_g_noise_deg`).
+            vertical_sd: None,
         };
         keyframes.push(Keyframe {
             pose,
