@@ -1084,9 +1084,10 @@ impl Aligner {
     /// The usability gate on one hypothesis ([`super::gate`]).
     fn judge(&self, t: &TrackedHypothesis) -> gate::Verdict {
         let p = &self.params;
-        let sigma3 = t
-            .vertical_sd(p)
-            .and_then(|v| gate::uncertainty(&t.hypothesis, &t.normal, v, p));
+        // Before the vertical has a spread (three measurements), its
+        // uncertainty is unbounded.
+        let vertical = t.vertical_sd(p).unwrap_or(f64::INFINITY);
+        let sigma3 = gate::uncertainty(&t.hypothesis, &t.normal, vertical, p);
         let undecided = self.params.handedness == super::params::HandednessMode::Auto
             && self.hyps.iter().any(|r| {
                 r.id != t.id
