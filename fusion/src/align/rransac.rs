@@ -233,6 +233,15 @@ impl HypothesisEvidence {
         if self.normal.b.iter().any(|v| !v.is_finite()) {
             return Err(EvidenceError::NotFinite { field: "normal.b" });
         }
+        if self.normal.n_along.iter().any(|v| !v.is_finite())
+            || self.normal.b_along.iter().any(|v| !v.is_finite())
+            || !self.normal.c.is_finite()
+            || !self.normal.c_along.is_finite()
+        {
+            return Err(EvidenceError::NotFinite {
+                field: "normal.n_along, b_along, c or c_along",
+            });
+        }
         let scale = n.amax().max(1e-300);
         let asymmetry = (n - n.transpose()).amax();
         if asymmetry > 1e-9 * scale {
