@@ -99,7 +99,10 @@ fn only_hypotheses_within_their_sigma_are_usable() {
         100.0 * share
     );
     assert_eq!(false_valid, 0, "false-valid keyframes");
-    assert!(caught > 0, "the gate held back no winning hypothesis that was off");
+    assert!(
+        caught > 0,
+        "the gate held back no winning hypothesis that was off"
+    );
     assert!(share >= 0.95, "3-sigma coverage {:.1} %", 100.0 * share);
     // The heading's 3 sigma (from the LiDAR translations' direction, a few
     // mm over 10-25 cm a pair) reaches 0.3 deg only after some 50 pairs of
@@ -145,7 +148,10 @@ fn a_restored_prior_needs_distinct_turns() {
         repeated.boundary = None;
         for k in 0..6 {
             let st = al.push(repeated.clone());
-            assert!(!st.usable, "seed {seed}: the same turn {k} times made the prior usable");
+            assert!(
+                !st.usable,
+                "seed {seed}: the same turn {k} times made the prior usable"
+            );
         }
         let st = al.status();
         println!(
@@ -171,5 +177,8 @@ fn a_restored_prior_needs_distinct_turns() {
         assert!(usable_at.is_some(), "seed {seed}: never confirmed");
         checked += 1;
     }
-    assert!(checked >= 4, "only {checked} seeds aligned before the restart");
+    assert!(
+        checked >= 4,
+        "only {checked} seeds aligned before the restart"
+    );
 }

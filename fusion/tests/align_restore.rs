@@ -142,8 +142,8 @@ fn a_prior_the_new_data_contradict_is_dropped_for_a_new_search() {
         let scene = generate(&cfg);
         // Saved before the bump; the robot is restarted after it.
         let (h, ev) = saved_after(&scene, bump - 1);
-        let mut al =
-            Aligner::new(align_common::gate_open(), scene.k).with_prior_evidence(h.clone(), Some(ev));
+        let mut al = Aligner::new(align_common::gate_open(), scene.k)
+            .with_prior_evidence(h.clone(), Some(ev));
         let st = resume(&mut al, &scene, bump);
         let truth = &scene.keyframes.last().expect("keyframes").extrinsic;
         let old = pose_error(&h, truth);

@@ -40,7 +40,9 @@ fn main() {
         }
     }
     if names.is_empty() {
-        eprintln!("usage: gate_coverage [--keyframes N] [--daemon-keyframes] [--verbose] SCENARIO...");
+        eprintln!(
+            "usage: gate_coverage [--keyframes N] [--daemon-keyframes] [--verbose] SCENARIO..."
+        );
         std::process::exit(2);
     }
     println!(
@@ -78,7 +80,12 @@ fn main() {
             let wrong_hand = st.best.as_ref().is_some_and(|h| h.mirrored != mirrored);
             if verbose {
                 let e = err.map_or("-".to_string(), |e| {
-                    format!("{:.3} deg {:.2} cm {:.2} mm", e[0], e[1] * 100.0, e[2] * 1000.0)
+                    format!(
+                        "{:.3} deg {:.2} cm {:.2} mm",
+                        e[0],
+                        e[1] * 100.0,
+                        e[2] * 1000.0
+                    )
                 });
                 let sg = st.sigma3.map_or("-".to_string(), |u| {
                     format!(

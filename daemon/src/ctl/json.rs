@@ -2,8 +2,9 @@
 //! one-line text. Frames and labels carry a payload checksum, never pixels.
 
 use layoutd_ipc::{
-    fnv1a64, AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, FrameHeader, Handedness, LabelsHeader,
-    Layout, LidarSample, ScanHeader, ScanMode, MAX_CORNERS, MAX_REGION_VERTICES, MAX_WALLS,
+    fnv1a64, AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, FrameHeader, Handedness,
+    LabelsHeader, Layout, LidarSample, ScanHeader, ScanMode, MAX_CORNERS, MAX_REGION_VERTICES,
+    MAX_WALLS,
 };
 use serde_json::{json, Value};
 

@@ -10,7 +10,8 @@ use layoutd_fusion::engine::{EngineParams, FloorPlan, PoseOutput};
 use layoutd_fusion::geometry::Se2;
 use layoutd_ipc::{
     mono_to_unix_ns, AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, Handedness,
-    LabelsHeader, Layout, LidarSample, Wall, MAX_CORNERS, MAX_REGION_VERTICES, MAX_WALLS, SAMPLE_FLAG_NO_RETURN, SCHEMA_VERSION,
+    LabelsHeader, Layout, LidarSample, Wall, MAX_CORNERS, MAX_REGION_VERTICES, MAX_WALLS,
+    SAMPLE_FLAG_NO_RETURN, SCHEMA_VERSION,
 };
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion};
 

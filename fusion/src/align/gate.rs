@@ -184,7 +184,13 @@ mod tests {
 
     /// Pairs of a robot driving arcs of varied curvature: `w` from the
     /// true mounting plus noise of `sigma` (m, in the world).
-    fn normal_of(h: &Hypothesis, n: usize, sigma: f64, weight_sigma: f64, seed: u64) -> MotionCueNormal {
+    fn normal_of(
+        h: &Hypothesis,
+        n: usize,
+        sigma: f64,
+        weight_sigma: f64,
+        seed: u64,
+    ) -> MotionCueNormal {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut normal = MotionCueNormal::default();
         for i in 0..n {
@@ -250,12 +256,18 @@ mod tests {
             Some(ConfirmReason::TooFewDistinctTurns)
         );
         let tall = Uncertainty3 { height: 0.02, ..u };
-        assert_eq!(judge(Some(tall), ok, &p).reason, Some(ConfirmReason::HeightSigma));
+        assert_eq!(
+            judge(Some(tall), ok, &p).reason,
+            Some(ConfirmReason::HeightSigma)
+        );
         let nan = Uncertainty3 {
             rotation: f64::NAN,
             ..u
         };
-        assert_eq!(judge(Some(nan), ok, &p).reason, Some(ConfirmReason::RotationSigma));
+        assert_eq!(
+            judge(Some(nan), ok, &p).reason,
+            Some(ConfirmReason::RotationSigma)
+        );
     }
 
     #[test]

@@ -929,7 +929,9 @@ impl Aligner {
                     for p in &dropped.turns {
                         let sep = p_sep;
                         if k.turns.len() < MAX_TURNS
-                            && k.turns.iter().all(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > sep)
+                            && k.turns
+                                .iter()
+                                .all(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > sep)
                         {
                             k.turns.push(*p);
                         }

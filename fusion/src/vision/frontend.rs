@@ -114,11 +114,7 @@ impl FrontEnd {
     /// A front end for a calibrated camera.
     pub fn new(intr: Intrinsics, params: FrontEndParams) -> Self {
         let acc = VpAccumulator::new(params.vp.clone());
-        Self {
-            intr,
-            params,
-            acc,
-        }
+        Self { intr, params, acc }
     }
 
     /// The settings.
