@@ -22,7 +22,10 @@ use layoutd_fusion::align::{
 /// rotation (deg), position (m), height (m).
 const FALSE_VALID: (f64, f64, f64) = (1.0, 0.06, 0.03);
 
-fn run(scene: &Scene, params: AlignParams) -> Vec<(AlignmentStatus, Option<(f64, f64, f64)>)> {
+/// A keyframe's status and the best's true error (deg, m, m).
+type Row = (AlignmentStatus, Option<(f64, f64, f64)>);
+
+fn run(scene: &Scene, params: AlignParams) -> Vec<Row> {
     let mut al = Aligner::new(params, scene.k);
     scene
         .keyframes

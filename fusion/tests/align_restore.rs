@@ -8,9 +8,7 @@ mod align_common;
 
 use align_common::{generate, pose_error, GenConfig, Scene};
 use layoutd_fusion::align::rransac::HypothesisEvidence;
-use layoutd_fusion::align::{
-    AlignParams, Aligner, AlignmentState, AlignmentStatus, EvidenceError, Hypothesis,
-};
+use layoutd_fusion::align::{Aligner, AlignmentState, AlignmentStatus, EvidenceError, Hypothesis};
 
 /// The restart's first keyframe has no pair (no previous keyframe in the
 /// new process): pushing resumes with the pair that ends at `from + 1`.

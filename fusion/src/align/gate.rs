@@ -144,6 +144,14 @@ pub struct Evidence {
     pub handedness_undecided: bool,
 }
 
+/// `value <= tol`, false for NaN (an unknown uncertainty is not within).
+fn within(value: f64, tol: f64) -> bool {
+    matches!(
+        value.partial_cmp(&tol),
+        Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+    )
+}
+
 /// The gate: usable, or the first unmet condition.
 pub fn judge(sigma3: Option<Uncertainty3>, e: Evidence, params: &AlignParams) -> Verdict {
     let reason = match sigma3 {
@@ -152,13 +160,15 @@ pub fn judge(sigma3: Option<Uncertainty3>, e: Evidence, params: &AlignParams) ->
             Some(ConfirmReason::TooFewDistinctTurns)
         }
         Some(_) if e.handedness_undecided => Some(ConfirmReason::HandednessUndecided),
-        Some(u) if !(u.rotation <= params.usable_rotation_3sigma) => {
+        Some(u) if !within(u.rotation, params.usable_rotation_3sigma) => {
             Some(ConfirmReason::RotationSigma)
         }
-        Some(u) if !(u.position <= params.usable_position_3sigma) => {
+        Some(u) if !within(u.position, params.usable_position_3sigma) => {
             Some(ConfirmReason::PositionSigma)
         }
-        Some(u) if !(u.height <= params.usable_height_3sigma) => Some(ConfirmReason::HeightSigma),
+        Some(u) if !within(u.height, params.usable_height_3sigma) => {
+            Some(ConfirmReason::HeightSigma)
+        }
         Some(_) => None,
     };
     Verdict { sigma3, reason }

@@ -205,7 +205,7 @@ impl MotionCueNormal {
         }
         let nu = prior_dof.max(0.0);
         let scale = self.n.amax();
-        if !(scale > 0.0) {
+        if scale.is_nan() || scale <= 0.0 {
             return None;
         }
         let split = self.n_along.amax() > 0.0;
@@ -228,7 +228,7 @@ impl MotionCueNormal {
         let info = (info + info.transpose()) * 0.5;
         let iscale = info.amax();
         let min_ev = info.symmetric_eigenvalues().min();
-        if !(iscale > 0.0) || min_ev <= 1e-12 * iscale {
+        if iscale.is_nan() || iscale <= 0.0 || min_ev <= 1e-12 * iscale {
             return None;
         }
         let inv = info.cholesky()?.inverse();
