@@ -6,7 +6,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DATA ?= ../shared/data/lidar-camera-dataset
 OUT ?= out
 
-.PHONY: all deps build test fmt-check clippy unit bench eval demo soak install clean
+.PHONY: all deps build test fmt-check clippy unit bench eval sweep demo soak install clean
 
 all: build
 
@@ -30,18 +30,27 @@ unit: deps
 # Everything CI runs: formatting, lints with warnings denied, every test.
 test: deps fmt-check clippy unit
 
-# Criterion benches (long; figures go in the README).
+# Criterion benches (long; figures go in docs/results.md).
 bench: deps
 	$(CARGO) bench --workspace
 
 # The paper's three scenes through `layoutctl run` and `layoutctl eval`.
 eval: deps
-	$(CARGO) build --release -p layoutd --bin layoutctl
+	$(CARGO) build --release -p layoutctl --bin layoutctl
 	@for s in noncluttered-scene cluttered-scene long-corridor; do \
 		echo "== $$s"; \
 		target/release/layoutctl run --quiet --dataset $(DATA)/$$s --out $(OUT)/$$s || exit 1; \
 		target/release/layoutctl eval --dataset $(DATA)/$$s --out $(OUT)/$$s || true; \
 	done
+
+# The alignment sweep (docs/design.md §9.4): N random worlds and mounts (seeded by SEED)
+# through the offline engine, scored against the simulator's truth; prints one
+# table and writes per-draw rows and scenario files to $(OUT)/sweep. Full
+# 1920x1080 images, 100 keyframes a draw: about 30 s of one core per draw.
+N ?= 100
+SEED ?= 1
+sweep:
+	$(CARGO) run --release -p layoutd-sim --example sweep -- --n $(N) --seed $(SEED) --out $(OUT)/sweep
 
 # Simulator -> replay-driver -> layoutd -> layoutctl echo, then the offline
 # outputs and the errors against the truth. DATA=dir plays a dataset instead.
@@ -57,8 +66,8 @@ soak: deps
 # Installs binaries, units, config and snippets on a robot (as root).
 PREFIX ?= /usr
 install:
-	$(CARGO) build --release -p layoutd -p layoutd-drivers --bins
-	install -Dm755 target/release/layoutd target/release/layoutctl target/release/rplidar-driver target/release/camera-driver target/release/replay-driver -t $(DESTDIR)$(PREFIX)/bin
+	$(CARGO) build --release -p layoutd -p layoutctl -p layoutd-drivers -p layoutd-rplidar-emulator --bins
+	install -Dm755 target/release/layoutd target/release/layoutctl target/release/rplidar-driver target/release/camera-driver target/release/replay-driver target/release/rplidar-emulator -t $(DESTDIR)$(PREFIX)/bin
 	install -Dm644 systemd/layoutd.target systemd/layoutd.service systemd/layoutd-rplidar.service systemd/layoutd-camera.service -t $(DESTDIR)/lib/systemd/system
 	install -Dm644 systemd/layoutd.sysusers.conf $(DESTDIR)/usr/lib/sysusers.d/layoutd.conf
 	install -Dm644 systemd/layoutd.tmpfiles.conf $(DESTDIR)/usr/lib/tmpfiles.d/layoutd.conf

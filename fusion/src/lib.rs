@@ -13,12 +13,12 @@
 
 pub mod align;
 pub mod camera;
-pub mod dataset;
 pub mod engine;
 pub mod eval;
 pub mod flood;
 pub mod geometry;
 pub mod lidar;
+pub mod pipeline;
 pub mod planar;
 pub mod render;
 pub mod vision;

@@ -1,4 +1,4 @@
-//! Handedness on the paper's own data (issue 7): the first 15 keyframes of
+//! Handedness on the paper's own data (docs/design.md §4.4): the first 15 keyframes of
 //! the non-cluttered scene through the engine, fed as the offline runner and
 //! the daemon feed it.
 //!
@@ -20,59 +20,32 @@
 //! LiDAR's (mirrored) handedness too, which is why it cannot tell the
 //! handedness relative to the camera apart.
 
+mod paper_scene;
+
+use layoutd_dataset::parse_poses;
 use layoutd_fusion::align::HandednessMode;
 use layoutd_fusion::camera::Intrinsics;
-use layoutd_fusion::dataset::{parse_poses, parse_scan};
-use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
-use layoutd_fusion::vision::GrayView;
+use layoutd_fusion::engine::EngineParams;
+use layoutd_fusion::pipeline::{KeyframeStage, Pipeline, Selection};
 use std::path::PathBuf;
 
 /// Keyframes used (keeps the test within a few seconds).
 const KEYFRAMES: usize = 15;
 
 fn scene() -> Option<PathBuf> {
-    let p = PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/lidar-camera-dataset/noncluttered-scene"
-    ));
-    if p.is_dir() {
-        Some(p)
-    } else {
-        println!("skipped: dataset not found at {}", p.display());
-        None
-    }
+    paper_scene::scene("noncluttered-scene")
 }
 
-/// Runs the engine over the first keyframes; returns it.
-fn run(scene: &std::path::Path, mode: HandednessMode) -> KeyframeEngine {
+/// Runs the pipeline over the first keyframes; returns its keyframe stage.
+fn run(scene: &std::path::Path, mode: HandednessMode) -> KeyframeStage {
     let mut params = EngineParams::new(Intrinsics::paper_dataset());
     params.segmentation_size = None;
     params.align.handedness = mode;
-    let mut tracker = ScanTracker::new(&params);
-    let mut engine = KeyframeEngine::new(params);
+    let mut pipeline = Pipeline::new(params, None, Selection::EveryScan);
     for n in 1..=KEYFRAMES {
-        let scan_path = scene.join("lidar").join(format!("{n}.txt"));
-        let text = std::fs::read_to_string(&scan_path).expect("scan file");
-        let returns = parse_scan(&scan_path.display().to_string(), &text).expect("scan parses");
-        let tracked = tracker.track(&returns).expect("scan registers");
-        let img = image::open(scene.join("images").join(format!("undist{n}.jpg")))
-            .expect("image decodes")
-            .to_luma8();
-        let (w, h) = (img.width() as usize, img.height() as usize);
-        let raw = img.into_raw();
-        let view = GrayView::new(&raw, w, h, w).expect("gray image");
-        engine
-            .process(&KeyframeData {
-                id: (n - 1) as u64,
-                stamp_ns: n as u64,
-                pose: tracked.update.pose,
-                pose_information: tracked.update.pose_information,
-                points: &tracked.points,
-                image: view,
-            })
-            .expect("keyframe");
+        paper_scene::feed(&mut pipeline, scene, n);
     }
-    engine
+    pipeline.split().1
 }
 
 #[test]
@@ -97,7 +70,11 @@ fn noncluttered_scene_lidar_is_mirrored_relative_to_its_camera() {
     // camera would mean a wrong phi.
     let poses_path = scene.join("pose.txt");
     let text = std::fs::read_to_string(&poses_path).expect("pose.txt");
-    let poses = parse_poses(&poses_path.display().to_string(), &text).expect("poses parse");
+    let poses: Vec<_> = parse_poses(&poses_path.display().to_string(), &text)
+        .expect("poses parse")
+        .into_iter()
+        .map(layoutd_fusion::geometry::Se2::from)
+        .collect();
     let mut dirs: Vec<f64> = poses
         .windows(2)
         .take(KEYFRAMES)

@@ -1,9 +1,9 @@
 //! Wall lines, the wall map, corners and the floor region on ray-cast scans
-//! of a known room (issue 6), plus a summary on the paper's scenes.
+//! of a known room (docs/design.md §5.1, §7.1, §7.2), plus a summary on the paper's scenes.
 
 mod lidar_common;
 
-use layoutd_fusion::dataset::parse_scan;
+use layoutd_dataset::parse_scan;
 use layoutd_fusion::lidar::corners::{find_corners, CornerParams};
 use layoutd_fusion::lidar::filter::{filter_scan, FilterParams};
 use layoutd_fusion::lidar::lines::{extract_lines, LineParams};

@@ -1,9 +1,9 @@
 //! What one keyframe costs in the engine, stage by stage, at 1920x1080 on
-//! the simulator's `room` (issue 7: steps 3-7 after the front end in at most
-//! 20 ms; issue 8: the pose's share of the end-to-end latency).
+//! the simulator's `room` (docs/design.md §13: the steps after the front end in at most
+//! 20 ms; the pose's share of the end-to-end latency).
 //!
 //! - `front_end`: pyramid, corners, lines, vanishing point of the new frame
-//!   and the KLT against the previous keyframe (DESIGN.md steps 1-2, vision).
+//!   and the KLT against the previous keyframe (docs/design.md §5.2).
 //! - `pose_one_core` and `pose`: [`KeyframeEngine::process_pose`], i.e. the
 //!   front end with the KLT's floor prior, the fused localisation (step 8)
 //!   and the recursive-RANSAC alignment (steps 3-6); on one core, and with
@@ -23,9 +23,10 @@
 use std::time::{Duration, Instant};
 
 use criterion::Criterion;
-use layoutd_fusion::dataset::parse_scan;
-use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
+use layoutd_dataset::parse_scan;
+use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine};
 use layoutd_fusion::geometry::Se2;
+use layoutd_fusion::pipeline::{ScanStage, Selection};
 use layoutd_fusion::vision::frontend::FrontEnd;
 use layoutd_fusion::vision::GrayView;
 use layoutd_sim::scenario::Scenario;
@@ -65,18 +66,22 @@ fn prepare() -> (EngineParams, Vec<Prepared>) {
     scenario.spec.trajectory.max_keyframes = Some(KEYFRAMES);
     let sim = Simulator::new(scenario).expect("simulator");
     let params = EngineParams::new(sim.intrinsics());
-    let mut tracker = ScanTracker::new(&params);
+    // The pipeline's scan stage (the keyframe stage's parts are what is timed).
+    let mut tracker = ScanStage::new(&params, Selection::EveryScan);
     let mut out = Vec::new();
     for (id, kf) in sim.keyframes().iter().enumerate() {
         let text = sim.scan_at(kf.scan_start_ns).to_dataset_text();
         let returns = parse_scan("room", &text).expect("simulated scan parses");
-        let tracked = tracker.track(&returns).expect("scan registers");
+        let tracked = tracker
+            .track(&returns, kf.frame_ns)
+            .expect("scan registers")
+            .expect("every scan is a keyframe");
         let frame = sim.frame_at(kf.frame_ns);
         out.push(Prepared {
             id: id as u64,
             stamp_ns: kf.frame_ns,
-            pose: tracked.update.pose,
-            info: tracked.update.pose_information,
+            pose: tracked.pose,
+            info: tracked.pose_information,
             points: tracked.points,
             width: frame.width as usize,
             height: frame.height as usize,

@@ -14,15 +14,16 @@
 //! alignment throughout. The per-keyframe history of the online state is
 //! kept in alignment.json.
 
+use super::history::HistoryEntry;
 use super::outputs;
 use anyhow::{bail, Context, Result};
-use layoutd_drivers::replay::dataset::{load_keyframe, Dataset};
+use layoutd_dataset::{load_keyframe, Dataset};
 use layoutd_fusion::align::extrinsic::unmirror_se2;
 use layoutd_fusion::align::Hypothesis;
-use layoutd_fusion::engine::{EngineParams, KeyframeData, KeyframeEngine, ScanTracker};
+use layoutd_fusion::engine::EngineParams;
 use layoutd_fusion::geometry::Se2;
+use layoutd_fusion::pipeline::{FrameRef, LidarOnlyReason, Pipeline, PoseSource, Selection};
 use layoutd_fusion::vision::GrayView;
-use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -37,37 +38,6 @@ pub struct RunOptions {
     pub overlays: bool,
     /// Print a progress bar on stderr.
     pub progress: bool,
-}
-
-/// One keyframe's record in alignment.json's history.
-#[derive(Debug, Clone, Serialize)]
-pub struct HistoryEntry {
-    /// Dataset index N.
-    pub scan: u64,
-    /// Keyframe id.
-    pub keyframe: u64,
-    /// Alignment state name.
-    pub state: String,
-    /// Alignment epoch.
-    pub epoch: u64,
-    /// Live hypotheses.
-    pub hypotheses: usize,
-    /// RANSAC iterations spent at this keyframe.
-    pub iterations: usize,
-    /// Inlier ratio of the best on this pair.
-    pub inlier_ratio: f64,
-    /// Support of the best.
-    pub support: f64,
-    /// Confidence of the best.
-    pub confidence: f64,
-    /// The best hypothesis (d, phi, o, mirrored), if any.
-    pub best: Option<(f64, f64, [f64; 2], bool)>,
-    /// KLT tracks that passed the forward-backward check.
-    pub tracks: usize,
-    /// What the best hypothesis was assessed on at this pair (floor
-    /// inliers, floor turn and `w` against the prediction, epipolar inlier
-    /// ratio): why a pair did or did not support it.
-    pub verdict: Option<layoutd_fusion::align::ransac::PairVerdict>,
 }
 
 /// What a run produced.
@@ -170,8 +140,8 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     params.odometry.keyframe_distance = 0.0;
     params.odometry.keyframe_angle = 0.0;
     params.segmentation_size = None; // rendered at the end with the final alignment
-    let mut tracker = ScanTracker::new(&params);
-    let mut engine = KeyframeEngine::new(params.clone());
+                                     // The same pipeline as the daemon's, every scan a keyframe.
+    let mut pipeline = Pipeline::new(params.clone(), None, Selection::EveryScan);
     let (w, h) = (
         params.intrinsics.width as usize,
         params.intrinsics.height as usize,
@@ -182,11 +152,9 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     let mut skipped = Vec::new();
     // Each epoch's latest usable hypothesis (the most refined one).
     let mut epochs: Epochs = BTreeMap::new();
-    let total = ds.keyframes.len();
-    for (k, files) in ds.keyframes.iter().enumerate() {
-        if opts.progress {
-            outputs::progress(k + 1, total);
-        }
+    let progress = outputs::Progress::new(opts.progress, ds.keyframes.len(), "keyframes");
+    for files in &ds.keyframes {
+        progress.inc();
         let kf = match load_keyframe(files) {
             Ok(kf) => kf,
             Err(e) => {
@@ -196,40 +164,47 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
             }
         };
         if kf.image.width() as usize != w || kf.image.height() as usize != h {
-            bail!(
+            // One bad image loses its keyframe, not the run.
+            let e = format!(
                 "{}: image is {}x{}, the camera intrinsics are for {w}x{h}",
                 files.image.as_deref().unwrap_or(Path::new("?")).display(),
                 kf.image.width(),
                 kf.image.height()
             );
+            tracing::warn!("skipping keyframe {}: {e}", files.index);
+            skipped.push(format!("{}: {e}", files.index));
+            continue;
         }
-        let tracked = match tracker.track(&kf.returns) {
-            Ok(t) => t,
+        let tracked = match pipeline.scans().track(&kf.returns, files.index) {
+            Ok(Some(t)) => t,
+            Ok(None) => continue, // not with `Selection::EveryScan`
             Err(e) => {
                 tracing::warn!("skipping keyframe {}: {e}", files.index);
                 skipped.push(format!("{}: {e}", files.index));
                 continue;
             }
         };
-        let image = GrayView::new(kf.image.as_raw(), w, h, w)
+        GrayView::new(kf.image.as_raw(), w, h, w)
             .map_err(|e| anyhow::anyhow!("keyframe {}: {e}", files.index))?;
-        let id = records.len() as u64;
-        let outk = engine.process(&KeyframeData {
-            id,
-            stamp_ns: files.index,
-            pose: tracked.update.pose,
-            pose_information: tracked.update.pose_information,
-            points: &tracked.points,
-            image,
-        });
-        let outk = match outk {
-            Ok(o) => o,
-            Err(e) => {
-                tracing::warn!("keyframe {}: {e}", files.index);
-                skipped.push(format!("{}: {e}", files.index));
-                continue;
-            }
+        let frame = FrameRef {
+            pixels: kf.image.as_raw(),
+            width: w as u32,
+            height: h as u32,
         };
+        let report = pipeline
+            .keyframes_mut()
+            .process(&tracked, Some(frame), false, |_| {});
+        let outk = report.pose;
+        if let PoseSource::LidarOnly(why) = &outk.source {
+            let e = match why {
+                LidarOnlyReason::Engine(e) | LidarOnlyReason::UnusableFrame(e) => e.clone(),
+                other => format!("{other:?}"),
+            };
+            tracing::warn!("keyframe {}: {e}", files.index);
+            skipped.push(format!("{}: {e}", files.index));
+            continue;
+        }
+        let id = outk.id;
         let st = &outk.status;
         let aligned = if st.usable {
             Aligned::Usable
@@ -271,19 +246,18 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
             scan: files.index,
             stem,
             // The fused pose when the camera is fused (the odometry's otherwise).
-            map_pose: engine.correct_pose(&tracked.update.pose),
+            map_pose: outk.map_pose,
             epoch: st.epoch,
             aligned,
         });
     }
-    if opts.progress {
-        eprintln!();
-    }
+    drop(progress);
     if records.is_empty() {
         bail!("no keyframe of {} could be used", dataset.display());
     }
 
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let engine = pipeline.keyframes();
     let best = engine.alignment().cloned();
     let last_epoch = engine.status().epoch;
     if let Some(b) = &best {
@@ -294,7 +268,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     }
     let mounts = mount_alignments(&epochs, best.as_ref().map(|_| last_epoch));
     let mirrored = best.as_ref().is_some_and(|b| b.mirrored);
-    let plan = engine.plan(mirrored);
+    let plan = engine.engine().plan(mirrored);
     let poses: Vec<(u64, Se2)> = records
         .iter()
         .map(|r| (r.scan, unmirror_se2(&r.map_pose, mirrored)))
@@ -305,10 +279,9 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     outputs::write_floorplan_svg(out, &plan, &poses)?;
     if best.is_some() {
         if opts.segmentation || opts.overlays {
-            for (k, r) in records.iter().enumerate() {
-                if opts.progress {
-                    outputs::progress(k + 1, records.len());
-                }
+            let progress = outputs::Progress::new(opts.progress, records.len(), "pictures");
+            for r in &records {
+                progress.inc();
                 let Some(b) = alignment_for(r, &mounts, best.as_ref()) else {
                     continue;
                 };
@@ -331,9 +304,6 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
                         )?;
                     }
                 }
-            }
-            if opts.progress {
-                eprintln!();
             }
         }
     } else {

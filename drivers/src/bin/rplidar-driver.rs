@@ -57,6 +57,24 @@ struct Args {
 
 fn main() {
     let args = Args::parse();
+    // One driver per serial device and per root's scan service, held until
+    // the process ends (the kernel releases them however it ends).
+    let _locks = match load_config(&args).and_then(|cfg| {
+        let roles: &[&str] = if args.probe { &[] } else { &["scan"] };
+        layoutd_ipc::lock::take_instance_locks(
+            cfg.ipc.iceoryx2_config.as_deref(),
+            &cfg.ipc.root,
+            roles,
+            Some(&cfg.rplidar.port),
+        )
+        .map_err(anyhow::Error::from)
+    }) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("rplidar-driver: {e:#}");
+            std::process::exit(1);
+        }
+    };
     let code = match run(args) {
         Ok(()) => 0,
         Err(e) => {
@@ -128,8 +146,8 @@ fn session_config(cfg: &Config, mode_arg: Option<&str>) -> SessionConfig {
 }
 
 fn probe(scfg: &SessionConfig) -> Result<()> {
-    let mut s = Session::connect(scfg).map_err(anyhow::Error::new)?;
-    let report = s.report().cloned().context("no device report")?;
+    let s = Session::connect(scfg).map_err(anyhow::Error::new)?;
+    let report = s.report().clone();
     print!("port: {}\n{}", scfg.port.display(), report.describe());
     let _ = s.stop();
     Ok(())
@@ -195,6 +213,21 @@ fn run(args: Args) -> Result<()> {
                 let header =
                     to_scan_message(rev, mode, device_id, sequence, min_quality, &mut samples);
                 sequence += 1;
+                if sequence.is_multiple_of(50) {
+                    let d = &rev.decode;
+                    info!(
+                        scans = sequence,
+                        packets = d.packets,
+                        continuity_breaks = d.continuity_breaks,
+                        vanished_packets = d.vanished_packets,
+                        dropped_packets = d.dropped_packets,
+                        checksum_failures = d.checksum_failures,
+                        skipped_bytes = d.skipped_bytes,
+                        relocks = d.relocks,
+                        us_per_sample = rev.us_per_sample,
+                        "decode stats"
+                    );
+                }
                 let n = samples.len().min(publisher.max_len());
                 if let Err(e) = publisher.publish_copy(&header, &samples[..n]) {
                     warn!("publishing scan {}: {e}", header.sequence);

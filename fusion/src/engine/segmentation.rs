@@ -1,4 +1,4 @@
-//! The segmentation of a floor plan (DESIGN.md step 7; the paper projects
+//! The segmentation of a floor plan (docs/design.md §7.4; the paper projects
 //! its floor plan onto the images, section III): the plan's walls rendered
 //! with the camera pose, nearest surface first, and the floor seen beyond the
 //! mapped region marked as a wall the map does not hold.
@@ -120,7 +120,7 @@ impl RegionMask {
 }
 
 /// The segmentation of a floor plan seen by camera `intr` at `t_world_cam`
-/// (DESIGN step 7; the paper projects the floor plan onto the images): row
+/// (docs/design.md §7.4; the paper projects the floor plan onto the images): row
 /// major `width x height`, 0 floor, 1..=253 the wall plane
 /// ([`FloorPlan::label_walls`]), nearest surface wins (occlusion by the
 /// walls in front). Walls reach the top of the image (the ground truth of
@@ -131,12 +131,12 @@ impl RegionMask {
 /// not hold. `None` for a plan without walls.
 ///
 /// Rendered scanline by scanline ([`render_walls_into`]) with the region
-/// tested as spans of each row (`RegionSpans`): about 1 ms at 1920x1080 on
-/// one core (`benches/render.rs`), against about 50 ms for
+/// tested as spans of each row (`RegionSpans`): tens of times faster
+/// (`benches/render.rs`, figures in docs/results.md §1) than
 /// [`render_plan_per_pixel`], the per-pixel reference. The two agree
 /// except in a thin band along the grown region's outline, where the
-/// reference's 5 cm raster cells shift it (0.007-0.01 % of the pixels of
-/// the paper's scenes, `examples/render_diff.rs`).
+/// reference's 5 cm raster cells shift it (measured on
+/// the paper's scenes by `examples/render_diff.rs`: docs/results.md §1).
 pub fn render_plan(
     plan: &FloorPlan,
     intr: &Intrinsics,
@@ -462,62 +462,13 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use std::f64::consts::PI;
 
-    /// A camera 0.73 m up at (x, y), pitched down 25 degrees, looking along `yaw`.
-    fn camera(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
-        camera_rolled(x, y, yaw, 25f64.to_radians(), 0.0)
-    }
-
-    /// A camera 0.73 m up at (x, y) looking along `yaw`, pitched down by
-    /// `pitch` and rolled by `roll` about its optical axis.
-    fn camera_rolled(x: f64, y: f64, yaw: f64, pitch: f64, roll: f64) -> Isometry3<f64> {
-        let z = Vector3::new(
-            yaw.cos() * pitch.cos(),
-            yaw.sin() * pitch.cos(),
-            -pitch.sin(),
-        );
-        let xc = Vector3::new(yaw.sin(), -yaw.cos(), 0.0);
-        let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[xc, z.cross(&xc), z]))
-            * Rotation3::from_axis_angle(&Vector3::z_axis(), roll);
-        Isometry3::from_parts(
-            Translation3::new(x, y, 0.73),
-            UnitQuaternion::from_rotation_matrix(&r),
-        )
-    }
+    // `camera`, `camera_rolled`, `room_with_door`: shared with the render bench.
+    include!("../../tests/render_fixtures/mod.rs");
 
     /// An 8 x 5 m room with a 1.4 m door at x = 8, y in [1.8, 3.2], and the
     /// explored floor a little inside it (a concave outline: an alcove).
     fn room() -> FloorPlan {
-        let p = Point2::new;
-        let outline = [
-            p(0.0, 0.0),
-            p(8.0, 0.0),
-            p(8.0, 1.8),
-            p(8.0, 3.2),
-            p(8.0, 5.0),
-            p(4.0, 5.0),
-            p(4.0, 5.6),
-            p(2.5, 5.6),
-            p(2.5, 5.0),
-            p(0.0, 5.0),
-        ];
-        let walls = (0..outline.len())
-            .filter(|&i| i != 2)
-            .enumerate()
-            .map(|(k, i)| PlanWall {
-                id: k as u32 + 1,
-                segment: Segment2::new(outline[i], outline[(i + 1) % outline.len()]),
-                support: 5,
-            })
-            .collect();
-        let region = outline
-            .iter()
-            .map(|q| p(q.x.clamp(0.1, 7.9), q.y.clamp(0.1, 5.5)))
-            .collect();
-        FloorPlan {
-            walls,
-            corners: outline.to_vec(),
-            region,
-        }
+        room_with_door((1.8, 3.2), 5)
     }
 
     /// Whether the square of half-width `m` around `q` meets segment `ab`

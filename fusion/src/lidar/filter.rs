@@ -1,11 +1,11 @@
-//! Scan filtering: the first thing done to a revolution (DESIGN step 1).
+//! Scan filtering: the first thing done to a revolution (docs/design.md §5.1).
 //!
 //! Drops returns that carry no geometry (out of range, zero quality, the
 //! robot's own body inside `min_range`) and isolated returns (mixed pixels at
 //! depth discontinuities, dust, glass reflections), then optionally thins the
 //! scan. The output stays in angular order, which line extraction relies on.
 
-use crate::dataset::Return;
+use layoutd_dataset::Return;
 use nalgebra::Point2;
 use std::collections::HashMap;
 
