@@ -1,4 +1,4 @@
-//! The usability gate (issue 15, `align::gate`): a hypothesis that wins the
+//! The usability gate (`align::gate`, docs/design.md §6.5): a hypothesis that wins the
 //! recursive RANSAC is usable only when its own uncertainty is within the
 //! tolerances and its support spans distinct turns.
 //!
@@ -18,7 +18,7 @@ use layoutd_fusion::align::{
     AlignParams, Aligner, AlignmentState, AlignmentStatus, ConfirmReason, Hypothesis,
 };
 
-/// Usable while more off than this is a false-valid keyframe (issue 15):
+/// Usable while more off than this is a false-valid keyframe (docs/design.md §9.4):
 /// rotation (deg), position (m), height (m).
 const FALSE_VALID: (f64, f64, f64) = (1.0, 0.06, 0.03);
 

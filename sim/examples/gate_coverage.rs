@@ -1,4 +1,4 @@
-//! How honest the alignment's usability gate is (issue 15): the engine over
+//! How honest the alignment's usability gate is (docs/design.md §6.5): the engine over
 //! simulator scenarios (as `tests/bump_pipeline.rs` runs it), comparing per
 //! keyframe the best hypothesis with the truth.
 //!

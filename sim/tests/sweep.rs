@@ -12,14 +12,10 @@
 //! How fast the alignment comes (the shares of the table) is what the full
 //! sweep (`make sweep`) reports; it is not asserted here.
 //!
-//! At 480x270 the engine's default (pixel-tuned) vision finds no KLT tracks
-//! at all, even on the shipped `bump` scenario, so the reduced-resolution
-//! sweep never becomes usable and its invariants hold without being tested
-//! hard. `a_full_resolution_sweep_never_publishes_a_wrong_alignment` runs the
-//! same checks at 1920x1080, where the engine aligns (and, before the validity gate's
-//! validity work, publishes false-valid keyframes): it is ignored until that
-//! work lands; run it with `cargo test -p layoutd-sim --test sweep --
-//! --ignored`.
+//! The sweep runs at the simulator's 1920x1080: the engine's vision is tuned
+//! in pixels of that camera, and at 480x270 it finds no KLT tracks at all,
+//! so a reduced-resolution sweep would never become usable and its
+//! invariants would hold without being tested.
 
 mod common;
 
@@ -84,14 +80,8 @@ fn the_generator_is_deterministic_and_its_draws_are_valid_files() {
 
 #[test]
 fn a_small_sweep_never_publishes_a_wrong_alignment() {
-    check_sweep("sweep-run", ci_options());
-}
-
-#[test]
-#[ignore = "fails until issue 15's validity-from-evidence lands (false-valid keyframes at 1920x1080)"]
-fn a_full_resolution_sweep_never_publishes_a_wrong_alignment() {
     check_sweep(
-        "sweep-run-full",
+        "sweep-run",
         GenerateOptions {
             image_width: 1920,
             supersample: 1,
