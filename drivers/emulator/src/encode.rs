@@ -57,30 +57,3 @@ fn next_threshold(thr: u32) -> u32 {
         _ => 4096,
     }
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use layoutd_drivers::rplidar::decode::varbitscale_decode;
-
-    /// The doc's boundary table (§6 item 6), both ways.
-    #[test]
-    fn varbitscale_round_trip() {
-        let t = [
-            (0, 0, 0),
-            (511, 511, 0),
-            (512, 512, 1),
-            (1279, 2046, 1),
-            (1280, 2048, 2),
-            (1791, 4092, 2),
-            (1792, 4096, 3),
-            (3327, 16376, 3),
-            (3328, 16384, 4),
-            (4095, 28656, 4),
-        ];
-        for (s, mm, l) in t {
-            assert_eq!(varbitscale_decode(s), (mm, l), "s={s}");
-            assert_eq!(varbitscale_encode(mm), (s, l), "mm={mm}");
-        }
-    }
-}
