@@ -1,5 +1,5 @@
 /*
- * layoutd IPC schema v1 for C and C++ iceoryx2 clients.
+ * layoutd IPC schema v2 for C and C++ iceoryx2 clients.
  *
  * Mirrors ipc_schema/src/messages.rs byte for byte (a test in the tests
  * crate compiles this header and compares every size, alignment and field
@@ -12,7 +12,9 @@
  * use the slice (dynamic) type variant with the element type. Services carry
  * the attribute "layoutd.schema" = LAYOUTD_SCHEMA_VERSION_STR.
  *
- * Units: metres, radians, nanoseconds of CLOCK_MONOTONIC.
+ * Units: metres, radians, nanoseconds of CLOCK_MONOTONIC. Poses and status
+ * carry mono_to_unix_ns (CLOCK_REALTIME - CLOCK_MONOTONIC measured at
+ * publish): unix_ns = stamp_ns + mono_to_unix_ns.
  */
 #ifndef LAYOUTD_IPC_H
 #define LAYOUTD_IPC_H
@@ -23,8 +25,8 @@
 extern "C" {
 #endif
 
-#define LAYOUTD_SCHEMA_VERSION 1u
-#define LAYOUTD_SCHEMA_VERSION_STR "1"
+#define LAYOUTD_SCHEMA_VERSION 2u
+#define LAYOUTD_SCHEMA_VERSION_STR "2"
 #define LAYOUTD_SCHEMA_ATTRIBUTE_KEY "layoutd.schema"
 #define LAYOUTD_DEFAULT_ROOT "layoutd"
 #define LAYOUTD_EVENT_SAMPLE 0u
@@ -34,16 +36,16 @@ extern "C" {
 #define LAYOUTD_MAX_REGION_VERTICES 1024
 #define LAYOUTD_CONTROL_MESSAGE_LEN 192
 
-#define LAYOUTD_SCAN_HEADER_TYPE_NAME "layoutd.v1.ScanHeader"
-#define LAYOUTD_LIDAR_SAMPLE_TYPE_NAME "layoutd.v1.LidarSample"
-#define LAYOUTD_FRAME_HEADER_TYPE_NAME "layoutd.v1.FrameHeader"
-#define LAYOUTD_ALIGNED_POSE_TYPE_NAME "layoutd.v1.AlignedPose"
-#define LAYOUTD_WALL_TYPE_NAME "layoutd.v1.Wall"
-#define LAYOUTD_LAYOUT_TYPE_NAME "layoutd.v1.Layout"
-#define LAYOUTD_ALIGNMENT_STATUS_TYPE_NAME "layoutd.v1.AlignmentStatus"
-#define LAYOUTD_LABELS_HEADER_TYPE_NAME "layoutd.v1.LabelsHeader"
-#define LAYOUTD_CONTROL_REQUEST_TYPE_NAME "layoutd.v1.ControlRequest"
-#define LAYOUTD_CONTROL_RESPONSE_TYPE_NAME "layoutd.v1.ControlResponse"
+#define LAYOUTD_SCAN_HEADER_TYPE_NAME "layoutd.v2.ScanHeader"
+#define LAYOUTD_LIDAR_SAMPLE_TYPE_NAME "layoutd.v2.LidarSample"
+#define LAYOUTD_FRAME_HEADER_TYPE_NAME "layoutd.v2.FrameHeader"
+#define LAYOUTD_ALIGNED_POSE_TYPE_NAME "layoutd.v2.AlignedPose"
+#define LAYOUTD_WALL_TYPE_NAME "layoutd.v2.Wall"
+#define LAYOUTD_LAYOUT_TYPE_NAME "layoutd.v2.Layout"
+#define LAYOUTD_ALIGNMENT_STATUS_TYPE_NAME "layoutd.v2.AlignmentStatus"
+#define LAYOUTD_LABELS_HEADER_TYPE_NAME "layoutd.v2.LabelsHeader"
+#define LAYOUTD_CONTROL_REQUEST_TYPE_NAME "layoutd.v2.ControlRequest"
+#define LAYOUTD_CONTROL_RESPONSE_TYPE_NAME "layoutd.v2.ControlResponse"
 /* Element type name of byte slices (frames, labels), as Rust names u8. */
 #define LAYOUTD_U8_TYPE_NAME "u8"
 /* User header type name of services without one (pose, layout, alignment). */
@@ -66,7 +68,29 @@ enum layoutd_AlignmentState {
     LAYOUTD_ALIGNMENT_SEARCHING = 0,
     LAYOUTD_ALIGNMENT_TRACKING = 1,
     LAYOUTD_ALIGNMENT_REALIGNING = 2,
-    LAYOUTD_ALIGNMENT_LOST = 3
+    LAYOUTD_ALIGNMENT_LOST = 3,
+    /* A hypothesis explains the data but is not yet within tolerance. */
+    LAYOUTD_ALIGNMENT_CONFIRMING = 4
+};
+
+/* Why the state is Confirming (AlignmentStatus.reason). */
+enum layoutd_ConfirmReason {
+    LAYOUTD_CONFIRM_NONE = 0,
+    LAYOUTD_CONFIRM_TOO_FEW_PAIRS = 1,
+    LAYOUTD_CONFIRM_TOO_FEW_DISTINCT_TURNS = 2,
+    LAYOUTD_CONFIRM_HANDEDNESS_UNDECIDED = 3,
+    LAYOUTD_CONFIRM_ROTATION_SIGMA = 4,
+    LAYOUTD_CONFIRM_POSITION_SIGMA = 5,
+    LAYOUTD_CONFIRM_HEIGHT_SIGMA = 6
+};
+
+/* Which frame poses and layouts are in (the localization fields). */
+enum layoutd_LocalizationState {
+    /* This session's own frame; map_id changes when the daemon restarts. */
+    LAYOUTD_LOCALIZATION_SESSION = 0,
+    LAYOUTD_LOCALIZATION_LOCALIZING = 1,
+    LAYOUTD_LOCALIZATION_LOCALIZED = 2,
+    LAYOUTD_LOCALIZATION_AMBIGUOUS = 3
 };
 
 #define LAYOUTD_SAMPLE_FLAG_SYNC 1u
@@ -123,7 +147,9 @@ typedef struct layoutd_AlignedPose {
     double camera_position[3];
     double camera_orientation[4];
     uint32_t camera_valid;
-    uint32_t _reserved;
+    uint32_t localization;
+    int64_t mono_to_unix_ns;
+    uint64_t map_id;
 } layoutd_AlignedPose;
 
 typedef struct layoutd_Wall {
@@ -142,6 +168,9 @@ typedef struct layoutd_Layout {
     uint64_t epoch;
     uint32_t corner_count;
     uint32_t region_count;
+    uint64_t map_id;
+    uint32_t localization;
+    uint32_t _reserved;
     layoutd_Wall walls[LAYOUTD_MAX_WALLS];
     double corners[LAYOUTD_MAX_CORNERS][2];
     double region[LAYOUTD_MAX_REGION_VERTICES][2];
@@ -166,6 +195,17 @@ typedef struct layoutd_AlignmentStatus {
     uint32_t handedness;
     uint32_t stale_sensors;
     uint32_t has_hypothesis;
+    /* 3 sigma the usability gate judged (rad, m, m); NaN when none yet. */
+    double sigma3_rotation;
+    double sigma3_position;
+    double sigma3_height;
+    int64_t mono_to_unix_ns;
+    uint32_t reason;
+    uint32_t localization;
+    uint64_t map_id;
+    /* Keyframes whose layout / labels were skipped to keep poses on time. */
+    uint64_t layouts_skipped;
+    uint64_t labels_skipped;
 } layoutd_AlignmentStatus;
 
 /* Service "<root>/labels": header + slice of uint8_t (width * height). */

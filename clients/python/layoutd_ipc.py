@@ -1,4 +1,4 @@
-"""layoutd IPC schema v1 as ctypes structures for the PyPI ``iceoryx2`` 0.10 module.
+"""layoutd IPC schema v2 as ctypes structures for the PyPI ``iceoryx2`` 0.10 module.
 
 Each class mirrors the Rust type in ``ipc_schema/src/messages.rs`` byte for byte
 (a test in the tests crate checks every size, alignment and field offset) and
@@ -6,12 +6,13 @@ its ``type_name()`` returns the Rust ``#[type_name]``, which iceoryx2 compares
 when a service is opened. Services are ``<root>/<topic>`` (default root
 ``layoutd``); slice payloads (scan samples, frame and label bytes) use
 ``iceoryx2.Slice[...]`` of the element type. Units: metres, radians,
-nanoseconds of CLOCK_MONOTONIC.
+nanoseconds of CLOCK_MONOTONIC; poses and status carry ``mono_to_unix_ns``
+(CLOCK_REALTIME - CLOCK_MONOTONIC at publish): ``unix_ns = stamp_ns + mono_to_unix_ns``.
 """
 
 import ctypes
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 SCHEMA_ATTRIBUTE_KEY = "layoutd.schema"
 DEFAULT_ROOT = "layoutd"
 EVENT_SAMPLE = 0
@@ -21,7 +22,23 @@ MAX_CORNERS = 256
 MAX_REGION_VERTICES = 1024
 CONTROL_MESSAGE_LEN = 192
 
-ALIGNMENT_STATES = {0: "searching", 1: "tracking", 2: "realigning", 3: "lost"}
+ALIGNMENT_STATES = {
+    0: "searching",
+    1: "tracking",
+    2: "realigning",
+    3: "lost",
+    4: "confirming",
+}
+
+CONFIRM_REASONS = {
+    0: "none",
+    1: "too_few_pairs",
+    2: "too_few_distinct_turns",
+    3: "handedness_undecided",
+    4: "rotation_sigma",
+    5: "position_sigma",
+    6: "height_sigma",
+}
 
 
 def service_name(root: str, topic: str) -> str:
@@ -41,7 +58,7 @@ class _Named(ctypes.Structure):
 class ScanHeader(_Named):
     """Header of ``<root>/scan``; payload: ``Slice[LidarSample]``."""
 
-    _type_name = "layoutd.v1.ScanHeader"
+    _type_name = "layoutd.v2.ScanHeader"
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
         ("device_id", ctypes.c_uint32),
@@ -58,7 +75,7 @@ class ScanHeader(_Named):
 class LidarSample(_Named):
     """One return; angle counter-clockwise seen from above, [0, 2 pi)."""
 
-    _type_name = "layoutd.v1.LidarSample"
+    _type_name = "layoutd.v2.LidarSample"
     _fields_ = [
         ("angle_rad", ctypes.c_float),
         ("range_m", ctypes.c_float),
@@ -72,7 +89,7 @@ class LidarSample(_Named):
 class FrameHeader(_Named):
     """Header of ``<root>/frame``; payload: ``Slice[ctypes.c_uint8]``."""
 
-    _type_name = "layoutd.v1.FrameHeader"
+    _type_name = "layoutd.v2.FrameHeader"
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
         ("device_id", ctypes.c_uint32),
@@ -90,7 +107,7 @@ class FrameHeader(_Named):
 class AlignedPose(_Named):
     """Payload of ``<root>/pose``."""
 
-    _type_name = "layoutd.v1.AlignedPose"
+    _type_name = "layoutd.v2.AlignedPose"
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
         ("alignment_state", ctypes.c_uint32),
@@ -102,14 +119,16 @@ class AlignedPose(_Named):
         ("camera_position", ctypes.c_double * 3),
         ("camera_orientation", ctypes.c_double * 4),
         ("camera_valid", ctypes.c_uint32),
-        ("_reserved", ctypes.c_uint32),
+        ("localization", ctypes.c_uint32),
+        ("mono_to_unix_ns", ctypes.c_int64),
+        ("map_id", ctypes.c_uint64),
     ]
 
 
 class Wall(_Named):
     """One wall of a :class:`Layout`."""
 
-    _type_name = "layoutd.v1.Wall"
+    _type_name = "layoutd.v2.Wall"
     _fields_ = [
         ("id", ctypes.c_uint32),
         ("support", ctypes.c_uint32),
@@ -121,7 +140,7 @@ class Wall(_Named):
 class Layout(_Named):
     """Payload of ``<root>/layout``: the floor plan in the map frame."""
 
-    _type_name = "layoutd.v1.Layout"
+    _type_name = "layoutd.v2.Layout"
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
         ("wall_count", ctypes.c_uint32),
@@ -130,6 +149,9 @@ class Layout(_Named):
         ("epoch", ctypes.c_uint64),
         ("corner_count", ctypes.c_uint32),
         ("region_count", ctypes.c_uint32),
+        ("map_id", ctypes.c_uint64),
+        ("localization", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
         ("walls", Wall * MAX_WALLS),
         ("corners", (ctypes.c_double * 2) * MAX_CORNERS),
         ("region", (ctypes.c_double * 2) * MAX_REGION_VERTICES),
@@ -139,7 +161,7 @@ class Layout(_Named):
 class AlignmentStatus(_Named):
     """Payload of ``<root>/alignment``."""
 
-    _type_name = "layoutd.v1.AlignmentStatus"
+    _type_name = "layoutd.v2.AlignmentStatus"
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
         ("state", ctypes.c_uint32),
@@ -158,13 +180,22 @@ class AlignmentStatus(_Named):
         ("handedness", ctypes.c_uint32),
         ("stale_sensors", ctypes.c_uint32),
         ("has_hypothesis", ctypes.c_uint32),
+        ("sigma3_rotation", ctypes.c_double),
+        ("sigma3_position", ctypes.c_double),
+        ("sigma3_height", ctypes.c_double),
+        ("mono_to_unix_ns", ctypes.c_int64),
+        ("reason", ctypes.c_uint32),
+        ("localization", ctypes.c_uint32),
+        ("map_id", ctypes.c_uint64),
+        ("layouts_skipped", ctypes.c_uint64),
+        ("labels_skipped", ctypes.c_uint64),
     ]
 
 
 class LabelsHeader(_Named):
     """Header of ``<root>/labels``; payload: ``Slice[ctypes.c_uint8]``."""
 
-    _type_name = "layoutd.v1.LabelsHeader"
+    _type_name = "layoutd.v2.LabelsHeader"
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
         ("_reserved", ctypes.c_uint32),
@@ -179,7 +210,7 @@ class LabelsHeader(_Named):
 class ControlRequest(_Named):
     """Request of ``<root>/control``: command 0 status, 1 realign, 2 save state."""
 
-    _type_name = "layoutd.v1.ControlRequest"
+    _type_name = "layoutd.v2.ControlRequest"
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
         ("command", ctypes.c_uint32),
@@ -190,7 +221,7 @@ class ControlRequest(_Named):
 class ControlResponse(_Named):
     """Response of ``<root>/control``: result 0 ok, 1 unknown, 2 failed."""
 
-    _type_name = "layoutd.v1.ControlResponse"
+    _type_name = "layoutd.v2.ControlResponse"
     _fields_ = [
         ("schema_version", ctypes.c_uint32),
         ("result", ctypes.c_uint32),

@@ -2,8 +2,9 @@
 //! one-line text. Frames and labels carry a payload checksum, never pixels.
 
 use layoutd_ipc::{
-    fnv1a64, AlignedPose, AlignmentState, AlignmentStatus, FrameHeader, Handedness, LabelsHeader,
-    Layout, LidarSample, ScanHeader, ScanMode, MAX_CORNERS, MAX_REGION_VERTICES, MAX_WALLS,
+    fnv1a64, AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, FrameHeader, Handedness,
+    LabelsHeader, Layout, LidarSample, LocalizationState, ScanHeader, ScanMode, MAX_CORNERS,
+    MAX_REGION_VERTICES, MAX_WALLS,
 };
 use serde_json::{json, Value};
 
@@ -20,8 +21,47 @@ fn state_str(code: u32) -> &'static str {
         Some(AlignmentState::Tracking) => "tracking",
         Some(AlignmentState::Realigning) => "realigning",
         Some(AlignmentState::Lost) => "lost",
+        Some(AlignmentState::Confirming) => "confirming",
         None => "invalid",
     }
+}
+
+fn reason_str(code: u32) -> &'static str {
+    match ConfirmReason::from_code(code) {
+        Some(ConfirmReason::None) => "none",
+        Some(ConfirmReason::TooFewPairs) => "too_few_pairs",
+        Some(ConfirmReason::TooFewDistinctTurns) => "too_few_distinct_turns",
+        Some(ConfirmReason::HandednessUndecided) => "handedness_undecided",
+        Some(ConfirmReason::RotationSigma) => "rotation_sigma",
+        Some(ConfirmReason::PositionSigma) => "position_sigma",
+        Some(ConfirmReason::HeightSigma) => "height_sigma",
+        None => "invalid",
+    }
+}
+
+/// A 3-sigma value: JSON has no NaN (none yet), so null.
+fn finite(x: f64) -> Value {
+    if x.is_finite() {
+        json!(x)
+    } else {
+        Value::Null
+    }
+}
+
+fn localization_str(code: u32) -> &'static str {
+    match LocalizationState::from_code(code) {
+        Some(LocalizationState::Session) => "session",
+        Some(LocalizationState::Localizing) => "localizing",
+        Some(LocalizationState::Localized) => "localized",
+        Some(LocalizationState::Ambiguous) => "ambiguous",
+        None => "invalid",
+    }
+}
+
+/// A map id as 16 hex digits: JSON readers that hold numbers as doubles
+/// (JavaScript) would round a 64-bit integer.
+fn map_id_str(id: u64) -> String {
+    format!("{id:016x}")
 }
 
 fn handedness_str(code: u32) -> &'static str {
@@ -115,6 +155,9 @@ pub fn pose(p: &AlignedPose) -> Value {
         "camera_valid": p.camera_valid != 0,
         "camera_position": p.camera_position,
         "camera_orientation": p.camera_orientation,
+        "mono_to_unix_ns": p.mono_to_unix_ns,
+        "map_id": map_id_str(p.map_id),
+        "localization": localization_str(p.localization),
     })
 }
 
@@ -129,6 +172,8 @@ pub fn layout(l: &Layout) -> Value {
         "keyframe_id": l.keyframe_id,
         "stamp_ns": l.stamp_ns,
         "epoch": l.epoch,
+        "map_id": map_id_str(l.map_id),
+        "localization": localization_str(l.localization),
         "units": "m",
         "walls": walls.iter().map(|w| json!({"id": w.id, "support": w.support, "a": w.a, "b": w.b})).collect::<Vec<_>>(),
         "corners": corners,
@@ -158,6 +203,15 @@ pub fn alignment(a: &AlignmentStatus) -> Value {
         "handedness": handedness_str(a.handedness),
         "stale_lidar": a.stale_sensors & layoutd_ipc::STALE_LIDAR != 0,
         "stale_camera": a.stale_sensors & layoutd_ipc::STALE_CAMERA != 0,
+        "reason": reason_str(a.reason),
+        "sigma3_rotation": finite(a.sigma3_rotation),
+        "sigma3_position": finite(a.sigma3_position),
+        "sigma3_height": finite(a.sigma3_height),
+        "mono_to_unix_ns": a.mono_to_unix_ns,
+        "map_id": map_id_str(a.map_id),
+        "localization": localization_str(a.localization),
+        "layouts_skipped": a.layouts_skipped,
+        "labels_skipped": a.labels_skipped,
     })
 }
 

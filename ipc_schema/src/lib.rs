@@ -39,4 +39,4 @@ mod util;
 
 pub use messages::*;
 pub use names::*;
-pub use util::{fnv1a64, monotonic_now_ns};
+pub use util::{fnv1a64, mono_to_unix_ns, monotonic_now_ns};

@@ -8,13 +8,23 @@
 //! `_reserved` fields) so C, C++ and Python (ctypes) mirrors are easy to keep
 //! byte-identical; `clients/` holds those mirrors and a test checks them.
 //!
-//! Units are SI: metres, radians, nanoseconds of CLOCK_MONOTONIC.
+//! Units are SI: metres, radians, nanoseconds of CLOCK_MONOTONIC. The pose
+//! and status messages carry `mono_to_unix_ns`, the offset the writer
+//! measured from CLOCK_MONOTONIC to Unix time (CLOCK_REALTIME) when it
+//! published: `unix_ns = stamp_ns + mono_to_unix_ns`.
+//!
+//! Schema 2 (from 1): the alignment state `Confirming`, the status' reason
+//! code and the 3-sigma rotation / position / height of the usability gate,
+//! `mono_to_unix_ns` in [`AlignedPose`] and [`AlignmentStatus`]; the map
+//! frame (`map_id` and [`LocalizationState`]) in poses, layouts and status;
+//! the status' counts of layouts and labels skipped to keep the pose path on
+//! time.
 
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this schema. Bump it on any change of a type's layout or meaning,
 /// together with the `vN` in every `type_name`.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Maximum walls in one [`Layout`] message.
 pub const MAX_WALLS: usize = 256;
@@ -28,7 +38,7 @@ pub const CONTROL_MESSAGE_LEN: usize = 192;
 /// Header of a LiDAR revolution; the payload is a slice of [`LidarSample`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.ScanHeader")]
+#[type_name("layoutd.v2.ScanHeader")]
 pub struct ScanHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -97,7 +107,7 @@ pub const SAMPLE_FLAG_NO_RETURN: u8 = 2;
 /// in [0, 2 pi): the RPLIDAR reports clockwise angles and its driver converts.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.LidarSample")]
+#[type_name("layoutd.v2.LidarSample")]
 pub struct LidarSample {
     /// Angle, radians, CCW, [0, 2 pi).
     pub angle_rad: f32,
@@ -129,7 +139,7 @@ pub const FOURCC_RGB3: u32 = fourcc(b"RGB3");
 /// `stride * height` bytes (the service's slice length may be larger).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.FrameHeader")]
+#[type_name("layoutd.v2.FrameHeader")]
 pub struct FrameHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -159,13 +169,18 @@ pub struct FrameHeader {
 pub enum AlignmentState {
     /// No hypothesis yet: collecting keyframes.
     Searching = 0,
-    /// The best hypothesis explains the data.
+    /// The best hypothesis explains the data and its own uncertainty is
+    /// within the tolerances: camera poses and labels are published.
     Tracking = 1,
     /// The best lost its support (a bump?): looking for a new one; poses
     /// continue from the LiDAR alone.
     Realigning = 2,
     /// Sensors stale or no usable data.
     Lost = 3,
+    /// A hypothesis explains the data but its evidence does not yet put it
+    /// within the tolerances (see [`AlignmentStatus::reason`]): not usable,
+    /// poses carry `camera_valid = 0`.
+    Confirming = 4,
 }
 
 impl AlignmentState {
@@ -176,6 +191,76 @@ impl AlignmentState {
             1 => Some(Self::Tracking),
             2 => Some(Self::Realigning),
             3 => Some(Self::Lost),
+            4 => Some(Self::Confirming),
+            _ => None,
+        }
+    }
+}
+
+/// Why the alignment is not usable yet, as in [`AlignmentStatus::reason`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConfirmReason {
+    /// Usable, or not confirming.
+    None = 0,
+    /// Too few keyframe pairs in the hypothesis' fit to judge it.
+    TooFewPairs = 1,
+    /// Its supporting motion turned about too few distinct centres.
+    TooFewDistinctTurns = 2,
+    /// A hypothesis of the other LiDAR handedness explains the data as well.
+    HandednessUndecided = 3,
+    /// 3 sigma of the camera rotation above the tolerance.
+    RotationSigma = 4,
+    /// 3 sigma of the horizontal camera position above the tolerance.
+    PositionSigma = 5,
+    /// 3 sigma of the camera height above the tolerance.
+    HeightSigma = 6,
+}
+
+impl ConfirmReason {
+    /// Decodes a published code.
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(Self::None),
+            1 => Some(Self::TooFewPairs),
+            2 => Some(Self::TooFewDistinctTurns),
+            3 => Some(Self::HandednessUndecided),
+            4 => Some(Self::RotationSigma),
+            5 => Some(Self::PositionSigma),
+            6 => Some(Self::HeightSigma),
+            _ => None,
+        }
+    }
+}
+
+/// In which frame poses and layouts are, as in `localization` of
+/// [`AlignedPose`], [`Layout`] and [`AlignmentStatus`]. Together with
+/// `map_id` it lets an application tell a change of frame from motion.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LocalizationState {
+    /// Poses are in this session's own frame, which starts at the daemon's
+    /// first keyframe; `map_id` names that session map and changes when the
+    /// daemon restarts.
+    Session = 0,
+    /// A saved map is loaded and being searched; poses are still in the
+    /// session frame.
+    Localizing = 1,
+    /// Poses are in the saved map's frame (`map_id` names it).
+    Localized = 2,
+    /// The saved map fits in more than one place (a symmetric room): poses
+    /// stay in the session frame until the ambiguity resolves.
+    Ambiguous = 3,
+}
+
+impl LocalizationState {
+    /// Decodes a published code.
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(Self::Session),
+            1 => Some(Self::Localizing),
+            2 => Some(Self::Localized),
+            3 => Some(Self::Ambiguous),
             _ => None,
         }
     }
@@ -196,7 +281,7 @@ pub enum Handedness {
 /// Aligned pose at one keyframe.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.AlignedPose")]
+#[type_name("layoutd.v2.AlignedPose")]
 pub struct AlignedPose {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -217,16 +302,22 @@ pub struct AlignedPose {
     /// Camera orientation in the map as a unit quaternion (x, y, z, w), mapping
     /// OpenCV camera axes to the map (z up).
     pub camera_orientation: [f64; 4],
-    /// 1 when the camera pose is valid (an alignment exists), else 0.
+    /// 1 when the camera pose is valid (the alignment is usable: state
+    /// Tracking), else 0.
     pub camera_valid: u32,
-    /// Reserved, zero.
-    pub _reserved: u32,
+    /// [`LocalizationState`] code: which frame `lidar_pose` is in.
+    pub localization: u32,
+    /// CLOCK_REALTIME - CLOCK_MONOTONIC (ns) measured when published:
+    /// `stamp_ns + mono_to_unix_ns` is the Unix time of the keyframe.
+    pub mono_to_unix_ns: i64,
+    /// Id of the map whose frame the pose is in (see `localization`).
+    pub map_id: u64,
 }
 
 /// One wall of the floor plan.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.Wall")]
+#[type_name("layoutd.v2.Wall")]
 pub struct Wall {
     /// Stable wall id, 1..=254 (the segmentation label of that wall).
     pub id: u32,
@@ -241,7 +332,7 @@ pub struct Wall {
 /// The floor plan at a keyframe, in the map frame (un-mirrored, z up).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.Layout")]
+#[type_name("layoutd.v2.Layout")]
 pub struct Layout {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -257,6 +348,12 @@ pub struct Layout {
     pub corner_count: u32,
     /// Valid entries of `region` (a closed polygon; last joins first).
     pub region_count: u32,
+    /// Id of the map whose frame the layout is in.
+    pub map_id: u64,
+    /// [`LocalizationState`] code.
+    pub localization: u32,
+    /// Reserved, zero.
+    pub _reserved: u32,
     /// Walls.
     pub walls: [Wall; MAX_WALLS],
     /// Corners where walls meet (m).
@@ -275,6 +372,9 @@ impl Default for Layout {
             epoch: 0,
             corner_count: 0,
             region_count: 0,
+            map_id: 0,
+            localization: LocalizationState::Session as u32,
+            _reserved: 0,
             walls: [Wall::default(); MAX_WALLS],
             corners: [[0.0; 2]; MAX_CORNERS],
             region: [[0.0; 2]; MAX_REGION_VERTICES],
@@ -285,7 +385,7 @@ impl Default for Layout {
 /// The alignment status, published at every keyframe and on change.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.AlignmentStatus")]
+#[type_name("layoutd.v2.AlignmentStatus")]
 pub struct AlignmentStatus {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -321,6 +421,27 @@ pub struct AlignmentStatus {
     pub stale_sensors: u32,
     /// 1 when a best hypothesis exists (the fields above are valid).
     pub has_hypothesis: u32,
+    /// 3 sigma of the best's camera rotation (rad) the usability gate
+    /// judged; NaN when it has none yet.
+    pub sigma3_rotation: f64,
+    /// 3 sigma of the best's horizontal camera position (m); NaN when none.
+    pub sigma3_position: f64,
+    /// 3 sigma of the best's camera height (m); NaN when none.
+    pub sigma3_height: f64,
+    /// CLOCK_REALTIME - CLOCK_MONOTONIC (ns) measured when published.
+    pub mono_to_unix_ns: i64,
+    /// [`ConfirmReason`] code: why the state is `Confirming` (0 otherwise).
+    pub reason: u32,
+    /// [`LocalizationState`] code.
+    pub localization: u32,
+    /// Id of the map whose frame poses are in.
+    pub map_id: u64,
+    /// Keyframes whose layout update was skipped to keep the pose path on
+    /// time (cumulative).
+    pub layouts_skipped: u64,
+    /// Keyframes whose labels were skipped to keep the pose path on time
+    /// (cumulative).
+    pub labels_skipped: u64,
 }
 
 /// Stale bit for the LiDAR in [`AlignmentStatus::stale_sensors`].
@@ -332,7 +453,7 @@ pub const STALE_CAMERA: u32 = 2;
 /// pixel, row-major: 0 = floor, 1..=254 = wall id, 255 = unknown.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.LabelsHeader")]
+#[type_name("layoutd.v2.LabelsHeader")]
 pub struct LabelsHeader {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -377,7 +498,7 @@ impl ControlCommand {
 /// A control request.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.ControlRequest")]
+#[type_name("layoutd.v2.ControlRequest")]
 pub struct ControlRequest {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,
@@ -397,7 +518,7 @@ pub const CONTROL_FAILED: u32 = 2;
 /// A control response: a result code, the current status and a text message.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("layoutd.v1.ControlResponse")]
+#[type_name("layoutd.v2.ControlResponse")]
 pub struct ControlResponse {
     /// [`SCHEMA_VERSION`] of the writer.
     pub schema_version: u32,

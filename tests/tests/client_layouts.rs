@@ -89,7 +89,9 @@ fn rust_types() -> Described {
             camera_position,
             camera_orientation,
             camera_valid,
-            _reserved
+            localization,
+            mono_to_unix_ns,
+            map_id
         }
     );
     describe!(d, Wall::default(), Wall { id, support, a, b });
@@ -104,6 +106,9 @@ fn rust_types() -> Described {
             epoch,
             corner_count,
             region_count,
+            map_id,
+            localization,
+            _reserved,
             walls,
             corners,
             region
@@ -129,7 +134,16 @@ fn rust_types() -> Described {
             live_hypotheses,
             handedness,
             stale_sensors,
-            has_hypothesis
+            has_hypothesis,
+            sigma3_rotation,
+            sigma3_position,
+            sigma3_height,
+            mono_to_unix_ns,
+            reason,
+            localization,
+            map_id,
+            layouts_skipped,
+            labels_skipped
         }
     );
     describe!(

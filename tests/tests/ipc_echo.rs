@@ -127,7 +127,10 @@ fn services_lists_topics_and_nodes() -> anyhow::Result<()> {
         .iter()
         .find(|s| s["name"] == scan.as_str() && s["pattern"] == "publish-subscribe")
         .ok_or_else(|| anyhow::anyhow!("no {scan} in {services:?}"))?;
-    assert_eq!(pubsub["schema"], "1");
+    assert_eq!(
+        pubsub["schema"],
+        layoutd_ipc::SCHEMA_VERSION.to_string().as_str()
+    );
     let pid = publisher.pid() as i64;
     assert!(pubsub["nodes"]
         .as_array()

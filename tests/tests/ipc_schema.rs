@@ -12,26 +12,26 @@ const T: Duration = Duration::from_secs(10);
 
 #[test]
 fn other_schema_version_is_named() -> anyhow::Result<()> {
-    let root = unique_root("schema-v2");
-    let mut foreign = Peer::spawn("v2 peer", PEER, &["foreign", &root, "attr"])?;
+    let root = unique_root("schema-v3");
+    let mut foreign = Peer::spawn("v3 peer", PEER, &["foreign", &root, "attr"])?;
     foreign.expect("READY", T)?;
-    let ipc = Ipc::open_with(&root, &IpcOptions::new("test-v1"))?;
+    let ipc = Ipc::open_with(&root, &IpcOptions::new("test-v2"))?;
     let err = ipc
         .scan_subscriber()
-        .expect_err("a v1 subscriber must not open a v2 service");
+        .expect_err("a v2 subscriber must not open a v3 service");
     eprintln!("{err}");
     let IpcError::SchemaMismatch(m) = &err else {
         panic!("wrong error: {err}")
     };
-    assert_eq!(m.ours, 1);
-    assert_eq!(m.theirs.as_deref(), Some("2"));
+    assert_eq!(m.ours, 2);
+    assert_eq!(m.theirs.as_deref(), Some("3"));
     assert_eq!(m.service, service_name(&root, Topic::Scan));
     let text = err.to_string();
     for needle in [
+        "schema version 3",
         "schema version 2",
-        "schema version 1",
+        "layoutd.v3.ScanHeader",
         "layoutd.v2.ScanHeader",
-        "layoutd.v1.ScanHeader",
         &m.service,
     ] {
         assert!(text.contains(needle), "{needle:?} missing in: {text}");
@@ -50,7 +50,7 @@ fn other_type_under_the_same_version_is_named() -> anyhow::Result<()> {
     let root = unique_root("schema-type");
     let mut foreign = Peer::spawn("foreign-type peer", PEER, &["foreign", &root, "type"])?;
     foreign.expect("READY", T)?;
-    let ipc = Ipc::open_with(&root, &IpcOptions::new("test-v1"))?;
+    let ipc = Ipc::open_with(&root, &IpcOptions::new("test-v2"))?;
     let err = ipc
         .scan_subscriber()
         .expect_err("mismatched types must not open");
@@ -58,10 +58,10 @@ fn other_type_under_the_same_version_is_named() -> anyhow::Result<()> {
     let IpcError::SchemaMismatch(m) = &err else {
         panic!("wrong error: {err}")
     };
-    assert_eq!(m.theirs.as_deref(), Some("1"));
+    assert_eq!(m.theirs.as_deref(), Some("2"));
     let text = err.to_string();
     assert!(
-        text.contains("other types") && text.contains("layoutd.v2.ScanHeader"),
+        text.contains("other types") && text.contains("layoutd.v3.ScanHeader"),
         "{text}"
     );
     assert!(foreign.finish(T)?.success());

@@ -9,8 +9,9 @@ use layoutd_fusion::camera::Intrinsics;
 use layoutd_fusion::engine::{EngineParams, FloorPlan};
 use layoutd_fusion::geometry::Se2;
 use layoutd_ipc::{
-    AlignedPose, AlignmentState, AlignmentStatus, Handedness, LabelsHeader, Layout, LidarSample,
-    Wall, MAX_CORNERS, MAX_REGION_VERTICES, MAX_WALLS, SAMPLE_FLAG_NO_RETURN, SCHEMA_VERSION,
+    mono_to_unix_ns, AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, Handedness,
+    LabelsHeader, Layout, LidarSample, LocalizationState, Wall, MAX_CORNERS, MAX_REGION_VERTICES,
+    MAX_WALLS, SAMPLE_FLAG_NO_RETURN, SCHEMA_VERSION,
 };
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion};
 
@@ -85,6 +86,28 @@ pub fn state_code(s: EngineState) -> AlignmentState {
     }
 }
 
+/// The frame poses and layouts are published in: a map id and whether the
+/// daemon is localised in a saved map. Until a saved map is relocalised in,
+/// the frame is the session's own, with a fresh random id at every start,
+/// so an application sees a restart as a change of frame, not as motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MapFrame {
+    /// Id of the map the frame belongs to (never 0).
+    pub map_id: u64,
+    /// Which kind of frame it is.
+    pub localization: LocalizationState,
+}
+
+impl MapFrame {
+    /// A new session frame with a random id.
+    pub fn new_session() -> Self {
+        Self {
+            map_id: rand::random::<u64>().max(1),
+            localization: LocalizationState::Session,
+        }
+    }
+}
+
 /// What the daemon adds to the engine's status.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct StatusExtras {
@@ -99,6 +122,12 @@ pub struct StatusExtras {
     pub dropped_keyframes: u64,
     /// `STALE_*` bits.
     pub stale_sensors: u32,
+    /// The frame poses are in; `None` before the daemon has one (tests).
+    pub frame: Option<MapFrame>,
+    /// Layout updates skipped to keep the pose path on time.
+    pub layouts_skipped: u64,
+    /// Label images skipped to keep the pose path on time.
+    pub labels_skipped: u64,
 }
 
 /// Maps the engine's alignment status to the IPC struct.
@@ -116,6 +145,16 @@ pub fn status_message(s: &EngineStatus, x: &StatusExtras) -> AlignmentStatus {
         live_hypotheses: s.hypotheses as u32,
         stale_sensors: x.stale_sensors,
         handedness: Handedness::Unknown as u32,
+        // The usability gate's 3 sigma: none judged yet.
+        sigma3_rotation: f64::NAN,
+        sigma3_position: f64::NAN,
+        sigma3_height: f64::NAN,
+        mono_to_unix_ns: mono_to_unix_ns(),
+        reason: ConfirmReason::None as u32,
+        localization: x.frame.map_or(0, |f| f.localization as u32),
+        map_id: x.frame.map_or(0, |f| f.map_id),
+        layouts_skipped: x.layouts_skipped,
+        labels_skipped: x.labels_skipped,
         ..Default::default()
     };
     if let Some(h) = &s.best {
@@ -145,12 +184,15 @@ fn row_major(m: &Matrix3<f64>) -> [f64; 9] {
 
 /// The aligned pose of a keyframe. The camera pose is published only while
 /// the alignment is usable (Tracking): while realigning, poses continue from
-/// the LiDAR alone (`camera_valid = 0`).
+/// the LiDAR alone (`camera_valid = 0`). `mono_to_unix_ns` is measured now
+/// (publish time).
+#[allow(clippy::too_many_arguments)]
 pub fn pose_message(
     keyframe_id: u64,
     stamp_ns: u64,
     epoch: u64,
     state: AlignmentState,
+    frame: MapFrame,
     lidar_pose: &Se2,
     lidar_covariance: &Matrix3<f64>,
     camera_pose: Option<&Isometry3<f64>>,
@@ -164,6 +206,9 @@ pub fn pose_message(
         lidar_pose: [lidar_pose.x, lidar_pose.y, lidar_pose.theta],
         lidar_covariance: row_major(lidar_covariance),
         camera_orientation: [0.0, 0.0, 0.0, 1.0],
+        mono_to_unix_ns: mono_to_unix_ns(),
+        map_id: frame.map_id,
+        localization: frame.localization as u32,
         ..Default::default()
     };
     if let Some(t) = camera_pose {
@@ -184,8 +229,11 @@ pub fn fill_layout(
     keyframe_id: u64,
     stamp_ns: u64,
     epoch: u64,
+    frame: MapFrame,
 ) -> bool {
     m.schema_version = SCHEMA_VERSION;
+    m.map_id = frame.map_id;
+    m.localization = frame.localization as u32;
     m.keyframe_id = keyframe_id;
     m.stamp_ns = stamp_ns;
     m.epoch = epoch;
@@ -302,7 +350,11 @@ mod tests {
             ],
         };
         let mut m = Layout::default();
-        assert!(fill_layout(&mut m, &plan, 7, 99, 2));
+        let frame = MapFrame::new_session();
+        assert!(fill_layout(&mut m, &plan, 7, 99, 2, frame));
+        assert_eq!(m.map_id, frame.map_id);
+        assert_ne!(m.map_id, 0);
+        assert_eq!(m.localization, LocalizationState::Session as u32);
         assert_eq!(m.wall_count as usize, MAX_WALLS);
         assert_eq!(m.walls[4].id, 5);
         assert_eq!(m.walls[4].a, [0.0, 5.0]);
@@ -313,7 +365,7 @@ mod tests {
             ..plan
         };
         let mut m = Layout::default();
-        assert!(!fill_layout(&mut m, &small, 1, 1, 0));
+        assert!(!fill_layout(&mut m, &small, 1, 1, 0, frame));
     }
 
     #[test]
@@ -336,5 +388,33 @@ mod tests {
         assert_eq!((m.epoch, m.dropped_keyframes, m.live_hypotheses), (7, 4, 3));
         assert_eq!(m.has_hypothesis, 0);
         assert_eq!(m.stale_sensors, layoutd_ipc::STALE_CAMERA);
+        assert!(m.sigma3_rotation.is_nan() && m.sigma3_height.is_nan());
+        assert_eq!(m.reason, ConfirmReason::None as u32);
+        assert!(m.mono_to_unix_ns > 0);
+        assert_eq!((m.map_id, m.layouts_skipped), (0, 0));
+    }
+
+    #[test]
+    fn poses_carry_the_frame_and_the_clock_offset() {
+        let frame = MapFrame::new_session();
+        let m = pose_message(
+            3,
+            10,
+            1,
+            AlignmentState::Tracking,
+            frame,
+            &Se2::identity(),
+            &Matrix3::identity(),
+            None,
+        );
+        assert_eq!(m.map_id, frame.map_id);
+        assert_eq!(
+            LocalizationState::from_code(m.localization),
+            Some(LocalizationState::Session)
+        );
+        assert!(m.mono_to_unix_ns > 0);
+        assert_eq!(m.camera_valid, 0);
+        // A restart is a new session frame.
+        assert_ne!(MapFrame::new_session().map_id, frame.map_id);
     }
 }

@@ -34,7 +34,7 @@ use layoutd_ipc::{
 };
 
 use super::convert::{
-    engine_params, fill_layout, labels_header, pose_message, state_code, status_message,
+    engine_params, fill_layout, labels_header, pose_message, state_code, status_message, MapFrame,
     StatusExtras,
 };
 use super::frame_pool::FramePool;
@@ -86,6 +86,8 @@ struct EngineLoop {
     pipeline: KeyframeStage,
     last_stamp_ns: u64,
     stale_bits: u32,
+    /// The frame poses and layouts are published in.
+    frame: MapFrame,
 }
 
 /// Runs the engine thread until a stop is requested (or ingest is gone);
@@ -128,7 +130,12 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), NotReady>>) -> Result<()
         pipeline: setup.pipeline,
         last_stamp_ns: 0,
         stale_bits: 0,
+        frame: MapFrame::new_session(),
     };
+    tracing::info!(
+        map_id = format_args!("{:016x}", lp.frame.map_id),
+        "poses are in a new session frame"
+    );
     // A late subscriber gets the current status at once (history 1).
     lp.publish_status(&out);
     let _ = ready.send(Ok(()));
@@ -204,6 +211,8 @@ impl EngineLoop {
             epoch_offset: self.pipeline.epoch_offset(),
             dropped_keyframes: self.shared.dropped_keyframes.load(Ordering::Relaxed),
             stale_sensors: self.stale_bits,
+            frame: Some(self.frame),
+            ..Default::default()
         }
     }
 
@@ -339,10 +348,11 @@ impl EngineLoop {
         let t0 = std::time::Instant::now();
         let mut pose_ms = 0.0;
         let stale_lidar = self.stale_bits & STALE_LIDAR != 0;
+        let map_frame = self.frame;
         let report = self.pipeline.process(&c.keyframe, frame, labels, |p| {
             pose_ms = t0.elapsed().as_secs_f64() * 1e3;
             log_events(&p.events);
-            let m = pose_message_of(p, stale_lidar);
+            let m = pose_message_of(p, stale_lidar, map_frame);
             if let Err(e) = out.pose.publish(&m) {
                 tracing::warn!("cannot publish the pose: {e}");
             }
@@ -391,7 +401,7 @@ impl EngineLoop {
         let (id, stamp, epoch) = (r.pose.id, r.pose.stamp_ns, r.pose.epoch);
         match out.layout.loan_default() {
             Ok(mut sample) => {
-                if fill_layout(sample.payload_mut(), plan, id, stamp, epoch) {
+                if fill_layout(sample.payload_mut(), plan, id, stamp, epoch, self.frame) {
                     tracing::debug!(
                         keyframe = id,
                         "floor plan larger than a Layout message: cut"
@@ -414,7 +424,7 @@ impl EngineLoop {
 /// while the alignment is usable (the pipeline leaves it out otherwise); a
 /// LiDAR-only pose carries the published state, `Lost` while the LiDAR is
 /// stale.
-fn pose_message_of(p: &PoseReport, stale_lidar: bool) -> AlignedPose {
+fn pose_message_of(p: &PoseReport, stale_lidar: bool, frame: MapFrame) -> AlignedPose {
     let state = match p.source {
         PoseSource::Fused => state_code(p.status.state),
         PoseSource::LidarOnly(_) if stale_lidar => AlignmentState::Lost,
@@ -425,6 +435,7 @@ fn pose_message_of(p: &PoseReport, stale_lidar: bool) -> AlignedPose {
         p.stamp_ns,
         p.epoch,
         state,
+        frame,
         &p.lidar_pose,
         &p.lidar_covariance,
         p.camera_pose.as_ref(),
@@ -517,6 +528,7 @@ pub fn state_name(code: u32) -> &'static str {
         Some(AlignmentState::Tracking) => "tracking",
         Some(AlignmentState::Realigning) => "realigning",
         Some(AlignmentState::Lost) => "lost",
+        Some(AlignmentState::Confirming) => "confirming",
         None => "unknown",
     }
 }

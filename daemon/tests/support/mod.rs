@@ -288,6 +288,7 @@ pub fn state_name(code: u32) -> &'static str {
         Some(AlignmentState::Tracking) => "tracking",
         Some(AlignmentState::Realigning) => "realigning",
         Some(AlignmentState::Lost) => "lost",
+        Some(AlignmentState::Confirming) => "confirming",
         None => "?",
     }
 }

@@ -5,8 +5,8 @@
 //!   `frame W H SEED SEQ`, `scan N SEED SEQ`, `pose SEQ`, each answered by
 //!   `SENT <topic> <seq> <fnv1a64> <subscribers>`. Exits at EOF.
 //! - `ipc-peer foreign ROOT attr|type`: creates the scan service as a peer of
-//!   another schema would (attribute `layoutd.schema = 2` with v2 types, or
-//!   attribute 1 with a v2 header type), prints `READY`, holds it until EOF.
+//!   another schema would (attribute `layoutd.schema = 3` with v3 types, or
+//!   attribute 2, ours, with a v3 header type), prints `READY`, holds it until EOF.
 //! - `ipc-peer pong ROOT SIZE`: latency responder; sleeps in a WaitSet on the
 //!   frame service, answers each ping with an alignment message carrying the
 //!   one-way latency (ns) measured from the ping's CLOCK_MONOTONIC stamp.
@@ -149,18 +149,18 @@ fn peer(root: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A v2 scan header: same layout as v1, another type name.
+/// A v3 scan header: same layout as v2, another type name.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
-#[type_name("layoutd.v2.ScanHeader")]
+#[type_name("layoutd.v3.ScanHeader")]
 struct ScanHeaderV2 {
     words: [u64; 6],
 }
 
-/// A v2 sample: same layout as v1, another type name.
+/// A v3 sample: same layout as v2, another type name.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
-#[type_name("layoutd.v2.LidarSample")]
+#[type_name("layoutd.v3.LidarSample")]
 struct LidarSampleV2 {
     words: [u32; 4],
 }
@@ -173,7 +173,7 @@ fn foreign(root: &str, mode: &str) -> anyhow::Result<()> {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()?;
     let name = ServiceName::new(&service_name(root, Topic::Scan))?;
-    let version = if mode == "attr" { "2" } else { "1" };
+    let version = if mode == "attr" { "3" } else { "2" };
     let attrs = AttributeSpecifier::new()
         .define(&SCHEMA_ATTRIBUTE_KEY.try_into()?, &version.try_into()?)?;
     let builder = node.service_builder(&name);
