@@ -27,7 +27,7 @@ fn exact(seed: u64, mirrored: bool, neg_det: bool) -> GenConfig {
 }
 
 #[test]
-fn eq3_to_eq8_hold_exactly_for_every_handedness_and_r_g_sign() {
+fn eq3_to_eq7_hold_exactly_for_every_handedness_and_r_g_sign() {
     for seed in 0..6u64 {
         for mirrored in [false, true] {
             for neg_det in [false, true] {
@@ -54,7 +54,7 @@ fn eq3_to_eq8_hold_exactly_for_every_handedness_and_r_g_sign() {
                         // Eq. 3.
                         let e3 = (qj - (m_w.rotation() * qi + w)).norm();
                         assert!(e3 < 1e-9, "eq. 3 residual {e3}");
-                        // Eq. 4-6: the same p_s for every floor point, p_d = d R_phi p_s + o.
+                        // Eq. 4-5: the same p_s for every floor point, p_d = d R_phi p_s + o.
                         let ps = cue.p_s(&qi, &qj);
                         if let Some(p0) = p_s0 {
                             assert!((ps - p0).norm() < 1e-8, "p_s varies: {ps} vs {p0}");
@@ -67,7 +67,7 @@ fn eq3_to_eq8_hold_exactly_for_every_handedness_and_r_g_sign() {
                         assert!((px - t.0).norm() < 1e-6);
                     }
                     assert!(floor > 10, "scene {seed} has floor tracks");
-                    // Eq. 7-8: every static point (floor and wall) on its epipolar line.
+                    // Eq. 6-7: every static point (floor and wall) on its epipolar line.
                     let f = fundamental(&h, &k, &motion);
                     for t in &kf.input.tracks {
                         let r = Vector3::new(t.1.x, t.1.y, 1.0)

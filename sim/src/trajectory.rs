@@ -269,7 +269,7 @@ const MAX_KEYFRAME_TURN: f64 = 9.5 * std::f64::consts::PI / 180.0;
 /// Range of the heading wiggle's amplitude (rad): the paper's robot steers
 /// left and right by a few degrees between stops (its pose.txt turns 2-7
 /// degrees per keyframe on straight runs), which is what gives the
-/// motion-cue alignment its rotations (eq. 4-6 need `R^l != I`).
+/// motion-cue alignment its rotations (eq. 4-5 need `R^l != I`).
 const WIGGLE_AMPLITUDE: [f64; 2] = [
     1.0 * std::f64::consts::PI / 180.0,
     3.5 * std::f64::consts::PI / 180.0,

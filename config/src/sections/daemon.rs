@@ -159,7 +159,7 @@ pub struct AlignmentConfig {
     pub ransac_iterations: u32,
     /// Epipolar inlier gate, pixels: a KLT pair is an inlier of a hypothesis
     /// when its first-order (Sampson) distance to the epipolar geometry of
-    /// eq. 7-8 is below this. The paper's algebraic test `d^2 (p'^T F p)^2
+    /// eq. 6-7 is below this. The paper's algebraic test `d^2 (p'^T F p)^2
     /// < tau` is the same constraint, but its scale grows with the baseline
     /// and the image position; the Sampson distance is in pixels whatever
     /// the keyframe spacing. 0.3..=10.
@@ -172,7 +172,7 @@ pub struct AlignmentConfig {
     /// Hypotheses kept by the recursive RANSAC, 1..=64.
     pub max_hypotheses: u32,
     /// Keyframe pairs that rotate less than this are ill-conditioned for the
-    /// motion-cue solver (eq. 3-6) and are not used, rad; 0.005..=1.0.
+    /// motion-cue solver (eq. 3-5) and are not used, rad; 0.005..=1.0.
     pub min_pair_rotation_rad: f64,
     /// Force the LiDAR handedness, or estimate it.
     pub handedness: Handedness,

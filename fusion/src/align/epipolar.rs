@@ -1,9 +1,9 @@
-//! Hypothesis evaluation by the epipolar constraint (eq. 7-8).
+//! Hypothesis evaluation by the epipolar constraint (eq. 6-7).
 //!
 //! The hypothesis gives the relative camera motion of a keyframe pair
-//! ([`Hypothesis::relative_camera_motion`], eq. 8): `X_cj = R^c X_ci + t^c`, the
+//! ([`Hypothesis::relative_camera_motion`], eq. 7): `X_cj = R^c X_ci + t^c`, the
 //! "prime" camera being the later keyframe `j`. Then `F = K^-T [t^c]x R^c K^-1`
-//! (eq. 7) and a static point's pixels satisfy `p_j^T F p_i = 0`. The camera
+//! (eq. 6) and a static point's pixels satisfy `p_j^T F p_i = 0`. The camera
 //! translation is metric here, so the paper's `d^2 (p'^T F p)^2` with `F` built
 //! from `t^c / d` equals the algebraic residual squared computed below.
 
@@ -21,7 +21,7 @@ pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
-/// The fundamental matrix of eq. 7 for a hypothesis and a LiDAR motion.
+/// The fundamental matrix of eq. 6 for a hypothesis and a LiDAR motion.
 pub fn fundamental(h: &Hypothesis, k: &Intrinsics, lidar_motion: &Se2) -> Matrix3<f64> {
     let (r_c, t_c) = h.relative_camera_motion(lidar_motion);
     let k_inv = k.k_inv();

@@ -1,4 +1,4 @@
-//! An alignment hypothesis and the camera pose it implies (eq. 2, eq. 8).
+//! An alignment hypothesis and the camera pose it implies (eq. 2, eq. 7).
 
 use super::topdown::{r_g_sign, TopDown};
 use crate::camera::Intrinsics;
@@ -144,7 +144,7 @@ impl Hypothesis {
         se2_to_iso3(&self.motion_to_world(lidar_pose_in_map)) * self.camera_pose_in_lidar()
     }
 
-    /// Relative camera motion `X_cj = R^c X_ci + t^c` (eq. 8, metric) of a
+    /// Relative camera motion `X_cj = R^c X_ci + t^c` (eq. 7, metric) of a
     /// LiDAR motion `x_j = R^l x_i + t^l` (LiDAR frame, as reported).
     pub fn relative_camera_motion(&self, lidar_motion: &Se2) -> (Matrix3<f64>, Vector3<f64>) {
         let m = self.motion_to_world(lidar_motion);

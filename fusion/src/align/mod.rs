@@ -3,9 +3,9 @@
 //! The camera's top-down view (eq. 1, `R_g`) is tied to the LiDAR frame by a 2D
 //! similarity `(d, phi, o)` (eq. 2): `d` is the camera height above the floor,
 //! `phi` the heading of the top-down axes in the LiDAR frame and `o` the camera
-//! centre in the LiDAR XY plane. Hypotheses come from motion cues (eq. 3-6,
+//! centre in the LiDAR XY plane. Hypotheses come from motion cues (eq. 3-5,
 //! [`motion_cue`], [`similarity`]), are scored by the epipolar constraint
-//! (eq. 7-8, [`epipolar`]) in a RANSAC with the paper's budget ([`ransac`]),
+//! (eq. 6-7, [`epipolar`]) in a RANSAC with the paper's budget ([`ransac`]),
 //! tracked over the keyframe stream by a recursive RANSAC ([`rransac::Aligner`])
 //! and refined against ground-wall boundaries ([`refine`]).
 //!
@@ -29,13 +29,13 @@
 //!   centre is `(o_x, o_y, d)`.
 //! - Eq. 3 in the world frame: `q_j = R q_i + (1/d) R_phi^T (R o + t - o)`, hence
 //!   for `R != I` `p_s = (I-R)^-1 (q_j - R q_i)`, `p_d = (I-R)^-1 t`, and
-//!   `p_d = d R_phi p_s + o` (eq. 4-6): `p_d` is the instantaneous centre of
+//!   `p_d = d R_phi p_s + o` (eq. 4-5): `p_d` is the instantaneous centre of
 //!   rotation in the world frame and `p_s` the same point in the above view.
-//! - Eq. 8 (derived for these frames): with the camera rotation in the world
+//! - Eq. 7 (derived for these frames): with the camera rotation in the world
 //!   `R_wc = blockdiag(R_phi D, -1) R_g`, camera `i` to camera `j` (the "prime"
 //!   camera is the later keyframe `j`) is `X_cj = R^c X_ci + t^c`,
 //!   `R^c = R_wc^T R R_wc`, `t^c = R_wc^T ((R o + t - o), 0)`. For `det R_g < 0`
-//!   this is the paper's eq. 8 exactly (times `d`).
+//!   this is the paper's eq. 7 exactly (times `d`).
 
 pub mod epipolar;
 pub mod extrinsic;

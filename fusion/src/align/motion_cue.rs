@@ -1,9 +1,9 @@
-//! Motion cues of one keyframe pair (eq. 3-6) and the floor's above-view motion.
+//! Motion cues of one keyframe pair (eq. 3-5) and the floor's above-view motion.
 //!
 //! For a floor point seen in keyframes `i` and `j`, eq. 3 in the world frame is
 //! `q_j = R q_i + w`, `w = (1/d) R_phi^T (R o + t - o)`: every floor track of
 //! the pair shares `w`. With `R != I`, `p_s = (I-R)^-1 (q_j - R q_i)` and
-//! `p_d = (I-R)^-1 t` satisfy `p_d = d R_phi p_s + o` (eq. 4-6).
+//! `p_d = (I-R)^-1 t` satisfy `p_d = d R_phi p_s + o` (eq. 4-5).
 
 use super::extrinsic::{rot2, unmirror_se2};
 use super::topdown::TopDown;
@@ -62,7 +62,7 @@ impl PairCue {
         })
     }
 
-    /// `p_s` of one track (above-view points in `i` and `j`), eq. 6.
+    /// `p_s` of one track (above-view points in `i` and `j`), eq. 5.
     #[inline]
     pub fn p_s(&self, q_i: &Vector2<f64>, q_j: &Vector2<f64>) -> Vector2<f64> {
         self.inv_i_minus_r * (q_j - self.motion.rotation() * q_i)

@@ -25,7 +25,7 @@ impl HandednessMode {
     }
 }
 
-/// The inlier test of hypothesis evaluation (eq. 7-8).
+/// The inlier test of hypothesis evaluation (eq. 6-7).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum EpipolarTest {
     /// The paper's test `d^2 (p'^T F p)^2 < tau` with `F` from the hypothesis'

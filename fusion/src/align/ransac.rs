@@ -1,6 +1,6 @@
 //! Hypothesis generation: RANSAC over KLT tracks with the paper's budget
-//! (25 iterations), minimal samples from motion cues (eq. 3-6, eq. 2),
-//! evaluation by the epipolar constraint (eq. 7-8), then a local refit on the
+//! (25 iterations), minimal samples from motion cues (eq. 3-5, eq. 2),
+//! evaluation by the epipolar constraint (eq. 6-7), then a local refit on the
 //! floor tracks of the sampled pairs.
 
 use super::epipolar::{evaluate, evaluate_with_tilt, EpipolarResult, NormalisedTracks};
@@ -68,7 +68,7 @@ impl PairObs {
 /// How well a hypothesis explains a pair.
 #[derive(Debug, Clone)]
 pub struct Assessment {
-    /// Epipolar inliers (eq. 7-8).
+    /// Epipolar inliers (eq. 6-7).
     pub epipolar: EpipolarResult,
     /// The floor's above-view motion gated around the hypothesis' prediction.
     pub floor: Option<FloorMotion>,
@@ -104,7 +104,7 @@ pub struct PairVerdict {
     pub predicted_w: f64,
     /// The floor test passed.
     pub floor_ok: bool,
-    /// Epipolar inlier ratio (eq. 7-8).
+    /// Epipolar inlier ratio (eq. 6-7).
     pub epipolar_ratio: f64,
     /// The floor was fitted again from the prediction at the final gate
     /// (the loose-gate fit failed the floor test).
@@ -131,7 +131,7 @@ const PULLED_TURN_DIFF: f64 = 0.25 * std::f64::consts::PI / 180.0;
 /// The floor tracks' own motion (the camera's turn about the vertical and the
 /// above-view translation `w`) is measured first; where it agrees with the
 /// hypothesis' prediction from the LiDAR motion (the floor test), it replaces
-/// the LiDAR motion in eq. 8, because ICP noise of 0.05 degrees or 2 mm
+/// the LiDAR motion in eq. 7, because ICP noise of 0.05 degrees or 2 mm
 /// already moves predicted epipolar lines by a pixel or more at f = 1000 px.
 /// (`motion_to_world` is its own inverse, so it also maps back to the LiDAR.)
 ///

@@ -681,7 +681,7 @@ impl Aligner {
 
     /// Generates a hypothesis from two pairs after the break: the later pair
     /// `b` is this keyframe's, or, when it turns too little for the motion
-    /// cue (eq. 3-6 need `R != I`), the latest window pair that turns enough,
+    /// cue (eq. 3-5 need `R != I`), the latest window pair that turns enough,
     /// so a keyframe without rotation still spends its RANSAC budget on the
     /// freshest usable pairs while an alignment is sought (after a bump every
     /// keyframe counts). `R_g` is always this keyframe's: the vision's latest

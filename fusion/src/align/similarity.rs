@@ -68,7 +68,7 @@ impl Similarity2 {
 /// pair, linear in `x = (a, b, o_x, o_y)` with `s = d R_phi = [[a,-b],[b,a]]`:
 /// `s w - (R - I) o = t` (eq. 3 rearranged: the floor's above-view translation
 /// `w = q_j - R q_i` scaled into the world equals the camera's displacement).
-/// Unlike eq. 4-6 it needs no `(I - R)^-1`, so pairs that barely rotate add
+/// Unlike eq. 4-5 it needs no `(I - R)^-1`, so pairs that barely rotate add
 /// their (scale and heading) information without blowing up.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MotionCueNormal {

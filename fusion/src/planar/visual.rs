@@ -20,7 +20,7 @@
 //!
 //! Features off the floor are rejected three ways: above the horizon, too far
 //! or in the top rows (no floor there); inconsistent with the epipolar
-//! geometry of the fitted motion (eq. 7-8: mistracks and moving things); and
+//! geometry of the fitted motion (eq. 6-7: mistracks and moving things); and
 //! consistent with it but not with the rigid floor motion (static points on
 //! walls and furniture: the floor homography does not move them).
 
@@ -290,7 +290,7 @@ pub fn visual_motion(
     }
     let (_, theta0, t0) = best.ok_or(VisualError::Singular)?;
 
-    // Epipolar consistency with the RANSAC motion (eq. 7-8): a mistrack
+    // Epipolar consistency with the RANSAC motion (eq. 6-7): a mistrack
     // moves off its epipolar line whatever its depth.
     let world0 = Se2::new(t0.x, t0.y, theta0);
     let (r_c, t_c) = h.relative_camera_motion(&unmirror_se2(&world0, h.mirrored));
