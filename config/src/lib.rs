@@ -69,6 +69,56 @@ pub use sections::rplidar::{
 /// Where the processes look for their config by default.
 pub const DEFAULT_CONFIG_PATH: &str = "/etc/layoutd/layoutd.toml";
 
+/// The environment variable naming the config file for clients (after an
+/// explicit path, before [`DEFAULT_CONFIG_PATH`]).
+pub const CONFIG_ENV: &str = "LAYOUTD_CONFIG";
+
+/// The config file a client (`layoutctl`, the client library) reads, found
+/// as the daemon and the drivers find theirs, and the words saying where
+/// it came from (for "nothing answers" messages).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Located {
+    /// The file; `None`: the built-in defaults.
+    pub path: Option<std::path::PathBuf>,
+    /// `--config FILE`, `$LAYOUTD_CONFIG=FILE`, the installed file, or the
+    /// built-in defaults.
+    pub source: String,
+}
+
+/// Finds the config file: `explicit` (a `--config` flag or an API
+/// argument), else `$LAYOUTD_CONFIG` when set and not empty, else
+/// [`DEFAULT_CONFIG_PATH`] when it exists, else none (the defaults).
+pub fn locate(explicit: Option<&Path>) -> Located {
+    use std::path::PathBuf;
+    if let Some(p) = explicit {
+        return Located {
+            path: Some(p.to_path_buf()),
+            source: format!("--config {}", p.display()),
+        };
+    }
+    if let Some(p) = std::env::var_os(CONFIG_ENV).filter(|v| !v.is_empty()) {
+        let p = PathBuf::from(p);
+        let source = format!("${CONFIG_ENV}={}", p.display());
+        return Located {
+            path: Some(p),
+            source,
+        };
+    }
+    let installed = PathBuf::from(DEFAULT_CONFIG_PATH);
+    if installed.exists() {
+        return Located {
+            source: installed.display().to_string(),
+            path: Some(installed),
+        };
+    }
+    Located {
+        path: None,
+        source: format!(
+            "built-in defaults (no --config, no ${CONFIG_ENV}, no {DEFAULT_CONFIG_PATH})"
+        ),
+    }
+}
+
 /// The whole config file. Every field's doc gives its unit and allowed
 /// values; key paths in messages are the field paths (`daemon.keyframe.distance_m`).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]

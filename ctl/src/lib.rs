@@ -59,34 +59,16 @@ pub struct Target {
 }
 
 /// The environment variable naming the layoutd config (after `--config`).
-pub const CONFIG_ENV: &str = "LAYOUTD_CONFIG";
+pub const CONFIG_ENV: &str = layoutd_config::CONFIG_ENV;
 
 impl GlobalArgs {
     /// The layoutd config file to read, as the daemon and the drivers find
-    /// it: `--config`, else `$LAYOUTD_CONFIG`, else the installed
-    /// `/etc/layoutd/layoutd.toml` when it exists; None: the built-in
-    /// defaults. With the words naming where it came from.
+    /// it ([`layoutd_config::locate`]): `--config`, else `$LAYOUTD_CONFIG`,
+    /// else the installed `/etc/layoutd/layoutd.toml` when it exists; None:
+    /// the built-in defaults. With the words naming where it came from.
     pub fn config_file(&self) -> (Option<PathBuf>, String) {
-        if let Some(p) = &self.config {
-            return (Some(p.clone()), format!("--config {}", p.display()));
-        }
-        if let Some(p) = std::env::var_os(CONFIG_ENV).filter(|v| !v.is_empty()) {
-            let p = PathBuf::from(p);
-            let words = format!("${CONFIG_ENV}={}", p.display());
-            return (Some(p), words);
-        }
-        let installed = PathBuf::from(layoutd_config::DEFAULT_CONFIG_PATH);
-        if installed.exists() {
-            let words = installed.display().to_string();
-            return (Some(installed), words);
-        }
-        (
-            None,
-            format!(
-                "built-in defaults (no --config, no ${CONFIG_ENV}, no {})",
-                layoutd_config::DEFAULT_CONFIG_PATH
-            ),
-        )
+        let found = layoutd_config::locate(self.config.as_deref());
+        (found.path, found.source)
     }
 
     /// Resolves flags over the config file over the defaults.

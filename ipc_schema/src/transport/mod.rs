@@ -39,6 +39,7 @@
 //! [`IpcThreadsafe`] (`ipc_threadsafe::Service`) when one must cross threads.
 
 mod control;
+pub mod diagnose;
 mod error;
 mod inspect;
 mod pubsub;
