@@ -167,7 +167,7 @@ pub enum SubscribeError {
 pub enum ReceiveError {
     /// Nothing publishes on the service (yet).
     #[error("{0}")]
-    NoService(NoService),
+    NoService(Box<NoService>),
     /// A publisher is there, nothing arrived in time.
     #[error("{0}")]
     NoMessagesYet(NoMessages),
@@ -187,7 +187,7 @@ pub enum ReceiveError {
 pub enum ControlError {
     /// No daemon serves the control service.
     #[error("{0}")]
-    NoService(NoService),
+    NoService(Box<NoService>),
     /// A daemon serves it but did not answer in time.
     #[error("no answer on {service} within {:.3} s (layoutd busy or stopping?)", timeout.as_secs_f64())]
     NoAnswer {

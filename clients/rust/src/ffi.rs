@@ -243,7 +243,10 @@ pub unsafe extern "C" fn layoutd_client_status(
     guard(|| {
         // SAFETY: NULL or a live client by the contract.
         let c = unsafe { client.as_ref() }.ok_or_else(|| null("client"))?;
-        let s = c.client.status(timeout(timeout_ms)).map_err(control_failure)?;
+        let s = c
+            .client
+            .status(timeout(timeout_ms))
+            .map_err(control_failure)?;
         if !out.is_null() {
             // SAFETY: non-null, writable by the contract.
             unsafe { out.write(s) };
@@ -266,7 +269,10 @@ pub unsafe extern "C" fn layoutd_client_realign(
     guard(|| {
         // SAFETY: NULL or a live client by the contract.
         let c = unsafe { client.as_ref() }.ok_or_else(|| null("client"))?;
-        let r = c.client.realign(timeout(timeout_ms)).map_err(control_failure)?;
+        let r = c
+            .client
+            .realign(timeout(timeout_ms))
+            .map_err(control_failure)?;
         if !out.is_null() {
             // SAFETY: non-null, writable by the contract.
             unsafe { out.write(r.status) };
@@ -286,7 +292,10 @@ macro_rules! struct_topic {
         /// # Safety
         /// `client` is a live client; `out` is NULL or writable.
         #[no_mangle]
-        pub unsafe extern "C" fn $open(client: *mut LayoutdClient, out: *mut *mut $handle) -> c_int {
+        pub unsafe extern "C" fn $open(
+            client: *mut LayoutdClient,
+            out: *mut *mut $handle,
+        ) -> c_int {
             guard(|| {
                 // SAFETY: NULL or a live client by the contract.
                 let c = unsafe { client.as_ref() }.ok_or_else(|| null("client"))?;
@@ -320,7 +329,11 @@ macro_rules! struct_topic {
         /// # Safety
         /// `sub` is a live subscriber; `out` is NULL or writable.
         #[no_mangle]
-        pub unsafe extern "C" fn $receive(sub: *mut $handle, timeout_ms: i32, out: *mut $msg) -> c_int {
+        pub unsafe extern "C" fn $receive(
+            sub: *mut $handle,
+            timeout_ms: i32,
+            out: *mut $msg,
+        ) -> c_int {
             guard(|| {
                 // SAFETY: NULL or a live subscriber by the contract.
                 let s = unsafe { sub.as_ref() }.ok_or_else(|| null("subscriber"))?;
@@ -396,7 +409,10 @@ macro_rules! slice_topic {
         /// # Safety
         /// `client` is a live client; `out` is NULL or writable.
         #[no_mangle]
-        pub unsafe extern "C" fn $open(client: *mut LayoutdClient, out: *mut *mut $handle) -> c_int {
+        pub unsafe extern "C" fn $open(
+            client: *mut LayoutdClient,
+            out: *mut *mut $handle,
+        ) -> c_int {
             guard(|| {
                 // SAFETY: NULL or a live client by the contract.
                 let c = unsafe { client.as_ref() }.ok_or_else(|| null("client"))?;
@@ -453,9 +469,8 @@ macro_rules! slice_topic {
                 if items.is_null() && capacity > 0 {
                     return Err(null("items (with a capacity above 0)"));
                 }
-                let (n, copied) = s
-                    .0
-                    .receive_with(timeout(timeout_ms), |h, e| {
+                let (n, copied) =
+                    s.0.receive_with(timeout(timeout_ms), |h, e| {
                         let copied = e.len().min(capacity);
                         // SAFETY: header is non-null and writable; items is
                         // writable for `capacity >= copied` elements (or

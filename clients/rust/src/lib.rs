@@ -315,7 +315,7 @@ impl Client {
                     match diagnose::find(Some(&shared.config), &shared.target.root, &service) {
                         Finding::Silent { .. } => ControlError::NoAnswer { service, timeout },
                         _ => match shared.no_service(&service) {
-                            Ok(n) => ControlError::NoService(n),
+                            Ok(n) => ControlError::NoService(Box::new(n)),
                             Err(p) => ControlError::PermissionDenied(p),
                         },
                     }
@@ -437,17 +437,25 @@ fn schema_verifier() -> AttributeVerifier {
 
 use iceoryx2::service::attribute::{AttributeKey, AttributeVerifier};
 
-/// Every service under the root must carry this build's schema version:
+/// Every layoutd service under the root must carry this build's schema version:
 /// a daemon of another build is refused at connect, naming both versions.
 fn check_schema(shared: &Shared) -> Result<(), ConnectError> {
-    let services = list_services(&shared.config, &shared.target.root).map_err(|source| {
-        ConnectError::Ipc {
+    let services =
+        list_services(&shared.config, &shared.target.root).map_err(|source| ConnectError::Ipc {
             source,
             config_source: shared.target.config_source.clone(),
-        }
-    })?;
+        })?;
     let ours = SCHEMA_VERSION.to_string();
-    for s in services {
+    let root = &shared.target.root;
+    // The topics and the control service; other services under the root
+    // (the replay's lockstep acknowledgements) carry no schema.
+    let ours_by_name = |name: &str| {
+        Topic::ALL
+            .iter()
+            .any(|&t| layoutd_ipc::service_name(root, t) == name)
+            || layoutd_ipc::control_service_name(root) == name
+    };
+    for s in services.into_iter().filter(|s| ours_by_name(&s.name)) {
         if s.schema.as_deref() != Some(ours.as_str()) {
             return Err(ConnectError::SchemaMismatch(Box::new(SchemaMismatch {
                 service: s.name,
@@ -487,7 +495,7 @@ impl Watch {
             });
         }
         match self.shared.no_service(service) {
-            Ok(n) => ReceiveError::NoService(n),
+            Ok(n) => ReceiveError::NoService(Box::new(n)),
             Err(p) => ReceiveError::PermissionDenied(p),
         }
     }

@@ -107,7 +107,9 @@ fn ffi_receives_and_cuts_scans_to_the_buffer() {
     unsafe {
         assert_eq!(layoutd_client_connect(cpath.as_ptr(), &mut h), LAYOUTD_OK);
         assert_eq!(
-            CStr::from_ptr(layoutd_client_root(h)).to_str().expect("utf8"),
+            CStr::from_ptr(layoutd_client_root(h))
+                .to_str()
+                .expect("utf8"),
             root
         );
         let mut poses: *mut LayoutdPoseSubscriber = std::ptr::null_mut();
@@ -199,7 +201,8 @@ fn foreign_schema_is_refused_at_connect() {
             assert_eq!(m.theirs.as_deref(), Some("1"));
             let text = m.to_string();
             assert!(
-                text.contains("schema version 1") && text.contains(&format!("version {SCHEMA_VERSION}")),
+                text.contains("schema version 1")
+                    && text.contains(&format!("version {SCHEMA_VERSION}")),
                 "{text}"
             );
         }
@@ -225,7 +228,10 @@ fn config_root_and_errors_name_the_file() {
     match Client::connect(Some(&bad)) {
         Err(e @ ConnectError::Config { .. }) => {
             let text = e.to_string();
-            assert!(text.contains("bad.toml") && text.contains("ipc.rot"), "{text}");
+            assert!(
+                text.contains("bad.toml") && text.contains("ipc.rot"),
+                "{text}"
+            );
         }
         other => panic!("expected a config error, got {other:?}"),
     }
