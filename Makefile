@@ -6,7 +6,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DATA ?= ../shared/data/lidar-camera-dataset
 OUT ?= out
 
-.PHONY: all deps build test fmt-check clippy unit bench eval sweep demo soak install clean
+.PHONY: all deps build client test fmt-check clippy unit bench eval sweep demo soak install install-client clean
 
 all: build
 
@@ -63,9 +63,19 @@ demo: deps
 soak: deps
 	scripts/soak.sh
 
-# Installs binaries, units, config and snippets on a robot (as root).
+# The client library for C and C++ (and Rust): liblayoutd_client.so and .a
+# (release), headers clients/c/layoutd_client.h and layoutd_ipc.h. It needs
+# no libclang (no v4l), hence no deps.
+client:
+	$(CARGO) build --release -p layoutd-client
+
+# Installs binaries, units, config and snippets on a robot (as root), and
+# the client library with its headers and pkg-config file.
 PREFIX ?= /usr
-install:
+LIBDIR ?= $(PREFIX)/lib
+INCLUDEDIR ?= $(PREFIX)/include
+VERSION := $(shell sed -n 's/^version = "\(.*\)"$$/\1/p' Cargo.toml | head -n1)
+install: install-client
 	$(CARGO) build --release -p layoutd -p layoutctl -p layoutd-drivers -p layoutd-rplidar-emulator --bins
 	install -Dm755 target/release/layoutd target/release/layoutctl target/release/rplidar-driver target/release/camera-driver target/release/replay-driver target/release/rplidar-emulator -t $(DESTDIR)$(PREFIX)/bin
 	install -Dm644 systemd/layoutd.target systemd/layoutd.service systemd/layoutd-rplidar.service systemd/layoutd-camera.service -t $(DESTDIR)/lib/systemd/system
@@ -73,6 +83,16 @@ install:
 	install -Dm644 systemd/layoutd.tmpfiles.conf $(DESTDIR)/usr/lib/tmpfiles.d/layoutd.conf
 	install -Dm644 config/layoutd.toml $(DESTDIR)/etc/layoutd/layoutd.toml
 	install -Dm644 config/iceoryx2.toml $(DESTDIR)/etc/layoutd/iceoryx2.toml
+
+# The client library alone: `pkg-config --cflags --libs layoutd-client`
+# (PKG_CONFIG_PATH=$(PREFIX)/lib/pkgconfig for a PREFIX pkg-config does not search).
+install-client: client
+	install -Dm755 target/release/liblayoutd_client.so -t $(DESTDIR)$(LIBDIR)
+	install -Dm644 target/release/liblayoutd_client.a -t $(DESTDIR)$(LIBDIR)
+	install -Dm644 clients/c/layoutd_client.h clients/c/layoutd_ipc.h -t $(DESTDIR)$(INCLUDEDIR)/layoutd
+	install -d $(DESTDIR)$(LIBDIR)/pkgconfig
+	sed -e 's|@PREFIX@|$(PREFIX)|' -e 's|@LIBDIR@|$(LIBDIR)|' -e 's|@INCLUDEDIR@|$(INCLUDEDIR)|' \
+		-e 's|@VERSION@|$(VERSION)|' clients/c/layoutd-client.pc.in > $(DESTDIR)$(LIBDIR)/pkgconfig/layoutd-client.pc
 
 clean:
 	$(CARGO) clean
