@@ -84,13 +84,9 @@ fn header_declares_exactly_the_exports() {
     );
 }
 
-#[test]
-fn c_program_calls_every_function() {
+/// Compiles the C file `source` against the cdylib into `exe`.
+fn compile(source: &Path, exe: &Path) {
     let lib = cdylib_dir();
-    let dir = std::env::temp_dir().join(format!("layoutd-client-abi-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("dir");
-    let exe = dir.join("abi_check");
     let out = Command::new("cc")
         .args([
             "-std=c11",
@@ -101,9 +97,9 @@ fn c_program_calls_every_function() {
         ])
         .arg("-I")
         .arg(Path::new(CRATE).join("../c"))
-        .arg(Path::new(CRATE).join("tests/c/abi_check.c"))
+        .arg(source)
         .arg("-o")
-        .arg(&exe)
+        .arg(exe)
         .arg(format!("-L{}", lib.display()))
         .arg("-llayoutd_client")
         .arg(format!("-Wl,-rpath,{}", lib.display()))
@@ -111,9 +107,19 @@ fn c_program_calls_every_function() {
         .expect("run cc");
     assert!(
         out.status.success(),
-        "cc failed:\n{}",
+        "cc {} failed:\n{}",
+        source.display(),
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+#[test]
+fn c_program_calls_every_function() {
+    let dir = std::env::temp_dir().join(format!("layoutd-client-abi-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("dir");
+    let exe = dir.join("abi_check");
+    compile(&Path::new(CRATE).join("tests/c/abi_check.c"), &exe);
     let root = format!("layoutd-client-abi/run-{}", std::process::id());
     let config = dir.join("layoutd.toml");
     std::fs::write(&config, format!("[ipc]\nroot = \"{root}\"\n")).expect("config");
@@ -130,5 +136,77 @@ fn c_program_calls_every_function() {
         String::from_utf8_lossy(&run.stderr)
     );
     println!("abi_check: {stdout}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// iceoryx2's files of another user: the C example says "permission
+/// denied" and that iceoryx2 grants access to the owner only, not "no
+/// layoutd" (run as root, the example as nobody).
+#[test]
+fn another_users_files_are_a_permission_problem() {
+    use std::os::unix::fs::PermissionsExt;
+    use std::os::unix::process::CommandExt;
+    // SAFETY: geteuid(2) cannot fail.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: needs root to run the example as another user");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("layoutd-client-perm-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("dir");
+    let iox_root = format!("{}/", dir.join("iox2").display());
+    let iox_config = dir.join("iceoryx2.toml");
+    std::fs::write(
+        &iox_config,
+        format!("[global]\nroot-path = \"{iox_root}\"\n"),
+    )
+    .expect("iceoryx2 config");
+    let root = format!("layoutd-client-perm/run-{}", std::process::id());
+    let config = dir.join("layoutd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[ipc]\nroot = \"{root}\"\niceoryx2_config = \"{}\"\n",
+            iox_config.display()
+        ),
+    )
+    .expect("config");
+    let ipc = layoutd_ipc::transport::Ipc::open_with(
+        &root,
+        &layoutd_ipc::transport::IpcOptions::new("perm-test").iceoryx2_config(Some(&iox_config)),
+    )
+    .expect("ipc");
+    let pose = ipc.pose_publisher().expect("publisher");
+    let exe = dir.join("subscribe_poses");
+    compile(&Path::new(CRATE).join("../c/subscribe_poses.c"), &exe);
+    // The configs and the program are everyone's; iceoryx2's files root's own.
+    for (p, mode) in [
+        (&dir, 0o755),
+        (&config, 0o644),
+        (&iox_config, 0o644),
+        (&exe, 0o755),
+    ] {
+        std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode)).expect("chmod");
+    }
+    let nobody = 65534;
+    let out = Command::new(&exe)
+        .uid(nobody)
+        .gid(nobody)
+        .arg(&config)
+        .arg("1")
+        .env_remove("LAYOUTD_CONFIG")
+        .output()
+        .expect("run the example");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("permission denied") && err.contains("owner only"),
+        "{err}"
+    );
+    assert!(!err.contains("no layoutd under"), "{err}");
+    assert!(err.contains(iox_root.trim_end_matches('/')), "{err}");
+    println!("as nobody: {}", err.trim());
+    drop(pose);
+    drop(ipc);
     let _ = std::fs::remove_dir_all(&dir);
 }
