@@ -4,7 +4,7 @@
 //! lockstep), next to `layoutctl echo pose --json` and `layoutctl echo
 //! layout --json` in the same run: the C program's 10 poses and its first
 //! layout are those layoutctl printed for the same keyframes, value for
-//! value.
+//! value; the C ABI's status and realign answer on the same daemon.
 //!
 //! This binary has its own `main` (`harness = false`) so that it can also
 //! be the replay process (`--replay ROOT DATASET`) and layoutctl
@@ -20,6 +20,7 @@ use std::process::{Command, ExitCode, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use layoutd_client::ffi;
 use layoutd_sim::{Scenario, Simulator};
 use serde_json::Value;
 
@@ -271,6 +272,47 @@ fn c_example_equals_layoutctl() {
     let ctl_layouts = json_lines(&layouts.finish(Duration::from_secs(30)));
     let wall = t0.elapsed();
 
+    // status and realign through the C ABI's functions on the same daemon.
+    let config =
+        std::ffi::CString::new(env.config_path().to_string_lossy().as_bytes()).expect("path");
+    let mut client: *mut ffi::LayoutdClient = std::ptr::null_mut();
+    let mut status = layoutd_ipc::AlignmentStatus::default();
+    let error = || {
+        // SAFETY: the library's NUL-terminated message of this thread.
+        unsafe { std::ffi::CStr::from_ptr(ffi::layoutd_last_error()) }
+            .to_string_lossy()
+            .into_owned()
+    };
+    // SAFETY: valid pointers; the client is freed once.
+    unsafe {
+        assert_eq!(
+            ffi::layoutd_client_connect(config.as_ptr(), &mut client),
+            ffi::LAYOUTD_OK,
+            "{}",
+            error()
+        );
+        assert_eq!(
+            ffi::layoutd_client_status(client, 10_000, &mut status),
+            ffi::LAYOUTD_OK,
+            "{}",
+            error()
+        );
+        assert_eq!(status.schema_version, layoutd_ipc::SCHEMA_VERSION);
+        assert!(
+            status.keyframe_id >= POSES as u64 - 1,
+            "the status is of keyframe {} after {KEYFRAMES} replayed",
+            status.keyframe_id
+        );
+        assert_eq!(
+            ffi::layoutd_client_realign(client, 10_000, &mut status),
+            ffi::LAYOUTD_OK,
+            "{}",
+            error()
+        );
+        ffi::layoutd_client_free(client);
+    }
+    let status_keyframe = status.keyframe_id;
+
     let c_poses: Vec<&Value> = c_out.iter().filter(|v| v["topic"] == "pose").collect();
     let c_layouts: Vec<&Value> = c_out.iter().filter(|v| v["topic"] == "layout").collect();
     assert_eq!(c_poses.len(), POSES, "the C example's poses:\n{c_out:?}");
@@ -310,12 +352,13 @@ fn c_example_equals_layoutctl() {
         "epoch of keyframe {id}"
     );
     println!(
-        "C example: {} poses (keyframes {:?}) and the layout of keyframe {id} ({} walls) equal to layoutctl's ({} poses, {} layouts); replay to last exit {:.1} s",
+        "C example: {} poses (keyframes {:?}) and the layout of keyframe {id} ({} walls) equal to layoutctl's ({} poses, {} layouts); status (C ABI) of keyframe {}, realign ok; replay to last exit {:.1} s",
         c_poses.len(),
         ids,
         walls.len(),
         ctl_poses.len(),
         ctl_layouts.len(),
+        status_keyframe,
         wall.as_secs_f64()
     );
 }

@@ -337,13 +337,15 @@ macro_rules! struct_topic {
             guard(|| {
                 // SAFETY: NULL or a live subscriber by the contract.
                 let s = unsafe { sub.as_ref() }.ok_or_else(|| null("subscriber"))?;
-                // SAFETY: NULL or writable by the contract; the message
-                // types are plain data (any bit pattern is valid), so a
-                // reference to possibly uninitialised caller memory is
-                // only written, never read.
-                let out = unsafe { out.as_mut() }.ok_or_else(|| null("out"))?;
-                s.0.receive_into(timeout(timeout_ms), out)
-                    .map_err(receive_failure)?;
+                if out.is_null() {
+                    return Err(null("out"));
+                }
+                s.0.receive_with(timeout(timeout_ms), |m| {
+                    // SAFETY: non-null and writable by the contract; the
+                    // sample's memory does not overlap the caller's.
+                    unsafe { core::ptr::copy_nonoverlapping(m, out, 1) }
+                })
+                .map_err(receive_failure)?;
                 Ok(LAYOUTD_OK)
             })
         }

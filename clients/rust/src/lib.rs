@@ -181,7 +181,10 @@ impl Client {
     /// daemon finds its own, see the crate's documentation). Does not wait
     /// for layoutd: subscribers wait for their publisher.
     pub fn connect(config: Option<&Path>) -> Result<Client, ConnectError> {
-        let located = layoutd_config::locate(config);
+        let mut located = layoutd_config::locate(config);
+        if let Some(p) = config {
+            located.source = format!("{} (given to connect)", p.display());
+        }
         let (root, iceoryx2_config) = match &located.path {
             Some(path) => {
                 let cfg = layoutd_config::load_file(path).map_err(|e| ConnectError::Config {
@@ -577,43 +580,33 @@ impl<T: core::fmt::Debug + ZeroCopySend + Copy + 'static> Subscriber<T> {
     /// forever). Nothing in time: [`ReceiveError::NoService`] when no
     /// publisher is attached, [`ReceiveError::NoMessagesYet`] when one is.
     pub fn receive(&self, timeout: Duration) -> Result<T, ReceiveError> {
+        self.receive_with(timeout, |m| *m)
+    }
+
+    /// Receives the next message and hands it, read in place in shared
+    /// memory, to `read` (no copy through the stack: layouts are 31 KiB);
+    /// waits as [`Self::receive`].
+    pub fn receive_with<R>(
+        &self,
+        timeout: Duration,
+        mut read: impl FnMut(&T) -> R,
+    ) -> Result<R, ReceiveError> {
         let t0 = Instant::now();
         let mut got = None;
         let ready = wait_until(
             timeout,
             || {
-                got = self.inner.receive()?.map(|s| *s.payload());
+                if let Some(s) = self.inner.receive()? {
+                    got = Some(read(s.payload()));
+                }
                 Ok(got.is_some())
             },
             |left| self.inner.wait(left),
         )
         .map_err(|e| self.watch.shared.receive_error(e))?;
         match got {
-            Some(m) if ready => Ok(m),
+            Some(r) if ready => Ok(r),
             _ => Err(self.watch.timed_out(self.service_name(), t0.elapsed())),
-        }
-    }
-
-    /// [`Self::receive`] into `out` (no copy through the stack: layouts are
-    /// 31 KiB).
-    pub fn receive_into(&self, timeout: Duration, out: &mut T) -> Result<(), ReceiveError> {
-        let t0 = Instant::now();
-        let ready = wait_until(
-            timeout,
-            || match self.inner.receive()? {
-                Some(s) => {
-                    *out = *s.payload();
-                    Ok(true)
-                }
-                None => Ok(false),
-            },
-            |left| self.inner.wait(left),
-        )
-        .map_err(|e| self.watch.shared.receive_error(e))?;
-        if ready {
-            Ok(())
-        } else {
-            Err(self.watch.timed_out(self.service_name(), t0.elapsed()))
         }
     }
 }

@@ -221,7 +221,7 @@ fn config_root_and_errors_name_the_file() {
     assert_eq!(c.root(), root);
     assert_eq!(
         c.target().config_source,
-        format!("--config {}", good.display())
+        format!("{} (given to connect)", good.display())
     );
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, "[ipc]\nrot = \"x\"\n").expect("write");
