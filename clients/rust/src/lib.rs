@@ -68,8 +68,8 @@ pub struct Target {
     pub iceoryx2_config: Option<PathBuf>,
     /// The iceoryx2 root path (where the services' files are).
     pub iceoryx2_root: String,
-    /// Where the layoutd config came from (`--config FILE` for an explicit
-    /// path, `$LAYOUTD_CONFIG=FILE`, the installed file, or the defaults).
+    /// Where the layoutd config came from (`FILE (given to connect)`,
+    /// `$LAYOUTD_CONFIG=FILE`, the installed file, or the defaults).
     pub config_source: String,
 }
 
@@ -102,7 +102,8 @@ impl Shared {
         }
     }
 
-    /// Why nothing arrives on `service`, with the publisher count seen.
+    /// What is there instead of a publisher on `service` (the services
+    /// under the root and elsewhere), or the permission problem hiding it.
     fn no_service(&self, service: &str) -> Result<NoService, PermissionDenied> {
         match diagnose::find(Some(&self.config), &self.target.root, service) {
             Finding::Permission { file, owner, me } => Err(PermissionDenied {
