@@ -1,44 +1,26 @@
-"""Example: print layoutd's aligned poses and layouts (PyPI ``iceoryx2`` 0.10).
+"""Example: print layoutd's aligned poses and layouts as they come.
 
-    pip install iceoryx2==0.10.0
-    python3 subscribe_poses.py [ROOT]
+    pip install ./clients/python
+    python3 clients/python/subscribe_poses.py [LAYOUTD_TOML]
 
-Opens the existing services (run it after layoutd started, as the same user)
-and polls with ``node.wait``; an application that must not poll attaches a
-listener of the event service of the same name to a WaitSet.
+The root and the iceoryx2 config come from the layoutd.toml (the argument,
+else $LAYOUTD_CONFIG, else /etc/layoutd/layoutd.toml), as for layoutctl.
+Run it as the user that runs layoutd (iceoryx2 grants access to the owner
+only). Ctrl-C ends it.
 """
 
 import sys
 
-import iceoryx2 as iox2
+import layoutd
 
-import layoutd_ipc as schema
-
-root = sys.argv[1] if len(sys.argv) > 1 else schema.DEFAULT_ROOT
-node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
-
-
-def open_service(topic, payload):
-    return (
-        node.service_builder(iox2.ServiceName.new(schema.service_name(root, topic)))
-        .publish_subscribe(payload)
-        .open()
-    )
-
-
-poses = open_service("pose", schema.AlignedPose).subscriber_builder().create()
-layouts = open_service("layout", schema.Layout).subscriber_builder().create()
-
-try:
-    while True:
-        node.wait(iox2.Duration.from_millis(20))
-        while (sample := poses.receive()) is not None:
-            p = sample.payload().contents
-            x, y, theta = p.lidar_pose
-            state = schema.ALIGNMENT_STATES.get(p.alignment_state, "?")
-            print(f"pose kf={p.keyframe_id} x={x:.3f} y={y:.3f} theta={theta:.3f} {state}")
-        while (sample := layouts.receive()) is not None:
-            lay = sample.payload().contents
-            print(f"layout kf={lay.keyframe_id} walls={lay.wall_count} corners={lay.corner_count}")
-except iox2.NodeWaitFailure:
-    pass
+with layoutd.connect(sys.argv[1] if len(sys.argv) > 1 else None, timeout=30) as ld:
+    print(ld)
+    poses, layouts = ld.poses(), ld.layouts()
+    try:
+        for pose in poses:
+            x, y, theta = pose.lidar_pose
+            print(f"pose kf={pose.keyframe_id} x={x:.3f} y={y:.3f} theta={theta:.3f} {pose.alignment_state}")
+            while (lay := layouts.try_receive()) is not None:
+                print(f"layout kf={lay.keyframe_id} walls={len(lay.walls)} corners={len(lay.corners)}")
+    except KeyboardInterrupt:
+        pass

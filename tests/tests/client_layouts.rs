@@ -271,13 +271,13 @@ fn c_header_matches_rust_layouts() {
 fn python_module_matches_rust_layouts() {
     let d = rust_types();
     let script = format!(
-        "import ctypes, sys\nsys.path.insert(0, {path:?})\nimport layoutd_ipc as m\n\
+        "import ctypes, sys\nsys.path.insert(0, {path:?})\nimport schema as m\n\
          for cls in m.ALL_TYPES:\n\
          \x20   n = cls.__name__\n\
          \x20   print(f'{{n}} {{ctypes.sizeof(cls)}} {{ctypes.alignment(cls)}} {{cls.type_name()}}')\n\
          \x20   for f, t in cls._fields_:\n\
          \x20       print(f'{{n}}.{{f}} {{getattr(cls, f).offset}} {{ctypes.sizeof(t)}}')\n",
-        path = format!("{CLIENTS}/python")
+        path = format!("{CLIENTS}/python/src/layoutd")
     );
     let out = Command::new("python3")
         .args(["-c", &script])

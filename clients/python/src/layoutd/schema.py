@@ -1,13 +1,17 @@
 """layoutd IPC schema v2 as ctypes structures for the PyPI ``iceoryx2`` 0.10 module.
 
 Each class mirrors the Rust type in ``ipc_schema/src/messages.rs`` byte for byte
-(a test in the tests crate checks every size, alignment and field offset) and
-its ``type_name()`` returns the Rust ``#[type_name]``, which iceoryx2 compares
-when a service is opened. Services are ``<root>/<topic>`` (default root
-``layoutd``); slice payloads (scan samples, frame and label bytes) use
-``iceoryx2.Slice[...]`` of the element type. Units: metres, radians,
-nanoseconds of CLOCK_MONOTONIC; poses and status carry ``mono_to_unix_ns``
-(CLOCK_REALTIME - CLOCK_MONOTONIC at publish): ``unix_ns = stamp_ns + mono_to_unix_ns``.
+(``tests/tests/client_layouts.rs`` checks every size, alignment and field
+offset) and its ``type_name()`` returns the Rust ``#[type_name]``, which
+iceoryx2 compares when a service is opened. Services are ``<root>/<topic>``
+(default root ``layoutd``); slice payloads (scan samples, frame and label
+bytes) use ``iceoryx2.Slice[...]`` of the element type. Units: metres,
+radians, nanoseconds of CLOCK_MONOTONIC; poses and status carry
+``mono_to_unix_ns`` (CLOCK_REALTIME - CLOCK_MONOTONIC at publish):
+``unix_ns = stamp_ns + mono_to_unix_ns``.
+
+This module imports nothing but ``ctypes`` (not even the rest of the
+package), so that the layout test can load it with a bare ``python3``.
 """
 
 import ctypes
@@ -39,6 +43,52 @@ CONFIRM_REASONS = {
     5: "position_sigma",
     6: "height_sigma",
 }
+
+LOCALIZATION_STATES = {
+    0: "session",
+    1: "localizing",
+    2: "localized",
+    3: "ambiguous",
+}
+
+HANDEDNESS = {
+    1: "upright",
+    2: "mirrored",
+}
+
+SCAN_MODES = {
+    1: "standard",
+    2: "express",
+    3: "boost",
+    4: "sensitivity",
+    5: "stability",
+    6: "dense",
+    7: "replay",
+}
+
+# AlignmentStatus.stale_sensors bits.
+STALE_LIDAR = 1
+STALE_CAMERA = 2
+
+# ControlRequest.command and ControlResponse.result.
+CONTROL_STATUS = 0
+CONTROL_REALIGN = 1
+CONTROL_SAVE_STATE = 2
+CONTROL_OK = 0
+CONTROL_UNKNOWN_COMMAND = 1
+CONTROL_FAILED = 2
+
+# Event ids of the event service paired with each service (the transport's
+# settings): a publisher announces every sample, iceoryx2 announces
+# publishers appearing, leaving and found dead; control clients announce
+# requests and the daemon its responses.
+EVENT_PUBLISHER_CONNECTED = 1
+EVENT_PUBLISHER_DISCONNECTED = 2
+EVENT_PUBLISHER_DEAD = 3
+EVENT_CONTROL_REQUEST = 4
+EVENT_CONTROL_RESPONSE = 5
+
+TOPICS = ("scan", "frame", "pose", "layout", "alignment", "labels")
 
 
 def service_name(root: str, topic: str) -> str:

@@ -1,0 +1,164 @@
+//! The Python package (`clients/python`) against a real layoutd.
+//!
+//! A fresh venv made here (`python3 -m venv`, then `pip install
+//! ./clients/python`, which pulls iceoryx2 and numpy from PyPI through a pip
+//! cache under the target directory) runs `clients/python/tests/check_live.py`
+//! against layoutd as its own process, fed the simulator's room by the
+//! replay process (the `replay-driver` code in lockstep, so nothing is
+//! dropped), while `layoutctl echo pose --json` and `echo layout --json`
+//! listen to the same run. The script receives 10 poses and the layouts,
+//! and checks that their `to_dict()` equal what layoutctl printed for the
+//! same keyframes, that `status()` has `layoutctl status --json`'s document
+//! and that the errors say what is wrong (empty root, foreign schema,
+//! missing config, publisher gone); see the script's docstring.
+//!
+//! Skips with a message when python3 or its venv module is missing; fails
+//! when pip cannot install the package. Its own service root and folder;
+//! nothing synchronises by sleeping: the test waits for the children's
+//! lines ("ready", "listening on") and exits, each with a deadline.
+//!
+//! This binary has its own `main` (`harness = false`) so that it can also
+//! be the replay process (`--replay ROOT DATASET`) and layoutctl
+//! (`--layoutctl ARGS`).
+
+use std::fs;
+use std::io::Write;
+use std::process::{Command, ExitCode, Stdio};
+use std::time::Duration;
+
+mod python_support;
+mod support;
+
+use python_support::{lines, piped, wait_line, write_room, Venv};
+use support::{DaemonConfig, Env, Proc};
+
+/// Poses the script and layoutctl receive.
+const POSES: usize = 10;
+/// Keyframes replayed: more than the poses asked for (the daemon makes a
+/// keyframe of a scan only after enough motion, and its first one ends the
+/// start-up).
+const KEYFRAMES: usize = 16;
+/// Deadline of each wait.
+const LIMIT: Duration = Duration::from_secs(180);
+
+/// `layoutctl ARGS` as a child process (this binary, `--layoutctl`).
+fn layoutctl(env: &Env) -> Command {
+    let mut cmd = Command::new(std::env::current_exe().expect("test exe"));
+    cmd.arg("--layoutctl")
+        .arg("--config")
+        .arg(env.config_path());
+    cmd
+}
+
+fn python_package_against_layoutd() {
+    if let Some(why) = python_support::python_missing() {
+        println!("skipped: {why}");
+        return;
+    }
+    let env = Env::new("py", "client");
+    env.write_config(&DaemonConfig {
+        lockstep: true,
+        ..DaemonConfig::default()
+    });
+    let dataset = env.dir.join("dataset");
+    write_room(&dataset, KEYFRAMES);
+    let venv = Venv::create(&env.dir.join("venv"));
+
+    let _daemon = env.layoutd(1);
+    // Three listeners of the same run: the Python script and two layoutctl.
+    let mut py = piped(
+        Command::new(venv.bin("python"))
+            .arg(python_support::package_dir().join("tests/check_live.py"))
+            .arg("--config")
+            .arg(env.config_path())
+            .arg("--out")
+            .arg(&env.dir)
+            .arg("--poses")
+            .arg(POSES.to_string()),
+    )
+    .spawn()
+    .expect("spawn python");
+    let py_out = lines(py.stdout.take().expect("stdout"), "python");
+    let _py_err = lines(py.stderr.take().expect("stderr"), "python stderr");
+    let mut py_in = py.stdin.take().expect("stdin");
+    let py = Proc {
+        child: py,
+        name: "python",
+    };
+    let echo = |topic: &str, count: usize| {
+        let out = fs::File::create(env.dir.join(format!("ctl_{topic}.jsonl"))).expect("out");
+        let mut child = layoutctl(&env)
+            .args(["echo", topic, "--json", "--count", &count.to_string()])
+            .stdin(Stdio::null())
+            .stdout(out)
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn layoutctl echo");
+        let err = lines(child.stderr.take().expect("stderr"), "layoutctl echo");
+        (
+            Proc {
+                child,
+                name: "layoutctl echo",
+            },
+            err,
+        )
+    };
+    let (mut echo_pose, pose_err) = echo("pose", POSES);
+    let (mut echo_layout, layout_err) = echo("layout", 1);
+    wait_line(&py_out, "ready", LIMIT);
+    wait_line(&pose_err, "listening on", LIMIT);
+    wait_line(&layout_err, "listening on", LIMIT);
+
+    // Everyone listens: play the keyframes.
+    let mut replay = env.replay(&dataset);
+    wait_line(&py_out, "received", LIMIT);
+    assert!(
+        echo_pose.wait_exit(LIMIT).success(),
+        "layoutctl echo pose failed"
+    );
+    assert!(
+        echo_layout.wait_exit(LIMIT).success(),
+        "layoutctl echo layout failed"
+    );
+    assert!(replay.wait_exit(LIMIT).success(), "the replay failed");
+
+    let status = layoutctl(&env)
+        .args(["status", "--json"])
+        .output()
+        .expect("layoutctl status");
+    assert!(status.status.success(), "layoutctl status: {status:?}");
+    let status_path = env.dir.join("ctl_status.json");
+    fs::write(&status_path, &status.stdout).expect("status file");
+
+    writeln!(
+        py_in,
+        "compare {} {} {}",
+        env.dir.join("ctl_pose.jsonl").display(),
+        env.dir.join("ctl_layout.jsonl").display(),
+        status_path.display()
+    )
+    .expect("write to python");
+    drop(py_in);
+    let seen = wait_line(&py_out, "\"ok\": true", LIMIT);
+    let mut py = py;
+    assert!(py.wait_exit(LIMIT).success(), "check_live.py failed");
+    println!("{}", seen.last().expect("a summary"));
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("--replay") {
+        return support::replay_child(&args[2..], "test-replay");
+    }
+    if args.get(1).map(String::as_str) == Some("--layoutctl") {
+        return layoutctl::main_from(
+            std::iter::once("layoutctl".to_string()).chain(args[2..].iter().cloned()),
+        );
+    }
+    let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
+    let tests: [(&str, fn()); 1] = [(
+        "python_package_against_layoutd",
+        python_package_against_layoutd,
+    )];
+    support::run_tests(&tests, filter.as_deref())
+}
