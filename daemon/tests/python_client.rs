@@ -5,12 +5,15 @@
 //! cache under the target directory) runs `clients/python/tests/check_live.py`
 //! against layoutd as its own process, fed the simulator's room by the
 //! replay process (the `replay-driver` code in lockstep, so nothing is
-//! dropped), while `layoutctl echo pose --json` and `echo layout --json`
-//! listen to the same run. The script receives 10 poses and the layouts,
-//! and checks that their `to_dict()` equal what layoutctl printed for the
-//! same keyframes, that `status()` has `layoutctl status --json`'s document
-//! and that the errors say what is wrong (empty root, foreign schema,
-//! missing config, publisher gone); see the script's docstring.
+//! dropped), while `layoutctl echo <topic> --json` listens to every topic
+//! of the same run (segmentation on, so labels too). The script receives 10
+//! poses and, meanwhile, the other topics' messages, and checks that their
+//! `to_dict()` equal what layoutctl printed for the same keyframes (scans
+//! and frames: sequences): every pose and the layout, and of the other
+//! topics those it also has (their subscribers keep only the last few);
+//! that `status()` has `layoutctl status --json`'s document; and that the
+//! errors say what is wrong (empty root, foreign schema, missing or broken
+//! config, publisher gone); see the script's docstring.
 //!
 //! Skips with a message when python3 or its venv module is missing; fails
 //! when pip cannot install the package. Its own service root and folder;
@@ -38,6 +41,16 @@ const POSES: usize = 10;
 /// keyframe of a scan only after enough motion, and its first one ends the
 /// start-up).
 const KEYFRAMES: usize = 16;
+/// What layoutctl echoes of each topic (`--count`): the script compares
+/// every pose and the layout, and of the other topics those it also has.
+const ECHOES: [(&str, usize); 6] = [
+    ("pose", POSES),
+    ("layout", 1),
+    ("alignment", POSES),
+    ("scan", 3),
+    ("frame", 3),
+    ("labels", 3),
+];
 /// Deadline of each wait.
 const LIMIT: Duration = Duration::from_secs(180);
 
@@ -60,12 +73,38 @@ fn python_package_against_layoutd() {
         lockstep: true,
         ..DaemonConfig::default()
     });
+    // With the labels topic too (the last table of the file).
+    let mut config = fs::read_to_string(env.config_path()).expect("config");
+    config.push_str("\n[daemon.publish]\nsegmentation = true\n");
+    fs::write(env.config_path(), config).expect("config");
     let dataset = env.dir.join("dataset");
     write_room(&dataset, KEYFRAMES);
     let venv = Venv::create(&env.dir.join("venv"));
 
     let _daemon = env.layoutd(1);
-    // Three listeners of the same run: the Python script and two layoutctl.
+    // layoutctl listens to every topic of the run (started first: it creates
+    // a service that is not there yet, as the labels' before the first
+    // keyframe), then the Python script.
+    let mut echoes = Vec::new();
+    for (topic, count) in ECHOES {
+        let out = fs::File::create(env.dir.join(format!("ctl_{topic}.jsonl"))).expect("out");
+        let mut child = layoutctl(&env)
+            .args(["echo", topic, "--json", "--count", &count.to_string()])
+            .stdin(Stdio::null())
+            .stdout(out)
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn layoutctl echo");
+        let err = lines(child.stderr.take().expect("stderr"), "layoutctl echo");
+        wait_line(&err, "listening on", LIMIT);
+        echoes.push((
+            Proc {
+                child,
+                name: "layoutctl echo",
+            },
+            err,
+        ));
+    }
     let mut py = piped(
         Command::new(venv.bin("python"))
             .arg(python_support::package_dir().join("tests/check_live.py"))
@@ -81,45 +120,21 @@ fn python_package_against_layoutd() {
     let py_out = lines(py.stdout.take().expect("stdout"), "python");
     let _py_err = lines(py.stderr.take().expect("stderr"), "python stderr");
     let mut py_in = py.stdin.take().expect("stdin");
-    let py = Proc {
+    let mut py = Proc {
         child: py,
         name: "python",
     };
-    let echo = |topic: &str, count: usize| {
-        let out = fs::File::create(env.dir.join(format!("ctl_{topic}.jsonl"))).expect("out");
-        let mut child = layoutctl(&env)
-            .args(["echo", topic, "--json", "--count", &count.to_string()])
-            .stdin(Stdio::null())
-            .stdout(out)
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn layoutctl echo");
-        let err = lines(child.stderr.take().expect("stderr"), "layoutctl echo");
-        (
-            Proc {
-                child,
-                name: "layoutctl echo",
-            },
-            err,
-        )
-    };
-    let (mut echo_pose, pose_err) = echo("pose", POSES);
-    let (mut echo_layout, layout_err) = echo("layout", 1);
     wait_line(&py_out, "ready", LIMIT);
-    wait_line(&pose_err, "listening on", LIMIT);
-    wait_line(&layout_err, "listening on", LIMIT);
 
     // Everyone listens: play the keyframes.
     let mut replay = env.replay(&dataset);
     wait_line(&py_out, "received", LIMIT);
-    assert!(
-        echo_pose.wait_exit(LIMIT).success(),
-        "layoutctl echo pose failed"
-    );
-    assert!(
-        echo_layout.wait_exit(LIMIT).success(),
-        "layoutctl echo layout failed"
-    );
+    for ((topic, _), (echo, _)) in ECHOES.iter().zip(echoes.iter_mut()) {
+        assert!(
+            echo.wait_exit(LIMIT).success(),
+            "layoutctl echo {topic} failed"
+        );
+    }
     assert!(replay.wait_exit(LIMIT).success(), "the replay failed");
 
     let status = layoutctl(&env)
@@ -127,20 +142,11 @@ fn python_package_against_layoutd() {
         .output()
         .expect("layoutctl status");
     assert!(status.status.success(), "layoutctl status: {status:?}");
-    let status_path = env.dir.join("ctl_status.json");
-    fs::write(&status_path, &status.stdout).expect("status file");
+    fs::write(env.dir.join("ctl_status.json"), &status.stdout).expect("status file");
 
-    writeln!(
-        py_in,
-        "compare {} {} {}",
-        env.dir.join("ctl_pose.jsonl").display(),
-        env.dir.join("ctl_layout.jsonl").display(),
-        status_path.display()
-    )
-    .expect("write to python");
+    writeln!(py_in, "compare").expect("write to python");
     drop(py_in);
     let seen = wait_line(&py_out, "\"ok\": true", LIMIT);
-    let mut py = py;
     assert!(py.wait_exit(LIMIT).success(), "check_live.py failed");
     println!("{}", seen.last().expect("a summary"));
 }

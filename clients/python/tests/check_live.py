@@ -2,20 +2,21 @@
 
     python check_live.py --config LAYOUTD_TOML --out DIR [--poses 10]
 
-1. Connects from the layoutd.toml, subscribes to poses, layouts, scans and
-   frames, prints ``ready`` (the test starts the replay only then).
-2. Receives the first N poses, every layout meanwhile, a scan and a frame;
-   checks the arrays' lengths against the headers; writes the messages'
-   ``to_dict()`` as JSON lines to DIR/py_pose.jsonl, DIR/py_layout.jsonl;
-   prints ``received``.
-3. Reads one line ``compare POSE_JSONL LAYOUT_JSONL STATUS_JSON`` from stdin
-   (what ``layoutctl echo pose --json``, ``echo layout --json`` and
-   ``status --json`` printed in the same run) and checks that every pose and
-   the layout are equal to ours, keyframe for keyframe, and that ``status()``
-   has the document ``layoutctl status --json`` has.
+1. Connects from the layoutd.toml, subscribes to every topic, prints
+   ``ready`` (the test starts the replay only then).
+2. Receives the first N poses and, after each, every message of the other
+   topics; checks the arrays' lengths against the headers; prints
+   ``received``.
+3. Reads ``compare`` from stdin, then DIR/ctl_<topic>.jsonl (what
+   ``layoutctl echo <topic> --json`` printed in the same run) and
+   DIR/ctl_status.json (``layoutctl status --json``): every pose and the
+   layout must equal ours of the same keyframe; of the other topics, whose
+   subscribers keep only their last few messages, every message we also
+   have must equal ours, and at least one must be there; ``status()`` must
+   have layoutctl's document.
 4. Checks the errors: a root with nothing under it, a service of another
-   schema, a config that does not exist, a topic whose publisher is gone;
-   then ``realign()``.
+   schema, a config that does not exist or does not parse, a topic whose
+   publisher is gone; ``$LAYOUTD_CONFIG``; then ``realign()``.
 
 Prints one JSON line ``{"ok": true, ...}`` at the end; any failure raises.
 JSON is compared after parsing both sides with Python's json module (exact
@@ -59,70 +60,84 @@ def main():
     assert layoutd.fnv1a64(b"foobar") == 0x85944171F73967E8
 
     ld = layoutd.connect(args.config, timeout=60)
-    poses = ld.poses()
-    layouts = ld.layouts()
-    scans = ld.scans()
-    frames = ld.frames()
+    subs = {t: ld.subscribe(t) for t in layoutd.TOPICS}
     print("ready", flush=True)
 
-    got_poses, got_layouts = [], {}
-    scan = frame = None
-    while len(got_poses) < args.poses:
-        got_poses.append(poses.receive(timeout=120))
-        while (lay := layouts.try_receive()) is not None:
-            got_layouts[lay.keyframe_id] = lay
-        if scan is None:
-            scan = scans.receive(timeout=60)
-            frame = frames.receive(timeout=60)
-    if not got_layouts:
-        lay = layouts.receive(timeout=60)
-        got_layouts[lay.keyframe_id] = lay
+    # Every message of every topic, as received (drained after each pose).
+    got = {t: [] for t in layoutd.TOPICS}
+    while len(got["pose"]) < args.poses:
+        got["pose"].append(subs["pose"].receive(timeout=120))
+        for t, sub in subs.items():
+            if t != "pose":
+                while (m := sub.try_receive()) is not None:
+                    got[t].append(m)
+    for t in ("layout", "alignment", "scan", "frame", "labels"):
+        if not got[t]:
+            got[t].append(subs[t].receive(timeout=60))
 
     # Lengths from the headers, whatever Slice.len() says.
-    n = scan.raw.sample_count
-    if scan.samples.shape != (n,) or scan.samples.dtype.itemsize != 16:
-        fail(f"scan {scan.raw.sequence}: {scan.samples.shape} samples, header says {n}")
-    if not np.all((scan.angles >= 0) & (scan.angles < 2 * np.pi + 1e-6)):
-        fail(f"scan {scan.raw.sequence}: angles outside [0, 2 pi): past the data?")
-    h = frame.raw
-    if frame.data.size != h.payload_len or frame.image.shape != (h.height, h.width):
-        fail(f"frame {h.sequence}: {frame.data.size} bytes / {frame.image.shape}, header {h.payload_len} / {h.height}x{h.width}")
-    if frame.to_dict()["payload_len"] != h.payload_len:
-        fail("frame payload_len")
+    for scan in got["scan"]:
+        n = scan.raw.sample_count
+        if scan.samples.shape != (n,) or scan.samples.dtype.itemsize != 16:
+            fail(f"scan {scan.raw.sequence}: {scan.samples.shape} samples, header says {n}")
+        if not np.all((scan.angles >= 0) & (scan.angles < 2 * np.pi + 1e-6)):
+            fail(f"scan {scan.raw.sequence}: angles outside [0, 2 pi): past the data?")
+    for frame in got["frame"]:
+        h = frame.raw
+        if frame.data.size != h.payload_len or frame.image.shape != (h.height, h.width):
+            fail(
+                f"frame {h.sequence}: {frame.data.size} bytes / {frame.image.shape}, "
+                f"header {h.payload_len} / {h.height}x{h.width}"
+            )
+    for lab in got["labels"]:
+        h = lab.raw
+        if lab.labels.shape != (h.height, h.width):
+            fail(f"labels of keyframe {h.keyframe_id}: {lab.labels.shape}, header {h.height}x{h.width}")
 
     with open(os.path.join(args.out, "py_pose.jsonl"), "w") as f:
-        for p in got_poses:
+        for p in got["pose"]:
             f.write(json.dumps(p.to_dict()) + "\n")
-    with open(os.path.join(args.out, "py_layout.jsonl"), "w") as f:
-        for lay in got_layouts.values():
-            f.write(json.dumps(lay.to_dict()) + "\n")
     print("received", flush=True)
 
     line = sys.stdin.readline().split()
-    if len(line) != 4 or line[0] != "compare":
-        fail(f"expected 'compare POSES LAYOUT STATUS' on stdin, got {line}")
-    ctl_poses = [json.loads(x) for x in open(line[1]) if x.strip()]
-    ctl_layouts = [json.loads(x) for x in open(line[2]) if x.strip()]
-    ctl_status = json.load(open(line[3]))
+    if line != ["compare"]:
+        fail(f"expected 'compare' on stdin, got {line}")
+    ctl = {}
+    for t in layoutd.TOPICS:
+        with open(os.path.join(args.out, f"ctl_{t}.jsonl")) as f:
+            ctl[t] = [json.loads(x) for x in f if x.strip()]
+    with open(os.path.join(args.out, "ctl_status.json")) as f:
+        ctl_status = json.load(f)
 
-    ours = {p.keyframe_id: p.to_dict() for p in got_poses}
-    if len(ctl_poses) != args.poses:
-        fail(f"layoutctl printed {len(ctl_poses)} poses, {args.poses} expected")
-    for c in ctl_poses:
-        kf = c["keyframe_id"]
-        if kf not in ours:
-            fail(f"pose of keyframe {kf}: layoutctl has it, we do not (ours: {sorted(ours)})")
-        if ours[kf] != c:
-            diff = {k: (c.get(k), ours[kf].get(k)) for k in set(c) | set(ours[kf]) if c.get(k) != ours[kf].get(k)}
-            fail(f"pose of keyframe {kf} differs from layoutctl's: {diff}")
-    if not ctl_layouts:
-        fail("layoutctl printed no layout")
-    for c in ctl_layouts:
-        kf = c["keyframe_id"]
-        if kf not in got_layouts:
-            fail(f"layout of keyframe {kf}: layoutctl has it, we do not (ours: {sorted(got_layouts)})")
-        if got_layouts[kf].to_dict() != c:
-            fail(f"layout of keyframe {kf} differs from layoutctl's")
+    # Each of layoutctl's messages against ours of the same keyframe (or
+    # sequence, for the drivers' topics): equal to one of them. Every pose
+    # and the layout must be there; of the others (whose subscribers keep
+    # only the last few), at least one.
+    matched = {}
+    for t in layoutd.TOPICS:
+        key = "sequence" if t in ("scan", "frame") else "keyframe_id"
+        ours = {}
+        for m in got[t]:
+            ours.setdefault(getattr(m.raw, key), []).append(m)
+        if not ctl[t]:
+            fail(f"layoutctl printed no {t}")
+        matched[t] = []
+        for c in ctl[t]:
+            k = c[key]
+            if k not in ours:
+                if t in ("pose", "layout"):
+                    fail(f"{t} {key} {k}: layoutctl has it, we do not (ours: {sorted(ours)})")
+                continue
+            dicts = [m.to_dict() for m in ours[k]]
+            if c not in dicts:
+                d = dicts[0]
+                diff = {x: (c.get(x), d.get(x)) for x in set(c) | set(d) if c.get(x) != d.get(x)}
+                fail(f"{t} {key} {k} differs from layoutctl's: {str(diff)[:2000]}")
+            matched[t].append(k)
+        if not matched[t]:
+            fail(f"{t}: none of layoutctl's {[c[key] for c in ctl[t]]} among ours {sorted(ours)}")
+    if len(matched["pose"]) != args.poses:
+        fail(f"{len(matched['pose'])} poses compared, {args.poses} expected")
 
     reply = ld.status()
     mine = reply.to_dict()
@@ -174,11 +189,27 @@ def main():
             fail(f"ConfigError: {e}")
         errors["config"] = str(e)
 
+    # The config as layoutctl finds it: $LAYOUTD_CONFIG without an argument.
+    os.environ[layoutd.CONFIG_ENV] = args.config
+    found = layoutd.resolve()
+    if found.root != ld.root or not found.config_source.startswith("$LAYOUTD_CONFIG="):
+        fail(f"resolve() with $LAYOUTD_CONFIG: {found}")
+    bad = os.path.join(args.out, "bad-layoutd.toml")
+    with open(bad, "w") as f:
+        f.write("[ipc]\nroot = \n")
+    try:
+        layoutd.connect(bad)
+        fail("connect with a broken config succeeded")
+    except layoutd.ConfigError as e:
+        if bad not in str(e) or "line 2" not in str(e):
+            fail(f"ConfigError without file and line: {e}")
+        errors["config_syntax"] = str(e)
+
     # The replay has ended: its scan publisher is gone.
     try:
-        while scans.try_receive() is not None:
+        while subs["scan"].try_receive() is not None:
             pass
-        scans.receive(timeout=0.2)
+        subs["scan"].receive(timeout=0.2)
         fail("a scan arrived after the replay ended")
     except layoutd.NoMessageYet as e:
         if "no publisher is attached" not in str(e):
@@ -193,11 +224,10 @@ def main():
         json.dumps(
             {
                 "ok": True,
-                "poses": len(got_poses),
-                "pose_keyframes": sorted(ours),
-                "layouts_compared": [c["keyframe_id"] for c in ctl_layouts],
-                "scan_samples": int(n),
-                "frame": [int(h.width), int(h.height)],
+                "compared": matched,
+                "received": {t: len(v) for t, v in got.items()},
+                "scan_samples": int(got["scan"][0].raw.sample_count),
+                "frame": [int(got["frame"][0].raw.width), int(got["frame"][0].raw.height)],
                 "status": mine["message"],
                 "realign": realigned.message,
                 "errors": errors,
