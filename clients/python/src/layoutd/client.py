@@ -57,7 +57,11 @@ _LOOK_INTERVAL_S = 0.05
 # The longest single WaitSet wait (a wait "forever" is a loop of these).
 _LONG_WAIT_S = 3600.0
 
-_SIGNAL_MODE = iox2.SignalHandlingMode.HandleTerminationRequests
+# iceoryx2's own SIGINT/SIGTERM handling stays off: once installed (at the
+# first wait) it replaces Python's handler process-wide, so Ctrl-C outside a
+# wait would be lost. With it off, a signal ends a wait early (EINTR) and
+# Python raises KeyboardInterrupt as everywhere else.
+_SIGNAL_MODE = iox2.SignalHandlingMode.Disabled
 
 
 def _text(x) -> str:
@@ -90,7 +94,8 @@ def _verifier():
 
 
 def _interrupted(result):
-    """A WaitSet ended by SIGINT/SIGTERM: as Python would have it."""
+    """A WaitSet ended by a termination request (only with iceoryx2's signal
+    handling on, which this package leaves off): as Python would have it."""
     if result == iox2.WaitSetRunResult.Interrupt:
         raise KeyboardInterrupt
     if result == iox2.WaitSetRunResult.TerminationRequest:
