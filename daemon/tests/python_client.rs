@@ -47,9 +47,9 @@ const ECHOES: [(&str, usize); 6] = [
     ("pose", POSES),
     ("layout", 1),
     ("alignment", POSES),
-    ("scan", 3),
-    ("frame", 3),
-    ("labels", 3),
+    ("scan", 6),
+    ("frame", 6),
+    ("labels", 6),
 ];
 /// Deadline of each wait.
 const LIMIT: Duration = Duration::from_secs(180);
