@@ -323,12 +323,21 @@ fn by_hand_commands_as_a_new_user() {
         user.name,
         wall.as_secs_f64()
     );
-    for (secs, cmd) in step_times(&trace, start_epoch + wall.as_secs_f64()) {
+    let steps = step_times(&trace, start_epoch + wall.as_secs_f64());
+    println!("  commands in the order they started, each until the next one started:");
+    for (secs, cmd) in &steps {
         let cmd: String = cmd.chars().take(70).collect();
         println!("  {secs:7.1} s  {cmd}");
     }
+    // From the start of the Python line to the next command (`kill`).
+    let python_s: f64 = steps
+        .iter()
+        .skip_while(|(_, c)| !c.contains("bin/python -c"))
+        .take_while(|(_, c)| !c.starts_with("kill"))
+        .map(|(s, _)| s)
+        .sum();
     println!(
-        "  first pose: keyframe {} ({})",
+        "  first pose: keyframe {} ({}), {python_s:.1} s after the Python line started",
         pose["keyframe_id"], pose["alignment_state"]
     );
 
