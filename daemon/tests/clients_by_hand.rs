@@ -341,12 +341,19 @@ fn by_hand_commands_as_a_new_user() {
         pose["keyframe_id"], pose["alignment_state"]
     );
 
-    // Another user's layoutd is out of reach, and the package says why.
+    // Another user's layoutd is out of reach, and the package says why. As
+    // on a robot, iceoryx2's root path is in a folder only its owner may
+    // enter (/run/layoutd is 0700, systemd/layoutd.tmpfiles.conf); the
+    // configs stay readable, as /etc/layoutd's are.
     let env2 = Env::new("bh", "owner");
+    let run = env2.dir.join("run");
+    fs::create_dir_all(&run).expect("run dir");
+    fs::set_permissions(&run, std::os::unix::fs::PermissionsExt::from_mode(0o700))
+        .expect("chmod 0700");
     let iox = env2.dir.join("iceoryx2.toml");
     fs::write(
         &iox,
-        format!("[global]\nroot-path = \"{}/iox2/\"\n", env2.dir.display()),
+        format!("[global]\nroot-path = \"{}/iceoryx2/\"\n", run.display()),
     )
     .expect("iceoryx2.toml");
     fs::write(
@@ -375,8 +382,10 @@ fn by_hand_commands_as_a_new_user() {
     let said = String::from_utf8_lossy(&denied.stdout);
     assert!(
         denied.status.success()
-            && said.contains("PermissionDenied: permission denied:")
-            && said.contains("belongs to uid 0"),
+            && said.contains(&format!(
+                "PermissionDenied: permission denied: {} belongs to uid 0",
+                run.display()
+            )),
         "another user's layoutd: {said}\n{}",
         String::from_utf8_lossy(&denied.stderr)
     );

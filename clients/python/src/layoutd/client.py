@@ -163,10 +163,10 @@ class Connection:
         iceoryx2 makes its files and folders owner-only, so another user's
         daemon is invisible (or its node cannot be created next to it)."""
         root = self.iceoryx2_root_path
-        if not os.path.isdir(root):
-            return
         me = os.geteuid()
-        found = _unreadable(root, 3)
+        found = _blocked(root)
+        if found is None and os.path.isdir(root):
+            found = _unreadable(root, 3)
         if found is None:
             return
         path, owner = found
@@ -490,6 +490,29 @@ def _list(names, shown=8) -> str:
     if len(names) > shown:
         out += f", ... ({len(names)} in all)"
     return out
+
+
+def _blocked(root):
+    """The folder on the way to the iceoryx2 root path that this user cannot
+    enter (``/run/layoutd`` is 0700 on a robot), or the root path itself when
+    it cannot use it, with its owner; None when the way is open or the path
+    does not exist yet."""
+    path = os.path.abspath(root)
+    parts = [p for p in path.split("/") if p]
+    cur = "/"
+    st = os.stat(cur)
+    for part in parts:
+        nxt = os.path.join(cur, part)
+        try:
+            st = os.stat(nxt)
+        except PermissionError:
+            return cur, os.stat(cur).st_uid
+        except OSError:
+            return None
+        cur = nxt
+    if os.path.isdir(cur) and not os.access(cur, os.R_OK | os.W_OK | os.X_OK):
+        return cur, st.st_uid
+    return None
 
 
 def _unreadable(directory, depth):
