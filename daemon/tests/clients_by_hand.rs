@@ -18,9 +18,10 @@
 //!
 //! The user is made here (`useradd`, a unique name; removed at the end with
 //! its home), so the test needs root: it skips with a message otherwise, and
-//! when python3 or its venv module is missing. The user's pip cache lives
-//! under the target directory (handed to each run's user), so later runs
-//! download nothing.
+//! when python3 or its venv module is missing. The block runs from a copy of
+//! what it reads of the checkout (`clients/python`), which the user can read
+//! wherever the clone is. The user's pip cache lives under the target
+//! directory (handed to each run's user), so later runs download nothing.
 //!
 //! Then, as a user who is not the daemon's: a layoutd started by this test
 //! (root) is out of reach for the new user, and the Python package says so
@@ -116,6 +117,14 @@ fn install(destdir: &Path) {
         );
     }
     assert!(installed > 0, "make -n install printed no install line");
+}
+
+/// Whether a user other than the owner may enter `path` (every folder on
+/// the way has the "x" bit for others).
+fn others_can_enter(path: &Path) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    path.ancestors()
+        .all(|p| fs::metadata(p).is_ok_and(|m| !m.is_dir() || m.permissions().mode() & 0o001 != 0))
 }
 
 /// A user made for the test, removed (with its home and its shared memory)
@@ -269,11 +278,29 @@ fn by_hand_commands_as_a_new_user() {
         "chown the pip cache",
     );
     let path = format!("{}:/usr/local/bin:/usr/bin:/bin", bin.display());
+    if !others_can_enter(&pip_cache) {
+        eprintln!(
+            "note: {} is not reachable by other users: the new user's pip downloads without a cache",
+            pip_cache.display()
+        );
+    }
+    // What the block reads of the checkout (`./clients/python`), copied where
+    // the new user may read it whatever the checkout's own permissions (a
+    // clone under /root is not).
+    let checkout = env.dir.join("checkout");
+    fs::create_dir_all(checkout.join("clients")).expect("checkout dir");
+    run_ok(
+        Command::new("cp")
+            .arg("-r")
+            .arg(python_support::package_dir())
+            .arg(checkout.join("clients/python")),
+        "copy clients/python",
+    );
 
-    // The block, verbatim, from the checkout's root.
+    // The block, verbatim, from the (copied) checkout's root.
     let t0 = Instant::now();
     let mut child = user
-        .bash(&repo_root(), &path, &pip_cache)
+        .bash(&checkout, &path, &pip_cache)
         .env("PS4", "+ @${EPOCHREALTIME} ")
         .args(["-e", "-o", "pipefail", "-x", "-c", &block])
         .stdin(Stdio::null())
