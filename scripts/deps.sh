@@ -83,3 +83,12 @@ if ! libclang_usable; then
 fi
 
 command -v cc >/dev/null || apt_install "crates that build C, and the C client" gcc
+command -v pkg-config >/dev/null || apt_install "the C client's pkg-config file is checked by its tests" pkg-config
+# The Python client's tests make a venv (Debian's python3 has no venv module
+# without python3-venv).
+if command -v python3 >/dev/null; then
+	python3 -c 'import venv, ensurepip' 2>/dev/null ||
+		apt_install "the Python client's tests make a venv" python3-venv
+else
+	apt_install "the Python client and its tests" python3 python3-venv
+fi
