@@ -207,17 +207,35 @@ pub struct Labels {
     pub data: Vec<u8>,
 }
 
+/// What a keyframe does once its pose is out: the caller's answer to the
+/// pose ([`KeyframeStage::process_then`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AfterPose {
+    /// The floor plan, and the labels when asked for.
+    Layout,
+    /// The caller is behind: the keyframe goes into the map (so later
+    /// layouts are the same as if nothing had been skipped) and its corners
+    /// are detected for the next keyframe's tracking, but the floor plan
+    /// and the labels, views of the map that change nothing, are skipped.
+    MapOnly,
+}
+
 /// Everything a keyframe produced.
 #[derive(Debug, Clone)]
 pub struct KeyframeReport {
     /// The pose (also handed to the `on_pose` callback before the layout).
     pub pose: PoseReport,
     /// The floor plan after this keyframe (`None` for a LiDAR-only pose:
-    /// the map is not updated without the engine).
+    /// the map is not updated without the engine; `None` too when the
+    /// caller answered [`AfterPose::MapOnly`]).
     pub plan: Option<FloorPlan>,
     /// Labels: the engine's own (`EngineParams::segmentation_size`), or, on
     /// request, rendered at the frame's size while the alignment is usable.
     pub labels: Option<Labels>,
+    /// The caller answered [`AfterPose::MapOnly`]: the floor plan was not made.
+    pub layout_skipped: bool,
+    /// ... and labels that would have been rendered were not.
+    pub labels_skipped: bool,
 }
 
 /// The per-scan half: filtering, odometry and keyframe selection.
@@ -432,6 +450,24 @@ impl KeyframeStage {
         labels: bool,
         on_pose: impl FnOnce(&PoseReport),
     ) -> KeyframeReport {
+        self.process_then(kf, frame, labels, |p| {
+            on_pose(p);
+            AfterPose::Layout
+        })
+    }
+
+    /// [`Self::process`] where `on_pose` also says what follows the pose:
+    /// a caller that is behind answers [`AfterPose::MapOnly`] and the
+    /// keyframe's floor plan and labels are skipped (the map, the alignment
+    /// and the tracking are the same either way). Not asked for a LiDAR-only
+    /// pose, which has no layout.
+    pub fn process_then(
+        &mut self,
+        kf: &Keyframe,
+        frame: Option<FrameRef<'_>>,
+        labels: bool,
+        on_pose: impl FnOnce(&PoseReport) -> AfterPose,
+    ) -> KeyframeReport {
         let id = self.next_id;
         self.next_id += 1;
         let mut events = Vec::new();
@@ -515,8 +551,21 @@ impl KeyframeStage {
             events,
             alignment_changed,
         };
-        on_pose(&pose);
-        let layout = self.engine.update_layout(&data);
+        let after = on_pose(&pose);
+        self.engine.complete_keyframe();
+        self.engine.add_to_map(&data);
+        if after == AfterPose::MapOnly {
+            let rendered = labels || self.engine.params().segmentation_size.is_some();
+            let labels_skipped = rendered && pose.camera_pose.is_some();
+            return KeyframeReport {
+                pose,
+                plan: None,
+                labels: None,
+                layout_skipped: true,
+                labels_skipped,
+            };
+        }
+        let layout = self.engine.layout();
         let labels = match (layout.labels, self.engine.params().segmentation_size) {
             (Some(data), Some((width, height))) => Some(Labels {
                 width,
@@ -541,6 +590,8 @@ impl KeyframeStage {
             pose,
             plan: Some(layout.plan),
             labels,
+            layout_skipped: false,
+            labels_skipped: false,
         }
     }
 
@@ -603,7 +654,7 @@ impl KeyframeStage {
         kf: &Keyframe,
         why: LidarOnlyReason,
         events: Vec<PipelineEvent>,
-        on_pose: impl FnOnce(&PoseReport),
+        on_pose: impl FnOnce(&PoseReport) -> AfterPose,
     ) -> KeyframeReport {
         let mirrored = self.engine.alignment().is_some_and(|h| h.mirrored);
         let status = self.engine.status().clone();
@@ -622,11 +673,14 @@ impl KeyframeStage {
             events,
             alignment_changed: false,
         };
-        on_pose(&pose);
+        // No layout to skip: the answer does not matter.
+        let _ = on_pose(&pose);
         KeyframeReport {
             pose,
             plan: None,
             labels: None,
+            layout_skipped: false,
+            labels_skipped: false,
         }
     }
 }

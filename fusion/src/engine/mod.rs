@@ -38,7 +38,7 @@ use crate::lidar::lines::{extract_lines, LineParams as LidarLineParams};
 use crate::lidar::odometry::{LidarOdometry, OdometryError, OdometryParams, OdometryUpdate};
 use crate::lidar::wall_map::{WallMap, WallMapParams};
 use crate::planar::{OdometryKeyframe, PlanarParams, PlanarStep, PlanarTracker, VisionInput};
-use crate::vision::frontend::{Frame, FrontEnd, FrontEndParams};
+use crate::vision::frontend::{Features, Frame, FrontEnd, FrontEndParams};
 use crate::vision::topdown::floor_homography;
 use crate::vision::GrayView;
 use layoutd_dataset::Return;
@@ -259,6 +259,10 @@ pub struct KeyframeOutput {
 struct PrevKeyframe {
     pose: Se2,
     frame: Frame,
+    /// Its corners (what the next keyframe's KLT tracks) are still to be
+    /// detected: [`KeyframeEngine::complete_keyframe`] does it after the
+    /// pose is out, `process_pose` before the next KLT at the latest.
+    corners_pending: bool,
 }
 
 /// Stage 2: per-keyframe vision, alignment, map and layout.
@@ -411,6 +415,8 @@ impl KeyframeEngine {
     /// the recursive-RANSAC alignment. The map and the layout wait for
     /// [`Self::update_layout`], so a daemon can publish the pose first.
     pub fn process_pose(&mut self, kf: &KeyframeData) -> Result<PoseOutput, EngineError> {
+        // The previous keyframe's corners, if its caller did not complete it.
+        self.complete_keyframe();
         let t_start = Instant::now();
         let pyramid = self
             .front_end
@@ -436,15 +442,21 @@ impl KeyframeEngine {
                 None => self.floor_prior(&prev.pose, &kf.pose),
             }
         });
-        // Corners and segments of this frame on a second thread while the
-        // KLT tracks the previous keyframe into its pyramid, the two sharing
-        // the KLT's features: the results do not depend on the threads.
-        let (features, klt) = self.front_end.features_and_track(
+        // The segments of this frame (its vanishing point) on a second
+        // thread while the KLT tracks the previous keyframe into its
+        // pyramid, the two sharing the KLT's features: the results do not
+        // depend on the threads. Its corners are only the next keyframe's
+        // KLT's: detected after the pose (`complete_keyframe`).
+        let (segments, klt) = self.front_end.segments_and_track(
             &pyramid,
             self.prev.as_ref().map(|p| &p.frame),
             prior.as_ref(),
             self.params.parallel_front_end,
         );
+        let features = Features {
+            corners: Vec::new(),
+            segments,
+        };
         let frame = self.front_end.finish(pyramid, features);
         let t_vision = Instant::now();
 
@@ -540,6 +552,7 @@ impl KeyframeEngine {
         self.prev = Some(PrevKeyframe {
             pose: kf.pose,
             frame,
+            corners_pending: true,
         });
         self.keyframes += 1;
 
@@ -570,13 +583,39 @@ impl KeyframeEngine {
         })
     }
 
+    /// What of a keyframe the next one needs and its pose did not: the
+    /// corners the next KLT tracks from this frame. Idempotent; the next
+    /// [`Self::process_pose`] calls it too, so skipping it changes nothing
+    /// but when the time is spent.
+    pub fn complete_keyframe(&mut self) {
+        if let Some(prev) = self.prev.as_mut().filter(|p| p.corners_pending) {
+            prev.frame.corners = self.front_end.corners(&prev.frame.pyramid);
+            prev.corners_pending = false;
+        }
+    }
+
     /// The rest of a keyframe after [`Self::process_pose`] (docs/design.md
-    /// §7): wall lines of the scan into the map at the keyframe's pose, the
-    /// floor plan, and the segmentation when enabled and aligned.
+    /// §7): [`Self::complete_keyframe`], [`Self::add_to_map`] and
+    /// [`Self::layout`].
     pub fn update_layout(&mut self, kf: &KeyframeData) -> LayoutOutput {
+        self.complete_keyframe();
+        self.add_to_map(kf);
+        self.layout()
+    }
+
+    /// The keyframe's scan into the map at its (fused) pose: wall lines
+    /// into the wall map, the scan into the floor plan's free space. What
+    /// the next layouts are made of, so it is never skipped.
+    pub fn add_to_map(&mut self, kf: &KeyframeData) {
         let lines = extract_lines(kf.points, &self.params.lidar_lines);
         self.walls.insert(&self.map_pose, &lines, kf.id as usize);
         self.plan_builder.add_scan(&self.map_pose, kf.points);
+    }
+
+    /// The floor plan from the map as it stands, and the segmentation when
+    /// enabled and aligned: a view of the map that changes nothing, so a
+    /// caller that is behind may skip it.
+    pub fn layout(&self) -> LayoutOutput {
         let mirrored =
             self.aligner.status().usable && self.aligner.best().is_some_and(|h| h.mirrored);
         let plan = self.plan_builder.plan(&self.walls, mirrored);

@@ -159,11 +159,25 @@ impl FrontEnd {
     /// pyramid and the settings, so it can run on another thread while the
     /// KLT tracks the previous keyframe into the same pyramid.
     pub fn features(&self, pyramid: &Pyramid) -> Features {
+        Features {
+            corners: self.corners(pyramid),
+            segments: self.segments(pyramid),
+        }
+    }
+
+    /// The corners of [`Self::features`] alone: what the KLT tracks from
+    /// this frame into the next keyframe, so a caller may detect them after
+    /// this keyframe's outputs are out.
+    pub fn corners(&self, pyramid: &Pyramid) -> Vec<Point2<f32>> {
+        corners::detect(pyramid, &self.params.corners)
+    }
+
+    /// The line segments of [`Self::features`] alone: what this frame's
+    /// vanishing point ([`Self::finish`]) needs.
+    pub fn segments(&self, pyramid: &Pyramid) -> Vec<LineSegment> {
         let p = &self.params;
-        let corners = corners::detect(pyramid, &p.corners);
         let ll = p.line_level.min(pyramid.num_levels() - 1);
-        let segments = lines::detect_segments(&pyramid.level(ll), (1u32 << ll) as f32, &p.lines);
-        Features { corners, segments }
+        lines::detect_segments(&pyramid.level(ll), (1u32 << ll) as f32, &p.lines)
     }
 
     /// The vertical split of the segments and the vanishing point, which
@@ -250,14 +264,37 @@ impl FrontEnd {
         prior: Option<&Matrix3<f64>>,
         parallel: bool,
     ) -> (Features, Option<Vec<Track>>) {
+        self.beside_track(pyramid, prev, prior, parallel, || self.features(pyramid))
+    }
+
+    /// [`Self::features_and_track`] with the segments alone: the corners,
+    /// which only the next keyframe's KLT reads, are left to
+    /// [`Self::corners`] once this keyframe's pose is out.
+    pub fn segments_and_track(
+        &self,
+        pyramid: &Pyramid,
+        prev: Option<&Frame>,
+        prior: Option<&Matrix3<f64>>,
+        parallel: bool,
+    ) -> (Vec<LineSegment>, Option<Vec<Track>>) {
+        self.beside_track(pyramid, prev, prior, parallel, || self.segments(pyramid))
+    }
+
+    /// `side` and the KLT from `prev` into `pyramid`, `side` first on the
+    /// helper thread when `parallel` (see [`Self::features_and_track`]).
+    fn beside_track<T: Send>(
+        &self,
+        pyramid: &Pyramid,
+        prev: Option<&Frame>,
+        prior: Option<&Matrix3<f64>>,
+        parallel: bool,
+        side: impl FnOnce() -> T + Send,
+    ) -> (T, Option<Vec<Track>>) {
         let Some(prev) = prev else {
-            return (self.features(pyramid), None);
+            return (side(), None);
         };
         if !parallel {
-            return (
-                self.features(pyramid),
-                Some(self.track_into(prev, pyramid, prior)),
-            );
+            return (side(), Some(self.track_into(prev, pyramid, prior)));
         }
         let pts = &prev.corners;
         let chunks = pts.len().div_ceil(KLT_CHUNK);
@@ -276,7 +313,7 @@ impl FrontEnd {
         };
         let (features, mut parts) = std::thread::scope(|s| {
             let helper = s.spawn(|| {
-                let features = self.features(pyramid);
+                let features = side();
                 (features, work())
             });
             let mut parts = work();
