@@ -61,6 +61,7 @@ pub use sections::daemon::{
     AlignmentConfig, DaemonConfig, Handedness, IntrinsicsConfig, KeyframeConfig,
     LocalizationConfig, PairingConfig, PublishConfig, QueueConfig, WatchdogConfig,
 };
+pub use sections::daemon::{SchedulingConfig, YieldingConfig};
 pub use sections::replay::{OnMalformed, Pacing, ReplayConfig, MAX_REPLAY_SPEED};
 pub use sections::rplidar::{
     LidarModel, RplidarConfig, RplidarTimeouts, ScanMode, ALLOWED_BAUDS, MAX_SCAN_MODE_NAME_LEN,

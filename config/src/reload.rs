@@ -33,6 +33,7 @@ pub const LIVE_KEYS: &[&str] = &[
     "daemon.alignment.max_hypotheses",
     "daemon.alignment.min_pair_rotation_rad",
     "daemon.publish",
+    "daemon.yielding",
 ];
 
 /// Whether a change of `key` (a dotted key path) can be applied live.

@@ -272,6 +272,58 @@ impl WatchdogConfig {
     }
 }
 
+/// `[daemon.yielding]`: what gives way when the engine falls behind, so
+/// the pose path (scan ingest, ICP, alignment tracking, pose publish) keeps
+/// its deadline (docs/design.md §2.3).
+///
+/// Only the floor plan (the `layout` message) and the labels of a keyframe
+/// are skipped: views of the map that change nothing. The keyframe still
+/// goes into the map, its corners are still detected for the next
+/// keyframe's tracking, and the alignment (what notices a knock of the
+/// mount) runs on every keyframe; the next layout published is the same as
+/// if nothing had been skipped. Skips are counted in the alignment status
+/// (`layouts_skipped`, `labels_skipped`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct YieldingConfig {
+    /// Skip a keyframe's layout and labels when, once its pose is
+    /// published, the next keyframe is already waiting for the engine.
+    pub on_backlog: bool,
+    /// Also skip them when the pose came later than this after the scan
+    /// arrived, s; 0 disables the budget, at most 10.
+    pub pose_budget_s: f64,
+}
+
+impl Default for YieldingConfig {
+    fn default() -> Self {
+        YieldingConfig {
+            on_backlog: true,
+            pose_budget_s: 0.0,
+        }
+    }
+}
+
+impl YieldingConfig {
+    /// [`Self::pose_budget_s`] as a duration; `None` when disabled.
+    pub fn pose_budget(&self) -> Option<Duration> {
+        (self.pose_budget_s > 0.0).then(|| secs(self.pose_budget_s))
+    }
+}
+
+/// `[daemon.scheduling]`: the priority of the pose path's threads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SchedulingConfig {
+    /// Real-time (`SCHED_FIFO`) priority the daemon gives its two pose-path
+    /// threads (ingest and engine, and the engine's front-end helper), so a
+    /// CPU-bound process beside it cannot delay a pose; 1..=99, or 0 to
+    /// keep the scheduling the process was started with (the systemd unit's
+    /// `CPUSchedulingPolicy=`). Needs `CAP_SYS_NICE` or an `RLIMIT_RTPRIO`
+    /// of at least this (`LimitRTPRIO=`); when refused, the daemon says so
+    /// and runs on at the priority it has.
+    pub pose_priority: u32,
+}
+
 /// `[daemon]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -298,6 +350,10 @@ pub struct DaemonConfig {
     pub queues: QueueConfig,
     /// systemd watchdog.
     pub watchdog: WatchdogConfig,
+    /// What gives way when the engine is behind.
+    pub yielding: YieldingConfig,
+    /// The pose path's thread priority.
+    pub scheduling: SchedulingConfig,
 }
 
 impl Default for DaemonConfig {
@@ -313,6 +369,8 @@ impl Default for DaemonConfig {
             localization: LocalizationConfig::default(),
             queues: QueueConfig::default(),
             watchdog: WatchdogConfig::default(),
+            yielding: YieldingConfig::default(),
+            scheduling: SchedulingConfig::default(),
         }
     }
 }
@@ -381,6 +439,20 @@ impl DaemonConfig {
             0.5,
             600.0,
             "s",
+        );
+        c.table("yielding").f64_in(
+            "pose_budget_s",
+            self.yielding.pose_budget_s,
+            0.0,
+            10.0,
+            "s (0 disables)",
+        );
+        c.table("scheduling").int_in(
+            "pose_priority",
+            self.scheduling.pose_priority,
+            0,
+            99,
+            "(0 keeps the started scheduling)",
         );
     }
 }

@@ -18,10 +18,11 @@ use std::time::Duration;
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 use layoutd_config::Config;
+use layoutd_config::YieldingConfig;
 use layoutd_fusion::align::AlignmentState as EngineAlignState;
 use layoutd_fusion::engine::FloorPlan;
 use layoutd_fusion::pipeline::{
-    FrameRef, KeyframeReport, KeyframeStage, PipelineEvent, PoseReport, PoseSource,
+    AfterPose, FrameRef, KeyframeReport, KeyframeStage, PipelineEvent, PoseReport, PoseSource,
 };
 use layoutd_ipc::transport::{
     AlignmentPublisher, ControlServer, Ipc, IpcError, IpcOptions, IpcService, LabelsPublisher,
@@ -79,6 +80,56 @@ struct Outputs {
     acks: LockstepAcks,
 }
 
+impl Outputs {
+    /// The node and the publishers, and the control server.
+    fn open(
+        root: &str,
+        iceoryx2_config: Option<&std::path::Path>,
+        lockstep: bool,
+    ) -> Result<(Self, ControlServer<IpcService>), IpcError> {
+        let ipc = Ipc::open_with(
+            root,
+            &IpcOptions::new("layoutd").iceoryx2_config(iceoryx2_config),
+        )?;
+        let pose = ipc.pose_publisher()?;
+        let layout = ipc.layout_publisher()?;
+        let alignment = ipc.alignment_publisher()?;
+        let control = ipc.control_server()?;
+        Ok((
+            Outputs {
+                ipc,
+                pose,
+                layout,
+                alignment,
+                labels: None,
+                acks: LockstepAcks::new(lockstep),
+            },
+            control,
+        ))
+    }
+}
+
+/// Whether what follows a keyframe's pose gives way (`[daemon.yielding]`,
+/// docs/design.md §2.3): the floor plan and the labels are skipped when the
+/// next keyframe is already waiting (`waiting` candidates queued) or the
+/// pose came later than the budget after the scan arrived. A lockstep
+/// replay (`lockstep`) never yields: it waits for each keyframe, and its
+/// outputs must be those of the offline runner.
+pub fn after_pose(
+    y: &YieldingConfig,
+    lockstep: bool,
+    waiting: usize,
+    since_scan: Duration,
+) -> AfterPose {
+    let backlog = y.on_backlog && waiting > 0;
+    let late = y.pose_budget().is_some_and(|b| since_scan > b);
+    if !lockstep && (backlog || late) {
+        AfterPose::MapOnly
+    } else {
+        AfterPose::Layout
+    }
+}
+
 struct EngineLoop {
     config: Config,
     shared: Arc<Shared>,
@@ -88,33 +139,24 @@ struct EngineLoop {
     stale_bits: u32,
     /// The frame poses and layouts are published in.
     frame: MapFrame,
+    /// Keyframes whose floor plan gave way to the pose path.
+    layouts_skipped: u64,
+    /// ... and whose labels did.
+    labels_skipped: u64,
 }
 
 /// Runs the engine thread until a stop is requested (or ingest is gone);
 /// saves the state before returning. `ready` gets `Ok` once every service
 /// is offered.
 pub fn run(setup: EngineSetup, ready: Sender<Result<(), NotReady>>) -> Result<(), DaemonError> {
-    let opened = (|| {
-        let ipc = Ipc::open_with(
-            &setup.root,
-            &IpcOptions::new("layoutd").iceoryx2_config(setup.iceoryx2_config.as_deref()),
-        )?;
-        let pose = ipc.pose_publisher()?;
-        let layout = ipc.layout_publisher()?;
-        let alignment = ipc.alignment_publisher()?;
-        let control = ipc.control_server()?;
-        Ok::<_, IpcError>((
-            Outputs {
-                ipc,
-                pose,
-                layout,
-                alignment,
-                labels: None,
-                acks: LockstepAcks::new(setup.config.replay.lockstep),
-            },
-            control,
-        ))
-    })();
+    // The pose path: this thread's priority first (the front end's helper
+    // thread inherits it).
+    super::sched::pose_thread("engine", setup.config.daemon.scheduling.pose_priority);
+    let opened = Outputs::open(
+        &setup.root,
+        setup.iceoryx2_config.as_deref(),
+        setup.config.replay.lockstep,
+    );
     let (mut out, control) = match opened {
         Ok(o) => o,
         Err(e) => {
@@ -131,6 +173,8 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), NotReady>>) -> Result<()
         last_stamp_ns: 0,
         stale_bits: 0,
         frame: MapFrame::new_session(),
+        layouts_skipped: 0,
+        labels_skipped: 0,
     };
     tracing::info!(
         map_id = format_args!("{:016x}", lp.frame.map_id),
@@ -190,7 +234,7 @@ impl EngineLoop {
             match candidates.recv_timeout(TICK) {
                 Ok(c) => {
                     let sequence = c.sequence;
-                    self.keyframe(&c, out);
+                    self.keyframe(&c, out, candidates);
                     if let Some(frame) = c.frame {
                         frame_pool.give(frame.pixels);
                     }
@@ -212,6 +256,8 @@ impl EngineLoop {
             dropped_keyframes: self.shared.dropped_keyframes.load(Ordering::Relaxed),
             stale_sensors: self.stale_bits,
             frame: Some(self.frame),
+            layouts_skipped: self.layouts_skipped,
+            labels_skipped: self.labels_skipped,
             ..Default::default()
         }
     }
@@ -335,9 +381,11 @@ impl EngineLoop {
     }
 
     /// One keyframe: down into the pipeline once (the pose comes back
-    /// first, published at once; then the layout and labels), then the rest
-    /// published, and the state saved when the alignment changed.
-    fn keyframe(&mut self, c: &Candidate, out: &mut Outputs) {
+    /// first, published at once; then the layout and labels, unless they
+    /// give way: [`after_pose`] with the candidates queued behind this one
+    /// once its pose is out), then the rest published, and the state saved
+    /// when the alignment changed.
+    fn keyframe(&mut self, c: &Candidate, out: &mut Outputs, queue: &Receiver<Candidate>) {
         self.last_stamp_ns = c.keyframe.stamp_ns;
         let frame = c.frame.as_ref().map(|f| FrameRef {
             pixels: &f.pixels,
@@ -349,15 +397,36 @@ impl EngineLoop {
         let mut pose_ms = 0.0;
         let stale_lidar = self.stale_bits & STALE_LIDAR != 0;
         let map_frame = self.frame;
-        let report = self.pipeline.process(&c.keyframe, frame, labels, |p| {
+        let yielding = self.config.daemon.yielding;
+        let lockstep = out.acks.enabled();
+        let mut waiting = 0;
+        let report = self.pipeline.process_then(&c.keyframe, frame, labels, |p| {
             pose_ms = t0.elapsed().as_secs_f64() * 1e3;
             log_events(&p.events);
             let m = pose_message_of(p, stale_lidar, map_frame);
             if let Err(e) = out.pose.publish(&m) {
                 tracing::warn!("cannot publish the pose: {e}");
             }
+            waiting = queue.len();
+            after_pose(&yielding, lockstep, waiting, c.received.elapsed())
         });
         let p = &report.pose;
+        if report.layout_skipped {
+            self.layouts_skipped += 1;
+            self.labels_skipped += u64::from(report.labels_skipped);
+            tracing::debug!(
+                keyframe = p.id,
+                waiting,
+                pose_ms,
+                layouts_skipped = self.layouts_skipped,
+                "engine behind: layout and labels skipped (the map is updated)"
+            );
+            self.publish_status(out);
+            if p.alignment_changed {
+                let _ = self.save("alignment changed");
+            }
+            return;
+        }
         let Some(plan) = &report.plan else {
             // LiDAR-only: no map update, the status only.
             self.publish_status(out);
@@ -366,6 +435,8 @@ impl EngineLoop {
         let total_ms = t0.elapsed().as_secs_f64() * 1e3;
         tracing::debug!(
             keyframe = p.id,
+            ingest_ms = (c.queued - c.received).as_secs_f64() * 1e3,
+            queued_ms = t0.saturating_duration_since(c.queued).as_secs_f64() * 1e3,
             tracks = p.tracks,
             state = ?p.status.state,
             hypotheses = p.status.hypotheses,
@@ -530,5 +601,164 @@ pub fn state_name(code: u32) -> &'static str {
         Some(AlignmentState::Lost) => "lost",
         Some(AlignmentState::Confirming) => "confirming",
         None => "unknown",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::daemon::ingest::OwnedFrame;
+    use layoutd_dataset::parse_scan;
+    use layoutd_fusion::pipeline::{Keyframe, Pipeline, Selection};
+    use layoutd_sim::{Scenario, Simulator};
+    use std::sync::atomic::AtomicBool;
+    use std::time::Instant;
+
+    #[test]
+    fn after_pose_yields_only_when_behind() {
+        let y = YieldingConfig::default();
+        let quick = Duration::from_millis(1);
+        assert_eq!(after_pose(&y, false, 0, quick), AfterPose::Layout);
+        assert_eq!(after_pose(&y, false, 1, quick), AfterPose::MapOnly);
+        // A lockstep replay waits for each keyframe: never behind.
+        assert_eq!(after_pose(&y, true, 3, quick), AfterPose::Layout);
+        let off = YieldingConfig {
+            on_backlog: false,
+            ..y
+        };
+        assert_eq!(after_pose(&off, false, 3, quick), AfterPose::Layout);
+        let budget = YieldingConfig {
+            on_backlog: false,
+            pose_budget_s: 0.05,
+        };
+        let slow = Duration::from_millis(60);
+        assert_eq!(after_pose(&budget, false, 0, quick), AfterPose::Layout);
+        assert_eq!(after_pose(&budget, false, 0, slow), AfterPose::MapOnly);
+    }
+
+    /// The simulator's room as the ingest thread hands it over: keyframe
+    /// scans tracked by the pipeline's scan stage, each with its frame.
+    fn candidates(n: usize) -> (layoutd_fusion::engine::EngineParams, Vec<Candidate>) {
+        let mut scenario = Scenario::builtin("room").expect("room");
+        scenario.spec.trajectory.max_keyframes = Some(n);
+        let sim = Simulator::new(scenario).expect("sim");
+        let mut params = layoutd_fusion::engine::EngineParams::new(sim.intrinsics());
+        params.segmentation_size = None;
+        let mut scans = Pipeline::new(params.clone(), None, Selection::EveryScan)
+            .split()
+            .0;
+        let out = sim
+            .keyframes()
+            .iter()
+            .enumerate()
+            .map(|(i, kf)| {
+                let text = sim.scan_at(kf.scan_start_ns).to_dataset_text();
+                let returns = parse_scan("room", &text).expect("scan");
+                let keyframe: Keyframe = scans
+                    .track(&returns, kf.frame_ns)
+                    .expect("registers")
+                    .expect("every scan a keyframe");
+                let f = sim.frame_at(kf.frame_ns);
+                Candidate {
+                    sequence: i as u64,
+                    keyframe,
+                    frame: Some(OwnedFrame {
+                        stamp_ns: kf.frame_ns,
+                        width: f.width,
+                        height: f.height,
+                        pixels: f.pixels,
+                    }),
+                    received: Instant::now(),
+                    queued: Instant::now(),
+                }
+            })
+            .collect();
+        (params, out)
+    }
+
+    /// Drives the engine loop's keyframe step with a queued backlog, as the
+    /// engine thread takes candidates: while others wait behind a keyframe
+    /// its layout gives way (counted in the published status), once the
+    /// queue is empty it does not, and one at a time it never does. The
+    /// map is the same as without any skip.
+    #[test]
+    fn layouts_give_way_to_a_backlog_and_only_then() {
+        const N: usize = 6;
+        let (params, cands) = candidates(N);
+        let root = format!("layoutd-unit/yield-{}", std::process::id());
+        let mut config = Config::default();
+        config.daemon.publish.segmentation = true;
+        let (mut out, _control) = Outputs::open(&root, None, false).expect("outputs");
+        let ipc = Ipc::open_with(&root, &IpcOptions::new("test-yield")).expect("ipc");
+        let layouts = ipc.layout_subscriber().expect("layout sub");
+        let status = ipc.alignment_subscriber().expect("status sub");
+        let dir = std::env::temp_dir().join(format!("layoutd-unit-yield-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let mut lp = EngineLoop {
+            config,
+            shared: Arc::new(Shared::new(Arc::new(AtomicBool::new(false)))),
+            state_path: dir.join("state.json"),
+            pipeline: KeyframeStage::new(params.clone(), None),
+            last_stamp_ns: 0,
+            stale_bits: 0,
+            frame: MapFrame::new_session(),
+            layouts_skipped: 0,
+            labels_skipped: 0,
+        };
+        let received = |layouts: &layoutd_ipc::transport::LayoutSubscriber<IpcService>| {
+            let mut ids = Vec::new();
+            while let Some(s) = layouts.receive().expect("receive") {
+                ids.push(s.payload().keyframe_id);
+            }
+            ids
+        };
+        let (tx, rx) = crossbeam_channel::bounded(N);
+        // The first four queued at once: three have a keyframe behind them.
+        for c in cands.iter().take(4) {
+            tx.send(c.clone()).expect("queue");
+        }
+        let mut published = Vec::new();
+        while let Ok(c) = rx.try_recv() {
+            lp.keyframe(&c, &mut out, &rx);
+            published.extend(received(&layouts));
+        }
+        assert_eq!(lp.layouts_skipped, 3);
+        assert_eq!(published, vec![3], "only the keyframe with none behind it");
+        // One at a time: never behind, never skipped.
+        for c in cands.iter().skip(4) {
+            tx.send(c.clone()).expect("queue");
+            let c = rx.try_recv().expect("queued");
+            lp.keyframe(&c, &mut out, &rx);
+            published.extend(received(&layouts));
+        }
+        assert_eq!(lp.layouts_skipped, 3);
+        assert_eq!(published, vec![3, 4, 5]);
+        let mut last = None;
+        while let Some(s) = status.receive().expect("status") {
+            last = Some(*s.payload());
+        }
+        let last = last.expect("a status per keyframe");
+        assert_eq!(last.layouts_skipped, 3);
+        assert_eq!(last.labels_skipped, lp.labels_skipped);
+
+        // The map does not depend on the skips.
+        let mut plain = KeyframeStage::new(params, None);
+        for c in &cands {
+            let f = c.frame.as_ref().map(|f| FrameRef {
+                pixels: &f.pixels,
+                width: f.width,
+                height: f.height,
+            });
+            plain.process(&c.keyframe, f, false, |_| {});
+        }
+        assert_eq!(
+            plain.persisted_state().walls,
+            lp.pipeline.persisted_state().walls
+        );
+        assert_eq!(
+            plain.persisted_state().alignment,
+            lp.pipeline.persisted_state().alignment
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -63,6 +63,11 @@ pub struct Candidate {
     /// The paired frame; `None` when no frame was within the tolerance
     /// (camera stale): the engine thread then publishes a LiDAR-only pose.
     pub frame: Option<OwnedFrame>,
+    /// When the ingest thread took the scan out of shared memory: where the
+    /// keyframe's latency starts on this side of the scan service.
+    pub received: Instant,
+    /// When it was handed to the engine (paired, its frame copied).
+    pub queued: Instant,
 }
 
 /// What the ingest thread needs.
@@ -116,6 +121,8 @@ struct Ingest {
 /// Runs the ingest thread until a stop is requested. `ready` gets `Ok` once
 /// the subscribers exist.
 pub fn run(setup: IngestSetup, ready: Sender<Result<(), NotReady>>) -> Result<(), DaemonError> {
+    // The pose path: scan ingest and ICP.
+    super::sched::pose_thread("ingest", setup.config.daemon.scheduling.pose_priority);
     let opened = (|| {
         let ipc = Ipc::open_with(
             &setup.root,
@@ -201,10 +208,11 @@ pub fn run(setup: IngestSetup, ready: Sender<Result<(), NotReady>>) -> Result<()
             ing.shared.scan_arrived();
             let h = *sample.user_header();
             let n = (h.sample_count as usize).min(sample.payload().len());
+            let received = Instant::now();
             returns_from_samples(&sample.payload()[..n], &mut ing.returns);
             drop(sample);
             let stamp = h.stamp_start_ns / 2 + h.stamp_end_ns / 2;
-            if !ing.on_scan(stamp, h.sequence) {
+            if !ing.on_scan(stamp, h.sequence, received) {
                 // Not a keyframe: done with it (a keyframe is acked by the engine).
                 ing.acks.ack(&ipc, h.sequence);
             }
@@ -250,7 +258,7 @@ impl Ingest {
     }
 
     /// Runs the odometry on a scan; true when it became a keyframe candidate.
-    fn on_scan(&mut self, stamp_ns: u64, sequence: u64) -> bool {
+    fn on_scan(&mut self, stamp_ns: u64, sequence: u64, received: Instant) -> bool {
         let keyframe = match self.tracker.track(&self.returns, stamp_ns) {
             Ok(Some(k)) => k,
             Ok(None) => return false,
@@ -267,6 +275,8 @@ impl Ingest {
             sequence,
             keyframe,
             frame: None,
+            received,
+            queued: received,
         };
         let newest_after = self.pairer.newest_stamp().is_some_and(|s| s >= stamp_ns);
         // A lockstep replay publishes each scan's frame right after it, the
@@ -306,6 +316,7 @@ impl Ingest {
                 .unpaired_keyframes
                 .fetch_add(1, Ordering::Relaxed);
         }
+        candidate.queued = Instant::now();
         self.send(candidate);
     }
 
