@@ -1,5 +1,8 @@
 //! The shipped systemd units pass `systemd-analyze verify`, and their
-//! `systemd-analyze security` exposure is reported (and kept low).
+//! `systemd-analyze security` exposure is reported (and kept low). The
+//! scheduling directives that keep the pose path on time under load
+//! (docs/design.md §2.4) are there, consistent with the hardening, and cost
+//! no exposure: the units are scored with and without them.
 //!
 //! The units name /usr/bin/...; the test verifies copies whose ExecStart
 //! points at the binaries this build produced. Skips with a message when
@@ -99,5 +102,104 @@ fn units_verify_and_report_exposure() {
             level <= 3.0,
             "{name}: exposure {level} is above 3.0 ({line})"
         );
+    }
+}
+
+/// A unit's `Key=value` lines.
+fn directives(text: &str) -> Vec<(String, String)> {
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|l| l.split_once('='))
+        .map(|(k, v)| (k.trim().to_string(), v.trim().to_string()))
+        .collect()
+}
+
+/// The directives of the pose path's scheduling.
+const SCHEDULING: [&str; 7] = [
+    "CPUSchedulingPolicy",
+    "CPUSchedulingPriority",
+    "CPUSchedulingResetOnFork",
+    "CPUWeight",
+    "Nice",
+    "IOSchedulingClass",
+    "IOSchedulingPriority",
+];
+
+#[test]
+fn units_schedule_the_pose_path() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../systemd");
+    let read = |name: &str| {
+        let text = std::fs::read_to_string(src.join(name)).expect("unit file");
+        directives(&text)
+    };
+    let get = |d: &[(String, String)], key: &str| {
+        d.iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.clone())
+            .unwrap_or_default()
+    };
+    // The daemon and the LiDAR driver run real-time FIFO, set by systemd
+    // before the start, so RestrictRealtime=yes (which refuses a process
+    // raising itself) stays on and no capability is needed; the driver,
+    // a few microseconds per packet, above the daemon.
+    let daemon = read("layoutd.service");
+    let lidar = read("layoutd-rplidar.service");
+    for (name, d, prio) in [("layoutd", &daemon, 10), ("rplidar", &lidar, 11)] {
+        assert_eq!(get(d, "CPUSchedulingPolicy"), "fifo", "{name}");
+        assert_eq!(get(d, "CPUSchedulingPriority"), prio.to_string(), "{name}");
+        assert_eq!(get(d, "CPUSchedulingResetOnFork"), "yes", "{name}");
+        assert_eq!(get(d, "RestrictRealtime"), "yes", "{name}");
+        assert_eq!(get(d, "IOSchedulingClass"), "best-effort", "{name}");
+        assert!(get(d, "CPUWeight").parse::<u32>().is_ok_and(|w| w > 100), "{name}");
+        assert!(get(d, "LimitRTPRIO").is_empty(), "{name}: not needed with the unit's policy");
+    }
+    // The camera decodes MJPG: normal priority, a better nice and weight.
+    let camera = read("layoutd-camera.service");
+    assert!(get(&camera, "CPUSchedulingPolicy").is_empty());
+    assert!(get(&camera, "Nice").parse::<i32>().is_ok_and(|n| n < 0));
+    // The daemon does not try to raise itself under a unit that refuses it.
+    let config = layoutd_config::Config::default();
+    assert_eq!(config.daemon.scheduling.pose_priority, 0);
+}
+
+#[test]
+fn scheduling_costs_no_exposure() {
+    if !analyze_available() {
+        println!("skipped: systemd-analyze is not installed");
+        return;
+    }
+    let (dir, _) = prepared_units();
+    let exposure = |path: &Path| -> f64 {
+        let out = Command::new("systemd-analyze")
+            .args(["security", "--offline=yes", "--no-pager"])
+            .arg(path)
+            .output()
+            .expect("run systemd-analyze security");
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .find(|l| l.contains("Overall exposure level"))
+            .and_then(|l| l.split(':').nth(1))
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+            .expect("an exposure line")
+    };
+    for name in UNITS {
+        let with = dir.join(name);
+        let text = std::fs::read_to_string(&with).expect("unit");
+        let stripped: String = text
+            .lines()
+            .filter(|l| {
+                !SCHEDULING
+                    .iter()
+                    .any(|k| l.trim_start().starts_with(&format!("{k}=")))
+            })
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let without = dir.join(format!("plain-{name}"));
+        std::fs::write(&without, stripped).expect("write");
+        let (a, b) = (exposure(&with), exposure(&without));
+        println!("{name}: exposure {a} with the scheduling directives, {b} without");
+        assert_eq!(a, b, "{name}: the scheduling directives changed the exposure");
     }
 }

@@ -24,6 +24,7 @@ pub mod frame_pool;
 pub mod ingest;
 pub mod lockstep;
 pub mod logging;
+pub mod sched;
 pub mod shared;
 
 use std::path::{Path, PathBuf};
