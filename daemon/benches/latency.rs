@@ -9,6 +9,19 @@
 //! besides criterion's figures.
 //!
 //! `cargo bench -p layoutd --bench latency`
+//!
+//! `cargo bench -p layoutd --bench latency -- load`: the pose path under
+//! CPU load. The daemon runs with the scheduling its unit gives it
+//! (`systemd/layoutd.service`: `CPUSchedulingPolicy=fifo`,
+//! `CPUSchedulingPriority=10`), applied here with `chrt` since a bench has
+//! no systemd (`LAYOUTD_BENCH_SCHED=none` leaves it at the default policy,
+//! to compare). Phases of [`LOAD_PHASE_KEYFRAMES`] keyframes alternate
+//! without and with two busy-loop processes (nice 0, unpinned, each a
+//! child that stops by itself after [`BUSY_MAX`], when the bench ends, and
+//! when the bench dies: `PR_SET_PDEATHSIG`), twice each, so the noise of a
+//! shared machine shows; each phase's median / p99 / max, the scans that
+//! gave no pose and the daemon's dropped keyframes and skipped layouts are
+//! printed, with the load average before and after.
 
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -26,6 +39,17 @@ mod support;
 use support::{DaemonConfig, Env, Proc};
 
 const KEYFRAMES: usize = 24;
+/// Keyframes per phase of the load bench.
+const LOAD_PHASE_KEYFRAMES: usize = 150;
+/// Busy-loop processes of the load bench.
+const BUSY_PROCESSES: usize = 2;
+/// The longest a busy loop runs, whatever happens to the bench.
+const BUSY_MAX: Duration = Duration::from_secs(120);
+/// The unit's real-time priority (`CPUSchedulingPriority=` in
+/// systemd/layoutd.service).
+const UNIT_FIFO_PRIORITY: &str = "10";
+/// The LiDAR driver's (systemd/layoutd-rplidar.service).
+const DRIVER_FIFO_PRIORITY: i32 = 11;
 const STEP_NS: u64 = 200_000_000;
 /// Wall-clock spacing of the keyframes the bench publishes.
 const KEYFRAME_INTERVAL: Duration = Duration::from_millis(100);
@@ -46,7 +70,85 @@ impl Drop for Daemon {
     }
 }
 
+/// The busy loop of a load process (`latency --busy-loop`): spins until
+/// [`BUSY_MAX`] has passed; its parent's death ends it too.
+fn busy_loop() {
+    // SAFETY: prctl on this process only: SIGKILL when the parent (the
+    // bench) dies, however it dies.
+    unsafe {
+        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+    }
+    // A normal process (nice 0), whatever the bench thread that started it
+    // runs at.
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: this process' own scheduling; `param` is valid.
+    let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    assert_eq!(r, 0, "SCHED_OTHER for the busy loop");
+    // SAFETY: this process' own nice value.
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, 0, 0);
+    }
+    let start = Instant::now();
+    let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    while start.elapsed() < BUSY_MAX {
+        for _ in 0..1_000_000 {
+            x = std::hint::black_box(x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1));
+        }
+    }
+}
+
+/// The busy-loop processes, killed and reaped when dropped (at the end of a
+/// phase, and on a panic's unwinding).
+struct BusyLoops(Vec<std::process::Child>);
+
+impl BusyLoops {
+    fn start(n: usize) -> Self {
+        let exe = std::env::current_exe().expect("bench exe");
+        Self(
+            (0..n)
+                .map(|_| {
+                    std::process::Command::new(&exe)
+                        .arg("--busy-loop")
+                        .spawn()
+                        .expect("spawn busy loop")
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for BusyLoops {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "?".into())
+}
+
+/// Median, p99 and max of a phase, ms.
+fn summary(l: &mut [Duration]) -> Option<(f64, f64, f64)> {
+    if l.is_empty() {
+        return None;
+    }
+    l.sort();
+    let q = |p: f64| l[((l.len() - 1) as f64 * p).round() as usize].as_secs_f64() * 1e3;
+    Some((q(0.5), q(0.99), q(1.0)))
+}
+
 fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.iter().any(|a| a == "--busy-loop") {
+        busy_loop();
+        return;
+    }
+    let load = args.iter().skip(1).any(|a| a == "load");
     let sim = Simulator::new(Scenario::builtin("room").expect("room")).expect("sim");
     let k = sim.intrinsics();
     let (w, h) = (k.width, k.height);
@@ -82,14 +184,45 @@ fn main() {
         .collect();
 
     let env = Env::new("bench", "latency");
+    // LAYOUTD_BENCH_LOG=debug logs every keyframe's stage timings
+    // (kept with LAYOUTD_BENCH_KEEP).
+    let log_level: &'static str = match std::env::var("LAYOUTD_BENCH_LOG").as_deref() {
+        Ok("debug") => "debug",
+        Ok("info") => "info",
+        _ => "warn",
+    };
     env.write_config(&DaemonConfig {
-        log_level: "warn",
+        log_level,
         keyframe_distance_m: 0.05,
         keyframe_rotation_rad: Some(0.05),
         ..DaemonConfig::default()
     });
     let _daemon = Daemon(env.layoutd(1));
     let root = env.root.clone();
+    let sched = std::env::var("LAYOUTD_BENCH_SCHED").unwrap_or_else(|_| "fifo".into());
+    if load && sched != "none" {
+        // The unit's policy on every thread of the daemon (those it starts
+        // later inherit it), as systemd's CPUSchedulingPolicy= would.
+        let pid = _daemon.0.pid().to_string();
+        let ok = std::process::Command::new("chrt")
+            .args(["--fifo", "--all-tasks", "--pid", UNIT_FIFO_PRIORITY, &pid])
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(
+            ok,
+            "chrt --fifo {UNIT_FIFO_PRIORITY} on layoutd failed (needs root)"
+        );
+        // This thread is the LiDAR driver (it publishes the scans) and the
+        // pose's subscriber: the driver's unit policy, FIFO 11
+        // (systemd/layoutd-rplidar.service), so the figure is the daemon's
+        // and not this process' wait for a core.
+        let param = libc::sched_param {
+            sched_priority: DRIVER_FIFO_PRIORITY,
+        };
+        // SAFETY: this thread's own scheduling; `param` is valid.
+        let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        assert_eq!(r, 0, "SCHED_FIFO for the bench thread (needs root)");
+    }
 
     let ipc = Ipc::open_with(&root, &IpcOptions::new("bench-latency")).expect("ipc");
     let scans = ipc.scan_publisher().expect("scan pub");
@@ -169,6 +302,77 @@ fn main() {
     // Warm up: the daemon's first keyframes, subscriptions connected.
     for _ in 0..6 {
         let _ = one();
+    }
+    if load {
+        let status = ipc.alignment_subscriber().expect("status sub");
+        let mut last_status = layoutd_ipc::AlignmentStatus::default();
+        let before = loadavg();
+        let policy = if sched == "none" {
+            "default policy".to_string()
+        } else {
+            format!(
+                "SCHED_FIFO {UNIT_FIFO_PRIORITY} (chrt), the bench's publisher and \
+                 subscriber at SCHED_FIFO {DRIVER_FIFO_PRIORITY}"
+            )
+        };
+        println!("load bench: layoutd at {policy}; load average before: {before}");
+        let mut rows = Vec::new();
+        for phase in 0..4 {
+            let busy = phase % 2 == 1;
+            let loops = busy.then(|| BusyLoops::start(BUSY_PROCESSES));
+            let mut l = Vec::with_capacity(LOAD_PHASE_KEYFRAMES);
+            let mut no_pose = 0;
+            for _ in 0..LOAD_PHASE_KEYFRAMES {
+                match one() {
+                    Some(d) => l.push(d),
+                    None => no_pose += 1,
+                }
+            }
+            drop(loops);
+            while let Some(s) = status.receive().expect("status") {
+                last_status = *s.payload();
+            }
+            let name = if busy {
+                format!("{BUSY_PROCESSES} busy loops")
+            } else {
+                "no load".to_string()
+            };
+            match summary(&mut l) {
+                Some((med, p99, max)) => println!(
+                    "phase {}: {name:<13} median {med:.1} ms, p99 {p99:.1} ms, max {max:.1} ms \
+                     over {} keyframes, {no_pose} without a pose; daemon: dropped {} \
+                     keyframes, skipped {} layouts in all",
+                    phase + 1,
+                    l.len(),
+                    last_status.dropped_keyframes,
+                    last_status.layouts_skipped
+                ),
+                None => println!("phase {}: {name}: no poses", phase + 1),
+            }
+            rows.push((busy, l, no_pose));
+        }
+        println!("load average after: {}", loadavg());
+        for busy in [false, true] {
+            let mut all: Vec<Duration> = rows
+                .iter()
+                .filter(|r| r.0 == busy)
+                .flat_map(|r| r.1.iter().copied())
+                .collect();
+            let no_pose: u32 = rows.iter().filter(|r| r.0 == busy).map(|r| r.2).sum();
+            if let Some((med, p99, max)) = summary(&mut all) {
+                println!(
+                    "{:<13} median {med:.1} ms, p99 {p99:.1} ms, max {max:.1} ms over {} \
+                     keyframes, {no_pose} without a pose",
+                    if busy { "with load:" } else { "without load:" },
+                    all.len()
+                );
+            }
+        }
+        println!(
+            "dropped keyframes: {}, layouts skipped: {}, labels skipped: {}",
+            last_status.dropped_keyframes, last_status.layouts_skipped, last_status.labels_skipped
+        );
+        return;
     }
 
     let mut c = Criterion::default()
