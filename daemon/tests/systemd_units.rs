@@ -25,13 +25,15 @@ fn analyze_available() -> bool {
         .unwrap_or(false)
 }
 
-fn prepared_units() -> (PathBuf, Vec<PathBuf>) {
+/// Copies of the units in a folder of the test's own (`tag`): the tests
+/// run in parallel.
+fn prepared_units(tag: &str) -> (PathBuf, Vec<PathBuf>) {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../systemd");
     let bin_dir = Path::new(env!("CARGO_BIN_EXE_layoutd"))
         .parent()
         .expect("binary directory")
         .to_path_buf();
-    let dir = std::env::temp_dir().join(format!("layoutd-units-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("layoutd-units-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
     let mut out = Vec::new();
@@ -52,7 +54,7 @@ fn units_verify_and_report_exposure() {
         println!("skipped: systemd-analyze is not installed");
         return;
     }
-    let (dir, units) = prepared_units();
+    let (dir, units) = prepared_units("verify");
     for u in &units {
         let exe_missing = std::fs::read_to_string(u)
             .expect("unit")
@@ -151,8 +153,14 @@ fn units_schedule_the_pose_path() {
         assert_eq!(get(d, "CPUSchedulingResetOnFork"), "yes", "{name}");
         assert_eq!(get(d, "RestrictRealtime"), "yes", "{name}");
         assert_eq!(get(d, "IOSchedulingClass"), "best-effort", "{name}");
-        assert!(get(d, "CPUWeight").parse::<u32>().is_ok_and(|w| w > 100), "{name}");
-        assert!(get(d, "LimitRTPRIO").is_empty(), "{name}: not needed with the unit's policy");
+        assert!(
+            get(d, "CPUWeight").parse::<u32>().is_ok_and(|w| w > 100),
+            "{name}"
+        );
+        assert!(
+            get(d, "LimitRTPRIO").is_empty(),
+            "{name}: not needed with the unit's policy"
+        );
     }
     // The camera decodes MJPG: normal priority, a better nice and weight.
     let camera = read("layoutd-camera.service");
@@ -169,7 +177,7 @@ fn scheduling_costs_no_exposure() {
         println!("skipped: systemd-analyze is not installed");
         return;
     }
-    let (dir, _) = prepared_units();
+    let (dir, _) = prepared_units("exposure");
     let exposure = |path: &Path| -> f64 {
         let out = Command::new("systemd-analyze")
             .args(["security", "--offline=yes", "--no-pager"])
@@ -200,6 +208,9 @@ fn scheduling_costs_no_exposure() {
         std::fs::write(&without, stripped).expect("write");
         let (a, b) = (exposure(&with), exposure(&without));
         println!("{name}: exposure {a} with the scheduling directives, {b} without");
-        assert_eq!(a, b, "{name}: the scheduling directives changed the exposure");
+        assert_eq!(
+            a, b,
+            "{name}: the scheduling directives changed the exposure"
+        );
     }
 }
