@@ -248,6 +248,8 @@ impl EngineLoop {
         Ok(())
     }
 
+    // The rest of StatusExtras, whatever it grows, at its defaults.
+    #[allow(clippy::needless_update)]
     fn extras(&self) -> StatusExtras {
         StatusExtras {
             keyframe_id: self.pipeline.next_keyframe_id().saturating_sub(1),
