@@ -139,6 +139,9 @@ fn write_config(env: &Env, stale_s: f64) {
     env.write_config(&DaemonConfig {
         stale_sensor_timeout_s: stale_s,
         keyframe_distance_m: 0.15,
+        // These tests check that every keyframe's layout is published; on a
+        // stalled machine a backlog would skip some (docs/design.md §2.3).
+        yield_on_backlog: false,
         ..DaemonConfig::default()
     });
 }

@@ -38,6 +38,9 @@ pub struct DaemonConfig {
     pub keyframe_rotation_rad: Option<f64>,
     /// Lines of `[daemon.alignment]`, when any.
     pub alignment: &'static str,
+    /// `daemon.yielding.on_backlog`: skip a keyframe's layout and labels
+    /// when the next keyframe already waits.
+    pub yield_on_backlog: bool,
 }
 
 impl Default for DaemonConfig {
@@ -49,6 +52,7 @@ impl Default for DaemonConfig {
             keyframe_distance_m: 0.15,
             keyframe_rotation_rad: None,
             alignment: "",
+            yield_on_backlog: true,
         }
     }
 }
@@ -95,6 +99,9 @@ impl Env {
         ));
         if let Some(r) = c.keyframe_rotation_rad {
             text.push_str(&format!("rotation_rad = {r:?}\n"));
+        }
+        if !c.yield_on_backlog {
+            text.push_str("\n[daemon.yielding]\non_backlog = false\n");
         }
         if !c.alignment.is_empty() {
             text.push_str("\n[daemon.alignment]\n");
