@@ -131,6 +131,31 @@ pub struct AlignParams {
     /// many pairs' worth (scaled down when it holds more): fresh pairs after
     /// a restart can still move it.
     pub prior_evidence_pairs: usize,
+    /// The usability gate ([`super::gate`]): a hypothesis is usable only
+    /// when 3 sigma of its camera rotation error (geodesic, rad) is below
+    /// this ...
+    pub usable_rotation_3sigma: f64,
+    /// ... 3 sigma of its horizontal camera position error (m) below this ...
+    pub usable_position_3sigma: f64,
+    /// ... and 3 sigma of its camera height error (m) below this ...
+    pub usable_height_3sigma: f64,
+    /// ... and the pairs that supported it turned about at least this many
+    /// distinct centres of rotation (see `distinct_turn_separation`): one
+    /// arc (all pairs about the same centre) leaves the camera's offset and
+    /// its height unseparated (eq. 2 needs two distinct `p_d`), and the
+    /// noise model does not see every bias that such a fit absorbs.
+    pub min_distinct_turns: usize,
+    /// Two supporting pairs' centres of rotation `p_d` (eq. 5, the robot's
+    /// frame) closer than this (m) count as the same turn.
+    pub distinct_turn_separation: f64,
+    /// Degrees of freedom at the noise model's variance factor (1) mixed
+    /// into the a-posteriori variance factor of the motion-cue fit
+    /// ([`super::similarity::MotionCueNormal::covariance`]).
+    pub variance_prior_dof: f64,
+    /// With the handedness searched, the best must have this many times the
+    /// support of every live, unfailed hypothesis of the other handedness,
+    /// or the handedness is undecided (not usable).
+    pub handedness_margin: f64,
     /// RNG seed (runs are deterministic).
     pub seed: u64,
 }
@@ -170,6 +195,13 @@ impl Default for AlignParams {
             r_g_adopt_angle: 1f64.to_radians(),
             r_g_average_window: 10,
             prior_evidence_pairs: 50,
+            usable_rotation_3sigma: 0.3f64.to_radians(),
+            usable_position_3sigma: 0.02,
+            usable_height_3sigma: 0.01,
+            min_distinct_turns: 2,
+            distinct_turn_separation: 0.15,
+            variance_prior_dof: 4.0,
+            handedness_margin: 2.0,
             seed: 0x001a_700d,
         }
     }
