@@ -76,8 +76,11 @@ fn only_hypotheses_within_their_sigma_are_usable() {
             usable += 1;
             let u = st.sigma3.expect("a usable hypothesis has its sigma");
             assert!(st.distinct_turns >= 2, "seed {seed} kf {i}");
-            assert!(u.rotation <= 0.3f64.to_radians() + 1e-12);
-            assert!(u.position <= 0.02 + 1e-12 && u.height <= 0.01 + 1e-12);
+            // Within the tolerances, or within the hysteresis' widening of
+            // them while it stays usable (AlignParams::usable_hysteresis).
+            let h = AlignParams::default().usable_hysteresis;
+            assert!(u.rotation <= h * 0.3f64.to_radians() + 1e-12);
+            assert!(u.position <= h * 0.02 + 1e-12 && u.height <= h * 0.01 + 1e-12);
             if e.0 <= u.rotation.to_degrees() && e.1 <= u.position && e.2 <= u.height {
                 inside += 1;
             }
@@ -109,9 +112,12 @@ fn only_hypotheses_within_their_sigma_are_usable() {
     assert!(share >= 0.95, "3-sigma coverage {:.1} %", 100.0 * share);
     // The heading's 3 sigma (from the LiDAR translations' direction, a few
     // mm over 10-25 cm a pair) reaches 0.3 deg only after some 50 pairs of
-    // these streams: measured 11 of 16 usable within 80 keyframes.
+    // these streams: measured 11 of 16 usable within 80 keyframes with the
+    // variance prior, 9 of 16 with the chi-square bound at 99 % and the
+    // vertical's share of the height (which on the simulator's scenes
+    // halves the keyframes to the first usable one: bump 28 -> 11).
     assert!(
-        aligned_seeds * 8 >= seeds * 5,
+        aligned_seeds * 16 >= seeds * 9,
         "usable in {aligned_seeds} of {seeds} streams"
     );
 }

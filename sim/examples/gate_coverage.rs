@@ -126,7 +126,7 @@ fn main() {
             if e[0] <= u.rotation.to_degrees() && e[1] <= u.position && e[2] <= u.height {
                 inside += 1;
             }
-            let grace = knocks.iter().any(|&at| num == at);
+            let grace = knocks.contains(&num);
             let off = wrong_hand || e.iter().zip(FALSE_VALID).any(|(v, t)| *v > t);
             if off && !grace {
                 false_valid += 1;

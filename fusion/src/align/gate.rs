@@ -114,13 +114,22 @@ pub fn uncertainty(
 ) -> Option<Uncertainty3> {
     let ab = h.similarity_ab();
     let x = Vector4::new(ab.x, ab.y, h.o.x, h.o.y);
-    let (c, s2) = normal.covariance(&x, params.variance_prior_dof)?;
+    let (c, s2) = normal.covariance(
+        &x,
+        params.variance_confidence_z,
+        params.variance_factor_floor,
+    )?;
     let d2 = ab.norm_squared().max(1e-12);
     let d = d2.sqrt();
     let jd = Vector2::new(ab.x / d, ab.y / d);
     let jp = Vector2::new(-ab.y / d2, ab.x / d2);
     let cab = c.fixed_view::<2, 2>(0, 0).into_owned();
-    let var_d = (jd.transpose() * cab * jd)[(0, 0)].max(0.0);
+    // The top-down view's scale follows the vertical: an error `delta` of
+    // it scales the floor motion `w` (hence `d`) by about `delta` times the
+    // cotangent of the floor tracks' depression, a bias that every pair
+    // shares and no residual shows (docs/design.md §6.5).
+    let coupled = params.height_vertical_coupling * d * vertical_sd;
+    let var_d = (jd.transpose() * cab * jd)[(0, 0)].max(0.0) + coupled * coupled;
     let var_phi = (jp.transpose() * cab * jp)[(0, 0)].max(0.0);
     let var_o = (c[(2, 2)] + c[(3, 3)]).max(0.0);
     let heading = 3.0 * var_phi.sqrt();
@@ -226,7 +235,8 @@ mod tests {
     fn sigma_follows_the_residuals() {
         let h = hyp();
         let p = AlignParams {
-            variance_prior_dof: 0.0,
+            variance_confidence_z: 0.0,
+            variance_factor_floor: 0.0,
             ..AlignParams::default()
         };
         let right = normal_of(&h, 200, 0.004, 0.004, 3);

@@ -1127,6 +1127,26 @@ impl Aligner {
                     && r.failures == 0
                     && r.support * p.handedness_margin > t.support
             });
+        // Hysteresis: the hypothesis usable at the last keyframe stays so
+        // while its 3 sigma is within `usable_hysteresis` times the
+        // tolerances (a pair that adds residual raises the variance factor
+        // by a few percent; flapping between Tracking and Confirming would
+        // switch the outputs on and off for nothing). The other conditions
+        // hold as they are.
+        let held = self.status.usable && self.status.best_id == Some(t.id);
+        let widened;
+        let p = if held {
+            let f = p.usable_hysteresis.max(1.0);
+            widened = AlignParams {
+                usable_rotation_3sigma: p.usable_rotation_3sigma * f,
+                usable_position_3sigma: p.usable_position_3sigma * f,
+                usable_height_3sigma: p.usable_height_3sigma * f,
+                ..p.clone()
+            };
+            &widened
+        } else {
+            p
+        };
         gate::judge(
             sigma3,
             gate::Evidence {

@@ -100,6 +100,19 @@ pub struct MotionCueNormal {
     pub c_along: f64,
 }
 
+/// The chi-square distribution's quantile `z` standard deviations below
+/// its mean for `dof` degrees of freedom (Wilson-Hilferty: `dof (1 - 2/(9
+/// dof) - z sqrt(2/(9 dof)))^3`), bounded below by `1e-3` so that a factor
+/// divided by it stays finite. For `z = 1.645` it is the 5 % quantile
+/// (within 2 % from 10 degrees of freedom; below the exact quantile, hence
+/// more cautious, for fewer).
+pub fn chi2_lower_quantile(dof: f64, z: f64) -> f64 {
+    let k = dof.max(0.5);
+    let c = 2.0 / (9.0 * k);
+    let q = 1.0 - c - z * c.sqrt();
+    (k * q.max(0.0).powi(3)).max(1e-3)
+}
+
 impl Default for MotionCueNormal {
     fn default() -> Self {
         Self {
@@ -189,40 +202,48 @@ impl MotionCueNormal {
     /// Covariance of the solution `x = (a, b, o_x, o_y)`: the information
     /// of the equations along the pairs' translations and of those across
     /// them, each scaled by its own a-posteriori variance factor
-    /// `s_g^2 = (prior_dof / 2 + rss_g) / (prior_dof / 2 + pairs - 2)`
     /// (variance components: the LiDAR's along-track error is not its
     /// cross-track error, and only the latter moves the heading), inverted.
     /// So the uncertainty follows the residuals when the weights' noise
     /// model (the LiDAR's translation noise, the floor's `w` variance) is
-    /// off in either direction; `prior_dof` degrees of freedom at the
-    /// model's `s^2 = 1` keep a fit of very few pairs from claiming a tiny
-    /// residual by chance. Evidence without the split gets one factor.
+    /// off in either direction.
+    ///
+    /// Each factor is the one-sided upper confidence bound of the residual
+    /// variance, `s_g^2 = rss_g / chi2_lower(dof_g)` with `dof_g = pairs -
+    /// 2` (`2 pairs - 4` without the split), the chi-square quantile at
+    /// `z` standard deviations below its mean ([`chi2_lower_quantile`]):
+    /// a fit of few pairs cannot claim a small residual by chance, and a fit
+    /// of many converges to `rss / dof` whatever the noise model said (a
+    /// prior at the model's `s^2 = 1` kept the gate about 2x too cautious
+    /// where the model is pessimistic). `floor` bounds each factor below
+    /// (exact synthetic data). Evidence without the split gets one factor.
     /// Returns the covariance and the larger factor; `None` with fewer than
     /// three pairs or a singular information matrix.
-    pub fn covariance(&self, x: &Vector4<f64>, prior_dof: f64) -> Option<(Matrix4<f64>, f64)> {
+    pub fn covariance(&self, x: &Vector4<f64>, z: f64, floor: f64) -> Option<(Matrix4<f64>, f64)> {
         if self.pairs < 3 {
             return None;
         }
-        let nu = prior_dof.max(0.0);
         let scale = self.n.amax();
         if scale.is_nan() || scale <= 0.0 {
             return None;
         }
+        let floor = floor.max(0.0);
+        let factor = |rss: f64, dof: f64| (rss / chi2_lower_quantile(dof, z)).max(floor);
         let split = self.n_along.amax() > 0.0;
         let (info, s2max) = if split {
             let dof = self.pairs as f64 - 2.0;
             let ra = self.residual_along(x);
             let rc = (self.residual(x) - ra).max(0.0);
-            let sa = (nu / 2.0 + ra) / (nu / 2.0 + dof).max(0.5);
-            let sc = (nu / 2.0 + rc) / (nu / 2.0 + dof).max(0.5);
+            let sa = factor(ra, dof);
+            let sc = factor(rc, dof);
             let n_across = self.n - self.n_along;
             (self.n_along / sa + n_across / sc, sa.max(sc))
         } else {
             let dof = 2.0 * self.pairs as f64 - 4.0;
-            let s2 = (nu + self.residual(x)) / (nu + dof).max(1.0);
+            let s2 = factor(self.residual(x), dof);
             (self.n / s2, s2)
         };
-        if !s2max.is_finite() {
+        if !s2max.is_finite() || s2max <= 0.0 {
             return None;
         }
         let info = (info + info.transpose()) * 0.5;
