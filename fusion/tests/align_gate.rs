@@ -78,9 +78,11 @@ fn only_hypotheses_within_their_sigma_are_usable() {
             assert!(st.distinct_turns >= 2, "seed {seed} kf {i}");
             // Within the tolerances, or within the hysteresis' widening of
             // them while it stays usable (AlignParams::usable_hysteresis).
-            let h = AlignParams::default().usable_hysteresis;
-            assert!(u.rotation <= h * 0.3f64.to_radians() + 1e-12);
-            assert!(u.position <= h * 0.02 + 1e-12 && u.height <= h * 0.01 + 1e-12);
+            let d = AlignParams::default();
+            let h = d.usable_hysteresis;
+            assert!(u.rotation <= h * d.usable_rotation_3sigma + 1e-12);
+            assert!(u.position <= h * d.usable_position_3sigma + 1e-12);
+            assert!(u.height <= h * d.usable_height_3sigma + 1e-12);
             if e.0 <= u.rotation.to_degrees() && e.1 <= u.position && e.2 <= u.height {
                 inside += 1;
             }

@@ -178,7 +178,9 @@ pub struct AlignmentConfig {
     pub handedness: Handedness,
     /// The alignment is usable (camera poses, labels, camera-based
     /// localisation) only once 3 sigma of its camera rotation, from its own
-    /// evidence, is below this, rad; 0.0005..=0.1 (0.3 degrees).
+    /// evidence, is below this, rad; 0.0005..=0.1 (0.8 degrees: with the
+    /// 1.25x hysteresis a usable alignment is 3-sigma certain to be within
+    /// 1 deg / 6 cm / 3 cm, docs/design.md §9.3).
     pub usable_rotation_3sigma_rad: f64,
     /// ... and 3 sigma of the camera's horizontal position below this, m;
     /// 0.001..=0.5.
@@ -199,9 +201,9 @@ impl Default for AlignmentConfig {
             max_hypotheses: 6,
             min_pair_rotation_rad: 0.0524,
             handedness: Handedness::Auto,
-            usable_rotation_3sigma_rad: 0.005236,
-            usable_position_3sigma_m: 0.02,
-            usable_height_3sigma_m: 0.01,
+            usable_rotation_3sigma_rad: 0.013963,
+            usable_position_3sigma_m: 0.05,
+            usable_height_3sigma_m: 0.025,
             min_distinct_turns: 2,
         }
     }
