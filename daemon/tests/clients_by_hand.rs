@@ -97,6 +97,8 @@ fn install(destdir: &Path) {
         String::from_utf8_lossy(&out.stderr)
     );
     let recipe = String::from_utf8(out.stdout).expect("recipe text");
+    // A recipe line continued with a backslash is one shell command.
+    let recipe = recipe.replace("\\\n", " ");
     let mut installed = 0;
     for line in recipe.lines().filter(|l| !l.trim().is_empty()) {
         let line = if line.starts_with(&cargo) {
