@@ -13,7 +13,6 @@
 //! lines, log lines and exits, each with a deadline.
 
 use std::collections::BTreeMap;
-use std::fs;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
@@ -36,22 +35,7 @@ const POSES: usize = 10;
 /// (`lidar/N.txt`, `images/undistN.png`), as `layoutctl sim` writes them.
 fn write_room(dir: &Path, n: usize) {
     let sim = Simulator::new(Scenario::builtin("room").expect("builtin room")).expect("simulator");
-    fs::create_dir_all(dir.join("lidar")).expect("lidar dir");
-    fs::create_dir_all(dir.join("images")).expect("images dir");
-    for kf in sim.keyframes().iter().filter(|k| k.number <= n) {
-        let k = kf.number;
-        let scan = sim.scan_at(kf.scan_start_ns);
-        fs::write(dir.join(format!("lidar/{k}.txt")), scan.to_dataset_text()).expect("scan");
-        let frame = sim.frame_at(kf.frame_ns);
-        image::save_buffer(
-            dir.join(format!("images/undist{k}.png")),
-            &frame.pixels,
-            frame.width,
-            frame.height,
-            image::ExtendedColorType::L8,
-        )
-        .expect("image");
-    }
+    support::write_room(&sim, dir, 1..=n);
 }
 
 /// The folder of `liblayoutd_client.so`, built by `cargo test --workspace`

@@ -34,7 +34,6 @@
 
 use std::collections::BTreeMap;
 use std::fs;
-use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -68,28 +67,6 @@ const CONFIRM_WITHIN: usize = 5;
 // ------------------------------------------------------------------ replay child
 
 // ------------------------------------------------------------------ data
-
-/// The room's keyframes `range` (1-based numbers) written in the paper's
-/// layout (`lidar/N.txt`, `images/undistN.png`); returns the true extrinsic
-/// (constant: the room has no bump).
-fn write_room(sim: &Simulator, dir: &Path, range: std::ops::RangeInclusive<usize>) {
-    fs::create_dir_all(dir.join("lidar")).expect("lidar dir");
-    fs::create_dir_all(dir.join("images")).expect("images dir");
-    for kf in sim.keyframes().iter().filter(|k| range.contains(&k.number)) {
-        let n = kf.number;
-        let scan = sim.scan_at(kf.scan_start_ns);
-        fs::write(dir.join(format!("lidar/{n}.txt")), scan.to_dataset_text()).expect("scan");
-        let frame = sim.frame_at(kf.frame_ns);
-        image::save_buffer(
-            dir.join(format!("images/undist{n}.png")),
-            &frame.pixels,
-            frame.width,
-            frame.height,
-            image::ExtendedColorType::L8,
-        )
-        .expect("image");
-    }
-}
 
 fn room() -> Simulator {
     Simulator::new(Scenario::builtin("room").expect("builtin room")).expect("simulator")
@@ -294,7 +271,7 @@ fn converges_across_processes() {
     let sim = room();
     let truth = sim.extrinsic_at(0);
     let data = env.dir.join("room");
-    write_room(&sim, &data, 1..=CONVERGE_KEYFRAMES);
+    support::write_room(&sim, &data, 1..=CONVERGE_KEYFRAMES);
 
     let ipc = env.ipc();
     let subs = Subs::new(&ipc);
@@ -410,8 +387,8 @@ fn sigkill_then_restore() {
     let truth = sim.extrinsic_at(0);
     let first_leg = env.dir.join("leg1");
     let second_leg = env.dir.join("leg2");
-    write_room(&sim, &first_leg, 1..=KILL_AFTER);
-    write_room(&sim, &second_leg, KILL_AFTER + 1..=RESTORE_UNTIL);
+    support::write_room(&sim, &first_leg, 1..=KILL_AFTER);
+    support::write_room(&sim, &second_leg, KILL_AFTER + 1..=RESTORE_UNTIL);
 
     let ipc = env.ipc();
     let subs = Subs::new(&ipc);
@@ -573,7 +550,7 @@ fn restore_in_process() {
     let sim = room();
     let truth = sim.extrinsic_at(0);
     let data = env.dir.join("room");
-    write_room(&sim, &data, 1..=RESTORE_UNTIL);
+    support::write_room(&sim, &data, 1..=RESTORE_UNTIL);
     let ds = Dataset::open(&data).expect("dataset");
     let mut params = engine_params(&layoutd_config::Config::default(), None);
     params.odometry.keyframe_distance = 0.0;
@@ -756,7 +733,7 @@ fn live_equals_offline() {
     const KEYFRAMES: usize = 12;
     let env = test_env("contract");
     let data = env.dir.join("room");
-    write_room(&room(), &data, 1..=KEYFRAMES);
+    support::write_room(&room(), &data, 1..=KEYFRAMES);
 
     let ipc = env.ipc();
     let subs = Subs::new(&ipc);

@@ -8,7 +8,6 @@
 // Each test binary uses its own subset of these.
 #![allow(dead_code)]
 
-use std::fs;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -109,26 +108,7 @@ pub fn run_ok(cmd: &mut Command, what: &str) {
 /// `images/undistN.png`), the files `layoutctl sim` writes for them.
 pub fn write_room(dir: &Path, n: usize) {
     let sim = Simulator::new(Scenario::builtin("room").expect("builtin room")).expect("simulator");
-    fs::create_dir_all(dir.join("lidar")).expect("lidar dir");
-    fs::create_dir_all(dir.join("images")).expect("images dir");
-    for kf in sim
-        .keyframes()
-        .iter()
-        .filter(|k| (1..=n).contains(&k.number))
-    {
-        let k = kf.number;
-        let scan = sim.scan_at(kf.scan_start_ns);
-        fs::write(dir.join(format!("lidar/{k}.txt")), scan.to_dataset_text()).expect("scan");
-        let frame = sim.frame_at(kf.frame_ns);
-        image::save_buffer(
-            dir.join(format!("images/undist{k}.png")),
-            &frame.pixels,
-            frame.width,
-            frame.height,
-            image::ExtendedColorType::L8,
-        )
-        .expect("image");
-    }
+    crate::support::write_room(&sim, dir, 1..=n);
 }
 
 /// The lines of a child's pipe, read on a thread of their own (each line

@@ -362,3 +362,28 @@ pub fn run_tests(tests: &[(&str, fn())], filter: Option<&str>) -> ExitCode {
         ExitCode::FAILURE
     }
 }
+
+/// The simulator's keyframes in `range` written in the paper's dataset layout
+/// (`lidar/N.txt`, `images/undistN.png`), the files `layoutctl sim` writes.
+pub fn write_room(
+    sim: &layoutd_sim::Simulator,
+    dir: &Path,
+    range: std::ops::RangeInclusive<usize>,
+) {
+    fs::create_dir_all(dir.join("lidar")).expect("lidar dir");
+    fs::create_dir_all(dir.join("images")).expect("images dir");
+    for kf in sim.keyframes().iter().filter(|k| range.contains(&k.number)) {
+        let n = kf.number;
+        let scan = sim.scan_at(kf.scan_start_ns);
+        fs::write(dir.join(format!("lidar/{n}.txt")), scan.to_dataset_text()).expect("scan");
+        let frame = sim.frame_at(kf.frame_ns);
+        image::save_buffer(
+            dir.join(format!("images/undist{n}.png")),
+            &frame.pixels,
+            frame.width,
+            frame.height,
+            image::ExtendedColorType::L8,
+        )
+        .expect("image");
+    }
+}
