@@ -3,6 +3,7 @@
 //! P"), present but silent ("service exists, no messages yet"), or out of
 //! reach (another user's files: iceoryx2 grants access to the owner only).
 
+use layoutd_ipc::transport::diagnose::list_names;
 use layoutd_ipc::transport::load_iceoryx2_config;
 
 use super::Target;
@@ -34,23 +35,6 @@ pub fn find(target: &Target, service: &str) -> Finding {
     layoutd_ipc::transport::diagnose::find(config.as_ref(), &target.root, service)
 }
 
-fn list(names: &[String]) -> String {
-    const SHOWN: usize = 8;
-    if names.is_empty() {
-        return "none".into();
-    }
-    let mut s = names
-        .iter()
-        .take(SHOWN)
-        .cloned()
-        .collect::<Vec<_>>()
-        .join(", ");
-    if names.len() > SHOWN {
-        s.push_str(&format!(", ... ({} in all)", names.len()));
-    }
-    s
-}
-
 /// The finding in words, with what was used.
 pub fn explain(target: &Target, service: &str) -> String {
     let why = match find(target, service) {
@@ -65,13 +49,13 @@ pub fn explain(target: &Target, service: &str) -> String {
             "no layoutd under root {:?} at {}; services there: {}",
             target.root,
             iceoryx2_root(target),
-            list(&elsewhere)
+            list_names(&elsewhere)
         ),
         Finding::Missing { under_root, .. } => format!(
             "no service {service} under root {:?} at {}; services under the root: {}",
             target.root,
             iceoryx2_root(target),
-            list(&under_root)
+            list_names(&under_root)
         ),
         Finding::Silent { peers } => format!(
             "service {service} exists (attached: pid {}), no messages yet",

@@ -5,6 +5,7 @@
 //! are there), present but silent, out of reach (another user's files:
 //! iceoryx2 grants access to the owner only), or of another schema version.
 
+use layoutd_ipc::transport::diagnose::list_names;
 use std::fmt;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -28,23 +29,6 @@ pub struct NoService {
     pub config_source: String,
 }
 
-fn list(names: &[String]) -> String {
-    const SHOWN: usize = 8;
-    if names.is_empty() {
-        return "none".into();
-    }
-    let mut s = names
-        .iter()
-        .take(SHOWN)
-        .cloned()
-        .collect::<Vec<_>>()
-        .join(", ");
-    if names.len() > SHOWN {
-        s.push_str(&format!(", ... ({} in all)", names.len()));
-    }
-    s
-}
-
 impl fmt::Display for NoService {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if self.under_root.is_empty() {
@@ -53,7 +37,7 @@ impl fmt::Display for NoService {
                 "no layoutd under root {:?} at {}; services there: {}",
                 self.root,
                 self.iceoryx2_root,
-                list(&self.elsewhere)
+                list_names(&self.elsewhere)
             )?;
         } else {
             write!(
@@ -62,7 +46,7 @@ impl fmt::Display for NoService {
                 self.service,
                 self.root,
                 self.iceoryx2_root,
-                list(&self.under_root)
+                list_names(&self.under_root)
             )?;
         }
         write!(f, " (config: {})", self.config_source)

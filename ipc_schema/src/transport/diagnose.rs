@@ -132,3 +132,22 @@ pub fn find(config: Option<&Config>, root: &str, service: &str) -> Finding {
         elsewhere,
     }
 }
+
+/// Service names for a message: the first eight, then how many in all
+/// ("none" when empty).
+pub fn list_names(names: &[String]) -> String {
+    const SHOWN: usize = 8;
+    if names.is_empty() {
+        return "none".into();
+    }
+    let mut s = names
+        .iter()
+        .take(SHOWN)
+        .cloned()
+        .collect::<Vec<_>>()
+        .join(", ");
+    if names.len() > SHOWN {
+        s.push_str(&format!(", ... ({} in all)", names.len()));
+    }
+    s
+}
