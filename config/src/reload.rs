@@ -32,6 +32,10 @@ pub const LIVE_KEYS: &[&str] = &[
     "daemon.alignment.max_tilt_rad",
     "daemon.alignment.max_hypotheses",
     "daemon.alignment.min_pair_rotation_rad",
+    "daemon.alignment.usable_rotation_3sigma_rad",
+    "daemon.alignment.usable_position_3sigma_m",
+    "daemon.alignment.usable_height_3sigma_m",
+    "daemon.alignment.min_distinct_turns",
     "daemon.publish",
     "daemon.yielding",
 ];

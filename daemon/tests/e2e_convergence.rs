@@ -53,16 +53,29 @@ use support::{hypothesis, state_name, within, DaemonConfig, Env, Proc};
 
 /// The extrinsic tolerances (docs/design.md §9.3): rotation (deg), camera position (m), height (m).
 const TOLERANCE: [f64; 3] = [0.3, 0.02, 0.01];
-/// Keyframes of the convergence run (the room's first straight leg: the
-/// offline run of the whole room is within tolerance from keyframe 3 to
-/// about 14, then the lateral offset drifts on the long straight run).
-const CONVERGE_KEYFRAMES: usize = 15;
-/// The restore test: killed after this many keyframes...
-const KILL_AFTER: usize = 8;
+/// Keyframes of the convergence run (the room's first 20). The usability
+/// gate (docs/design.md §6.8) publishes the alignment once its own 3 sigma
+/// is within the tolerances: measured offline at keyframe 13 of the room
+/// (`gate_coverage --keyframes 30 room`), so 15 left too little margin.
+const CONVERGE_KEYFRAMES: usize = 20;
+/// The restore test: killed after this many keyframes (usable from keyframe
+/// 13, see above) ...
+const KILL_AFTER: usize = 16;
 /// ...and restarted on the path's next keyframes up to this one.
-const RESTORE_UNTIL: usize = 16;
-/// "A few keyframes": the restored alignment must be confirmed within these.
-const CONFIRM_WITHIN: usize = 5;
+const RESTORE_UNTIL: usize = 40;
+/// The restored alignment must be confirmed within these keyframes of the
+/// restart. The gate confirms a restored prior like any hypothesis: its
+/// vertical's spread and its distinct turns come from new keyframes, and
+/// the daemon saves the evidence at the epoch change (here 3 pairs at
+/// keyframe 4), so the restart costs about what the first run took to be
+/// usable (13 keyframes; measured here: in process the restored prior is
+/// usable 14 keyframes after the restart, and so is the daemon after its
+/// SIGKILL).
+const CONFIRM_WITHIN: usize = 20;
+/// How long a replay may take before the test calls it hung (a deadline
+/// against a hang, not a speed check): the restart's 24 keyframes took more
+/// than 90 s on the shared 2-core VM (21 of 24 had arrived at 90 s).
+const REPLAY_DEADLINE: Duration = Duration::from_secs(240);
 
 // ------------------------------------------------------------------ replay child
 
@@ -110,11 +123,13 @@ fn same_mounting(a: &Hypothesis, b: &Hypothesis) -> bool {
 fn test_env(name: &str) -> Env {
     let env = Env::new("e2e", name);
     env.write_config(&DaemonConfig {
-        // Every replayed scan is a keyframe (the room's are 10-20 cm apart),
-        // as in the offline runner; lockstep so none is dropped; no stale
-        // sensor while the test reads the last messages.
+        // Every replayed scan is a keyframe (the room's are 10-20 cm apart,
+        // or turns of a few degrees on the room's corners), as in the
+        // offline runner; lockstep so none is dropped; no stale sensor while
+        // the test reads the last messages.
         lockstep: true,
         keyframe_distance_m: 0.05,
+        keyframe_rotation_rad: Some(0.01),
         ..DaemonConfig::default()
     });
     env
@@ -284,7 +299,7 @@ fn converges_across_processes() {
         CONVERGE_KEYFRAMES,
         &mut replay,
         1,
-        Duration::from_secs(90),
+        REPLAY_DEADLINE,
     );
     assert!(
         replay.wait_exit(Duration::from_secs(10)).success(),
@@ -395,14 +410,7 @@ fn sigkill_then_restore() {
     let mut daemon = env.layoutd(1);
     env.wait_log(1, "layoutd ready", Duration::from_secs(20));
     let mut replay = env.replay(&first_leg);
-    let seen = collect(
-        &env,
-        &subs,
-        KILL_AFTER,
-        &mut replay,
-        1,
-        Duration::from_secs(90),
-    );
+    let seen = collect(&env, &subs, KILL_AFTER, &mut replay, 1, REPLAY_DEADLINE);
     assert_every_keyframe(&seen, KILL_AFTER);
     report(
         "before the kill",
@@ -448,7 +456,7 @@ fn sigkill_then_restore() {
     env.wait_log(2, "layoutd ready", Duration::from_secs(20));
     let count = RESTORE_UNTIL - KILL_AFTER;
     let mut replay = env.replay(&second_leg);
-    let seen = collect(&env, &subs, count, &mut replay, 2, Duration::from_secs(90));
+    let seen = collect(&env, &subs, count, &mut replay, 2, REPLAY_DEADLINE);
     assert!(replay.wait_exit(Duration::from_secs(10)).success());
     assert_every_keyframe(&seen, count);
     let errs = report(
@@ -642,14 +650,27 @@ fn restore_in_process() {
     println!("in process: keyframe, through: state deg / cm / mm, restarted: state deg / cm / mm");
     let fmt = |s: &layoutd_fusion::align::AlignmentStatus| match err(s) {
         Some(e) => format!(
-            "{:10} {:.3} / {:.1} / {:.1} ({:.3})",
+            "{:10} {:.3} / {:.1} / {:.1} ({:.3}){}",
             format!("{:?}", s.state),
             e[0],
             e[1] * 100.0,
             e[2] * 1000.0,
             s.best
                 .as_ref()
-                .map_or(f64::NAN, |h| tilt_error(h, &truth.t_lidar_cam))
+                .map_or(f64::NAN, |h| tilt_error(h, &truth.t_lidar_cam)),
+            // Why not usable yet, and the gate's 3 sigma (deg / cm / mm).
+            match (s.confirm_reason, s.sigma3) {
+                (Some(r), Some(u)) => format!(
+                    " [{}: 3 sigma {:.3} / {:.1} / {:.1}, {} turns]",
+                    r.describe(),
+                    u.rotation.to_degrees(),
+                    u.position * 100.0,
+                    u.height * 1000.0,
+                    s.distinct_turns
+                ),
+                (Some(r), None) => format!(" [{}]", r.describe()),
+                _ => String::new(),
+            }
         ),
         None => format!("{:10} -", format!("{:?}", s.state)),
     };
@@ -718,7 +739,18 @@ fn restore_in_process() {
         e[1] * 100.0,
         e[2] * 1000.0
     );
-    assert_eq!(last.state, layoutd_fusion::align::AlignmentState::Tracking);
+    // The new search describes the camera; the gate may still be
+    // confirming it this close to the end (it needs its own turns and
+    // 3 sigma, docs/design.md §6.8): never the stale prior (above).
+    assert!(
+        matches!(
+            last.state,
+            layoutd_fusion::align::AlignmentState::Tracking
+                | layoutd_fusion::align::AlignmentState::Confirming
+        ),
+        "{:?}",
+        last.state
+    );
     assert!(
         e[0] < 0.5 && e[1] < 0.03 && e[2] < 0.02,
         "the new search at the end: {e:?}"
@@ -752,7 +784,7 @@ fn live_equals_offline() {
             poses.insert(p.keyframe_id, p);
         }
         assert!(
-            t0.elapsed() < Duration::from_secs(90),
+            t0.elapsed() < REPLAY_DEADLINE,
             "poses {:?}\n{}",
             poses.keys().collect::<Vec<_>>(),
             env.log(1)

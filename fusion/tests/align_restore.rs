@@ -8,9 +8,7 @@ mod align_common;
 
 use align_common::{generate, pose_error, GenConfig, Scene};
 use layoutd_fusion::align::rransac::HypothesisEvidence;
-use layoutd_fusion::align::{
-    AlignParams, Aligner, AlignmentState, AlignmentStatus, EvidenceError, Hypothesis,
-};
+use layoutd_fusion::align::{Aligner, AlignmentState, AlignmentStatus, EvidenceError, Hypothesis};
 
 /// The restart's first keyframe has no pair (no previous keyframe in the
 /// new process): pushing resumes with the pair that ends at `from + 1`.
@@ -28,7 +26,7 @@ fn resume(al: &mut Aligner, scene: &Scene, from: usize) -> Vec<AlignmentStatus> 
 /// The best and its evidence after `n` keyframes, through a JSON round trip
 /// (what the state file does).
 fn saved_after(scene: &Scene, n: usize) -> (Hypothesis, HypothesisEvidence) {
-    let mut al = Aligner::new(AlignParams::default(), scene.k);
+    let mut al = Aligner::new(align_common::gate_open(), scene.k);
     for kf in &scene.keyframes[..n] {
         let mut input = kf.input.clone();
         input.boundary = None;
@@ -64,9 +62,9 @@ fn restored_evidence_keeps_the_accuracy() {
             continue;
         }
 
-        let mut with = Aligner::new(AlignParams::default(), scene.k)
+        let mut with = Aligner::new(align_common::gate_open(), scene.k)
             .with_prior_evidence(h.clone(), Some(ev.clone()));
-        let mut without = Aligner::new(AlignParams::default(), scene.k).with_prior(h.clone());
+        let mut without = Aligner::new(align_common::gate_open(), scene.k).with_prior(h.clone());
         assert_eq!(with.pending_prior(), Some(&h));
         assert_eq!(with.hypotheses()[0].normal.pairs, ev.normal.pairs);
         let st_with = resume(&mut with, &scene, kill);
@@ -142,8 +140,8 @@ fn a_prior_the_new_data_contradict_is_dropped_for_a_new_search() {
         let scene = generate(&cfg);
         // Saved before the bump; the robot is restarted after it.
         let (h, ev) = saved_after(&scene, bump - 1);
-        let mut al =
-            Aligner::new(AlignParams::default(), scene.k).with_prior_evidence(h.clone(), Some(ev));
+        let mut al = Aligner::new(align_common::gate_open(), scene.k)
+            .with_prior_evidence(h.clone(), Some(ev));
         let st = resume(&mut al, &scene, bump);
         let truth = &scene.keyframes.last().expect("keyframes").extrinsic;
         let old = pose_error(&h, truth);
@@ -180,7 +178,7 @@ fn malformed_or_foreign_evidence_is_refused() {
     let scene = generate(&cfg);
     let (h, ev) = saved_after(&scene, 7);
     assert_eq!(ev.validate(), Ok(()));
-    assert_eq!(ev.check_against(&h, &AlignParams::default()), Ok(()));
+    assert_eq!(ev.check_against(&h, &align_common::gate_open()), Ok(()));
 
     let mut bad = ev.clone();
     bad.normal.n[(0, 1)] += 1.0;
@@ -210,12 +208,12 @@ fn malformed_or_foreign_evidence_is_refused() {
     // prior is restored bare, as from a version 1 state file.
     let mut other = h.clone();
     other.o.x += 0.10;
-    let e = ev.check_against(&other, &AlignParams::default());
+    let e = ev.check_against(&other, &align_common::gate_open());
     assert!(
         matches!(e, Err(EvidenceError::Inconsistent { .. })),
         "{e:?}"
     );
-    let al = Aligner::new(AlignParams::default(), scene.k).with_prior_evidence(other, Some(ev));
+    let al = Aligner::new(align_common::gate_open(), scene.k).with_prior_evidence(other, Some(ev));
     assert_eq!(al.hypotheses()[0].normal.pairs, 0);
 }
 
@@ -230,7 +228,7 @@ fn restored_evidence_is_capped() {
     ev.normal.n *= k;
     ev.normal.b *= k;
     ev.normal.pairs *= 40;
-    let params = AlignParams::default();
+    let params = align_common::gate_open();
     let cap = params.prior_evidence_pairs;
     let al = Aligner::new(params, scene.k).with_prior_evidence(h, Some(ev.clone()));
     let r = &al.hypotheses()[0].normal;

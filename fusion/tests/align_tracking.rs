@@ -41,7 +41,7 @@ fn converges_within_ten_keyframes_for_both_handednesses() {
         cfg.mirrored = seed % 2 == 1;
         cfg.r_g_negative_det = seed % 4 >= 2;
         let scene = generate(&cfg);
-        let (al, st) = run(&scene, AlignParams::default(), true);
+        let (al, st) = run(&scene, align_common::gate_open(), true);
         let last = st.last().expect("status");
         assert_eq!(
             last.state,
@@ -51,7 +51,7 @@ fn converges_within_ten_keyframes_for_both_handednesses() {
         let best = al.best().expect("a best hypothesis");
         assert_eq!(best.mirrored, cfg.mirrored, "seed {seed}: handedness");
         let e = errors(&al, &scene).expect("best");
-        let (al2, _) = run(&scene, AlignParams::default(), false);
+        let (al2, _) = run(&scene, align_common::gate_open(), false);
         let e2 = errors(&al2, &scene).unwrap_or((f64::NAN, f64::NAN, f64::NAN));
         println!(
             "seed {seed} mirrored {} d {:.2}: refined {:.3} deg {:.4} m {:.4} m | motion cues only {:.3} deg {:.4} m {:.4} m | epoch {} conf {:.2}",
@@ -79,7 +79,7 @@ fn handedness_is_found_and_can_be_forced() {
         cfg.mirrored = mirrored;
         cfg.keyframes = 8;
         let scene = generate(&cfg);
-        let (al, _) = run(&scene, AlignParams::default(), false);
+        let (al, _) = run(&scene, align_common::gate_open(), false);
         assert_eq!(al.best().map(|h| h.mirrored), Some(mirrored));
         // Forcing the wrong handedness finds nothing that explains the data.
         let forced = AlignParams {
@@ -88,7 +88,7 @@ fn handedness_is_found_and_can_be_forced() {
             } else {
                 HandednessMode::Mirrored
             },
-            ..AlignParams::default()
+            ..align_common::gate_open()
         };
         let (_, st) = run(&scene, forced, false);
         assert!(
@@ -108,7 +108,7 @@ fn a_bump_realigns_within_five_keyframes() {
         cfg.bump_at = Some(bump);
         cfg.mirrored = seed % 2 == 0;
         let scene = generate(&cfg);
-        let (al, st) = run(&scene, AlignParams::default(), true);
+        let (al, st) = run(&scene, align_common::gate_open(), true);
         let before = &st[bump - 1];
         assert_eq!(
             before.state,
@@ -155,7 +155,7 @@ fn no_hypothesis_from_motion_without_rotation() {
     cfg.keyframes = 10;
     cfg.max_turn_deg = 1.0;
     let scene = generate(&cfg);
-    let (al, st) = run(&scene, AlignParams::default(), false);
+    let (al, st) = run(&scene, align_common::gate_open(), false);
     assert!(al.hypotheses().is_empty());
     let last = st.last().expect("status");
     assert_eq!(last.state, AlignmentState::Searching);
@@ -172,7 +172,7 @@ fn status_and_hypothesis_serialise() {
     let mut cfg = GenConfig::new(5);
     cfg.keyframes = 6;
     let scene = generate(&cfg);
-    let (al, st) = run(&scene, AlignParams::default(), false);
+    let (al, st) = run(&scene, align_common::gate_open(), false);
     let s = serde_json::to_string(st.last().expect("status")).expect("serialise");
     let back: AlignmentStatus = serde_json::from_str(&s).expect("parse");
     let orig = st.last().expect("status");
@@ -188,7 +188,7 @@ fn status_and_hypothesis_serialise() {
     assert_eq!(back.mirrored, h.mirrored);
     assert!((back.phi - h.phi).abs() < 1e-12 && (back.o - h.o).norm() < 1e-12);
     // Restored as a prior, it must be confirmed by new keyframes.
-    let mut al2 = Aligner::new(AlignParams::default(), scene.k).with_prior(h);
+    let mut al2 = Aligner::new(align_common::gate_open(), scene.k).with_prior(h);
     let s0 = al2.push(scene.keyframes[0].input.clone());
     assert_ne!(s0.state, AlignmentState::Tracking);
     let mut last = s0;
@@ -221,7 +221,7 @@ fn a_rocking_robot_keeps_its_alignment() {
         for (v, max_tilt) in [1f64.to_radians(), 0.0].into_iter().enumerate() {
             let params = AlignParams {
                 epipolar_max_tilt: max_tilt,
-                ..AlignParams::default()
+                ..align_common::gate_open()
             };
             let (al, st) = run(&scene, params, true);
             let first = st

@@ -12,9 +12,19 @@ use layoutd_fusion::engine::EngineParams;
 use layoutd_fusion::pipeline::{check_restored, Pipeline, Selection};
 use paper_scene::feed;
 
+/// The engine's defaults with the usability gate's tolerances widened: this
+/// test is about what is saved until an alignment is confirmed, not about
+/// the gate (fusion/tests/align_gate.rs). On this real scene the gate's
+/// default 3 sigma is not reached within the restart's 40 keyframes
+/// (measured: heading 3 sigma 0.70 deg and position 1.9 cm at keyframe 59,
+/// against 0.3 deg / 2 cm), so with the defaults nothing would ever be
+/// confirmed here and the saved map could not be tested.
 fn params() -> EngineParams {
     let mut params = EngineParams::new(Intrinsics::paper_dataset());
     params.segmentation_size = None;
+    params.align.usable_rotation_3sigma = 1.5f64.to_radians();
+    params.align.usable_position_3sigma = 0.04;
+    params.align.usable_height_3sigma = 0.02;
     params
 }
 

@@ -484,3 +484,61 @@ fn own_sd_matches_the_error_over_noise_draws() {
         "and the own sd sees it: {results:?}"
     );
 }
+
+/// `camera_rotation` with the camera also yawed about the world's vertical.
+fn camera_rotation_yawed(pitch: f64, roll: f64, yaw: f64) -> Matrix3<f64> {
+    let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw.to_radians());
+    camera_rotation(pitch, roll) * yaw.matrix().transpose()
+}
+
+/// The vertical is found from the first frame for steep mounts
+/// (tilt up to 35 deg, any yaw, a few degrees of roll) without a prior, and
+/// after a knock larger than the prior window (`VpParams::prior_deg`) the
+/// front end searches globally again, so the accumulator adopts the new
+/// vertical once `change_frames` frames agree.
+#[test]
+fn front_end_finds_steep_verticals_without_a_prior_and_after_a_knock() {
+    let intr = Intrinsics::paper_dataset().scaled(960, 540);
+    let params = FrontEndParams::default();
+    let c = Vector3::new(-1.0, 0.3, 1.2);
+    for (pitch, roll, yaw) in [(30.0, -4.0, 20.0), (35.0, 5.0, -40.0), (25.0, 0.0, 45.0)] {
+        let r = camera_rotation_yawed(pitch, roll, yaw);
+        let img = render_room(&intr, &r, &c);
+        let mut fe = FrontEnd::new(intr, params.clone());
+        let frame = fe.process(&img.view()).expect("frame");
+        let v = fe.vertical().unwrap_or_else(|| {
+            panic!(
+                "pitch {pitch} roll {roll} yaw {yaw}: no vertical in the first frame ({:?})",
+                frame.vertical_error
+            )
+        });
+        let err = angle_deg(&v, &true_down(&r));
+        println!("pitch {pitch} roll {roll} yaw {yaw}: first-frame vertical off by {err:.3} deg");
+        assert!(err < 0.2, "pitch {pitch}: {err} deg");
+    }
+    // A knock of 12 deg of tilt (more than the 5 deg prior window).
+    let before = camera_rotation_yawed(15.0, 1.0, 10.0);
+    let after = camera_rotation_yawed(27.0, -2.0, 10.0);
+    let mut fe = FrontEnd::new(intr, params.clone());
+    let img = render_room(&intr, &before, &c);
+    for _ in 0..3 {
+        fe.process(&img.view()).expect("frame");
+    }
+    let v0 = fe.vertical().expect("vertical before the knock");
+    assert!(angle_deg(&v0, &true_down(&before)) < 0.2);
+    let img = render_room(&intr, &after, &c);
+    let mut adopted = None;
+    for k in 1..=params.vp.change_frames + 1 {
+        fe.process(&img.view()).expect("frame");
+        let v = fe.vertical().expect("vertical");
+        if angle_deg(&v, &true_down(&after)) < 0.2 {
+            adopted = Some(k);
+            break;
+        }
+    }
+    println!("the knock's new vertical adopted after {adopted:?} frames");
+    assert!(
+        adopted.is_some_and(|k| k <= params.vp.change_frames),
+        "the new vertical was not adopted: {adopted:?}"
+    );
+}

@@ -1,6 +1,9 @@
 //! The alignment sweep in CI (docs/design.md §9.4): a small sweep of
 //! random worlds and mounts at reduced resolution through the whole offline
 //! engine, asserting what must always hold whatever the world:
+//! - no false-valid keyframe in any draw (usable but more than 1 deg, 6 cm
+//!   or 3 cm off, or of the wrong handedness; counted from the second
+//!   keyframe after a knock);
 //! - no draw ever usable with the wrong LiDAR handedness;
 //! - the generator is deterministic (same seed, same draws) and its draws
 //!   are valid scenario files that replay as they ran;
@@ -11,13 +14,8 @@
 //!
 //! The sweep runs at the simulator's 1920x1080: the engine's vision is tuned
 //! in pixels of that camera, and at 480x270 it finds no KLT tracks at all,
-//! so a reduced-resolution sweep would never become usable and its checks
-//! would hold without being tested.
-//!
-//! False-valid keyframes (usable but more than 1 deg, 6 cm or 3 cm off) are
-//! counted and printed in the table, not asserted: the alignment still
-//! publishes some on random mounts (docs/results.md §11), which is the open
-//! defect the validity gate addresses.
+//! so a reduced-resolution sweep would never become usable and its
+//! invariants would hold without being tested.
 
 mod common;
 
@@ -81,7 +79,7 @@ fn the_generator_is_deterministic_and_its_draws_are_valid_files() {
 }
 
 #[test]
-fn a_small_sweep_runs_and_never_mixes_up_handedness() {
+fn a_small_sweep_never_publishes_a_wrong_alignment() {
     check_sweep(
         "sweep-run",
         GenerateOptions {
@@ -105,6 +103,12 @@ fn check_sweep(name: &str, generate: GenerateOptions) {
     let table = report.table();
     println!("{table}");
     for d in &report.draws {
+        assert_eq!(
+            d.score.false_valid,
+            0,
+            "false-valid keyframes: {}",
+            sweep::describe(d)
+        );
         assert_ne!(
             d.score.handedness_right,
             Some(false),

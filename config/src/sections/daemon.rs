@@ -176,6 +176,20 @@ pub struct AlignmentConfig {
     pub min_pair_rotation_rad: f64,
     /// Force the LiDAR handedness, or estimate it.
     pub handedness: Handedness,
+    /// The alignment is usable (camera poses, labels, camera-based
+    /// localisation) only once 3 sigma of its camera rotation, from its own
+    /// evidence, is below this, rad; 0.0005..=0.1 (0.8 degrees: with the
+    /// 1.25x hysteresis a usable alignment is 3-sigma certain to be within
+    /// 1 deg / 6 cm / 3 cm, docs/design.md §9.3).
+    pub usable_rotation_3sigma_rad: f64,
+    /// ... and 3 sigma of the camera's horizontal position below this, m;
+    /// 0.001..=0.5.
+    pub usable_position_3sigma_m: f64,
+    /// ... and 3 sigma of the camera's height below this, m; 0.001..=0.5.
+    pub usable_height_3sigma_m: f64,
+    /// ... and its supporting keyframe pairs turned about at least this many
+    /// distinct centres of rotation (not one arc); 1..=16.
+    pub min_distinct_turns: u32,
 }
 
 impl Default for AlignmentConfig {
@@ -187,6 +201,10 @@ impl Default for AlignmentConfig {
             max_hypotheses: 6,
             min_pair_rotation_rad: 0.0524,
             handedness: Handedness::Auto,
+            usable_rotation_3sigma_rad: 0.013963,
+            usable_position_3sigma_m: 0.05,
+            usable_height_3sigma_m: 0.025,
+            min_distinct_turns: 2,
         }
     }
 }
@@ -418,6 +436,28 @@ impl DaemonConfig {
                 1.0,
                 "rad",
             );
+            k.f64_in(
+                "usable_rotation_3sigma_rad",
+                a.usable_rotation_3sigma_rad,
+                0.0005,
+                0.1,
+                "rad",
+            );
+            k.f64_in(
+                "usable_position_3sigma_m",
+                a.usable_position_3sigma_m,
+                0.001,
+                0.5,
+                "m",
+            );
+            k.f64_in(
+                "usable_height_3sigma_m",
+                a.usable_height_3sigma_m,
+                0.001,
+                0.5,
+                "m",
+            );
+            k.int_in("min_distinct_turns", a.min_distinct_turns, 1, 16, "");
         }
         c.table("localization").int_in(
             "window_keyframes",

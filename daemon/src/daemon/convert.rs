@@ -4,7 +4,7 @@
 use layoutd_config::{Config, Handedness as ConfigHandedness};
 use layoutd_dataset::Return;
 use layoutd_fusion::align::{AlignmentState as EngineState, AlignmentStatus as EngineStatus};
-use layoutd_fusion::align::{EpipolarTest, HandednessMode};
+use layoutd_fusion::align::{ConfirmReason as EngineReason, EpipolarTest, HandednessMode};
 use layoutd_fusion::camera::Intrinsics;
 use layoutd_fusion::engine::{EngineParams, FloorPlan};
 use layoutd_fusion::geometry::Se2;
@@ -48,6 +48,10 @@ pub fn engine_params(config: &Config, frame_size: Option<(u32, u32)>) -> EngineP
         max_px: d.alignment.epipolar_max_px,
     };
     p.align.epipolar_max_tilt = d.alignment.max_tilt_rad;
+    p.align.usable_rotation_3sigma = d.alignment.usable_rotation_3sigma_rad;
+    p.align.usable_position_3sigma = d.alignment.usable_position_3sigma_m;
+    p.align.usable_height_3sigma = d.alignment.usable_height_3sigma_m;
+    p.align.min_distinct_turns = d.alignment.min_distinct_turns as usize;
     p.align.handedness = match d.alignment.handedness {
         ConfigHandedness::Auto => HandednessMode::Auto,
         ConfigHandedness::Upright => HandednessMode::Upright,
@@ -83,6 +87,20 @@ pub fn state_code(s: EngineState) -> AlignmentState {
         EngineState::Tracking => AlignmentState::Tracking,
         EngineState::Realigning => AlignmentState::Realigning,
         EngineState::Lost => AlignmentState::Lost,
+        EngineState::Confirming => AlignmentState::Confirming,
+    }
+}
+
+/// The IPC reason code of the engine's confirmation reason.
+pub fn reason_code(r: Option<EngineReason>) -> ConfirmReason {
+    match r {
+        None => ConfirmReason::None,
+        Some(EngineReason::TooFewPairs) => ConfirmReason::TooFewPairs,
+        Some(EngineReason::TooFewDistinctTurns) => ConfirmReason::TooFewDistinctTurns,
+        Some(EngineReason::HandednessUndecided) => ConfirmReason::HandednessUndecided,
+        Some(EngineReason::RotationSigma) => ConfirmReason::RotationSigma,
+        Some(EngineReason::PositionSigma) => ConfirmReason::PositionSigma,
+        Some(EngineReason::HeightSigma) => ConfirmReason::HeightSigma,
     }
 }
 
@@ -145,12 +163,11 @@ pub fn status_message(s: &EngineStatus, x: &StatusExtras) -> AlignmentStatus {
         live_hypotheses: s.hypotheses as u32,
         stale_sensors: x.stale_sensors,
         handedness: Handedness::Unknown as u32,
-        // The usability gate's 3 sigma: none judged yet.
-        sigma3_rotation: f64::NAN,
-        sigma3_position: f64::NAN,
-        sigma3_height: f64::NAN,
+        sigma3_rotation: s.sigma3.map_or(f64::NAN, |u| u.rotation),
+        sigma3_position: s.sigma3.map_or(f64::NAN, |u| u.position),
+        sigma3_height: s.sigma3.map_or(f64::NAN, |u| u.height),
         mono_to_unix_ns: mono_to_unix_ns(),
-        reason: ConfirmReason::None as u32,
+        reason: reason_code(s.confirm_reason) as u32,
         localization: x.frame.map_or(0, |f| f.localization as u32),
         map_id: x.frame.map_or(0, |f| f.map_id),
         layouts_skipped: x.layouts_skipped,
@@ -183,9 +200,9 @@ fn row_major(m: &Matrix3<f64>) -> [f64; 9] {
 }
 
 /// The aligned pose of a keyframe. The camera pose is published only while
-/// the alignment is usable (Tracking): while realigning, poses continue from
-/// the LiDAR alone (`camera_valid = 0`). `mono_to_unix_ns` is measured now
-/// (publish time).
+/// the alignment is usable (Tracking): while confirming or realigning, poses
+/// continue from the LiDAR alone (`camera_valid = 0`). `mono_to_unix_ns` is
+/// measured now (publish time).
 #[allow(clippy::too_many_arguments)]
 pub fn pose_message(
     keyframe_id: u64,
@@ -416,5 +433,35 @@ mod tests {
         assert_eq!(m.camera_valid, 0);
         // A restart is a new session frame.
         assert_ne!(MapFrame::new_session().map_id, frame.map_id);
+    }
+
+    #[test]
+    fn confirming_maps_with_its_reason_and_sigma() {
+        let s = EngineStatus {
+            state: EngineState::Confirming,
+            confirm_reason: Some(EngineReason::HeightSigma),
+            sigma3: Some(layoutd_fusion::align::Uncertainty3 {
+                rotation: 0.004,
+                position: 0.015,
+                height: 0.02,
+                heading: 0.003,
+                vertical: 0.002,
+                variance_factor: 1.2,
+            }),
+            ..Default::default()
+        };
+        let m = status_message(&s, &StatusExtras::default());
+        assert_eq!(
+            AlignmentState::from_code(m.state),
+            Some(AlignmentState::Confirming)
+        );
+        assert_eq!(
+            ConfirmReason::from_code(m.reason),
+            Some(ConfirmReason::HeightSigma)
+        );
+        assert_eq!(
+            (m.sigma3_rotation, m.sigma3_position, m.sigma3_height),
+            (0.004, 0.015, 0.02)
+        );
     }
 }

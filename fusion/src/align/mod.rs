@@ -39,6 +39,7 @@
 
 pub mod epipolar;
 pub mod extrinsic;
+pub mod gate;
 pub mod motion_cue;
 pub mod params;
 pub mod ransac;
@@ -48,6 +49,7 @@ pub mod similarity;
 pub mod topdown;
 
 pub use extrinsic::Hypothesis;
+pub use gate::{ConfirmReason, Uncertainty3};
 pub use params::{AlignParams, EpipolarTest, HandednessMode};
 pub use rransac::{
     Aligner, AlignmentState, AlignmentStatus, EvidenceError, HypothesisEvidence, KeyframeInput,

@@ -131,6 +131,49 @@ pub struct AlignParams {
     /// many pairs' worth (scaled down when it holds more): fresh pairs after
     /// a restart can still move it.
     pub prior_evidence_pairs: usize,
+    /// The usability gate ([`super::gate`]): a hypothesis is usable only
+    /// when 3 sigma of its camera rotation error (geodesic, rad) is below
+    /// this ...
+    pub usable_rotation_3sigma: f64,
+    /// ... 3 sigma of its horizontal camera position error (m) below this ...
+    pub usable_position_3sigma: f64,
+    /// ... and 3 sigma of its camera height error (m) below this ...
+    pub usable_height_3sigma: f64,
+    /// ... and the pairs that supported it turned about at least this many
+    /// distinct centres of rotation (see `distinct_turn_separation`): one
+    /// arc (all pairs about the same centre) leaves the camera's offset and
+    /// its height unseparated (eq. 2 needs two distinct `p_d`), and the
+    /// noise model does not see every bias that such a fit absorbs.
+    pub min_distinct_turns: usize,
+    /// Two supporting pairs' centres of rotation `p_d` (eq. 5, the robot's
+    /// frame) closer than this (m) count as the same turn.
+    pub distinct_turn_separation: f64,
+    /// The a-posteriori variance factors of the motion-cue fit are taken
+    /// at their one-sided upper confidence bound, this many standard
+    /// deviations of the chi-square below its mean (2.326: 99 %;
+    /// [`super::similarity::MotionCueNormal::covariance`]) ...
+    pub variance_confidence_z: f64,
+    /// ... and never below this (0.01: half a millimetre per pair with the
+    /// default 5 mm `lidar_translation_sigma`; exact synthetic data would
+    /// otherwise claim no uncertainty at all).
+    pub variance_factor_floor: f64,
+    /// The camera height's relative error per radian of error of the
+    /// vertical, added to the height's variance (`(k d sigma_vertical)^2`):
+    /// a tilted top-down view scales the floor motion by about the
+    /// vertical's error times the cotangent of the floor tracks' depression
+    /// below the horizon (1-2 for floor tracks 25-45 deg down), the same for
+    /// every pair, so the fit's residuals never show it (measured on
+    /// `sim/tests/scenarios/small_knock.toml`: 10.8 mm of height from a
+    /// 0.4 deg vertical error at 0.9 m, k about 1.6).
+    pub height_vertical_coupling: f64,
+    /// A hypothesis that was usable stays usable while its 3 sigma is within
+    /// this many times the `usable_*_3sigma` tolerances (1: no hysteresis).
+    /// Far below the false-valid bounds (1 deg / 6 cm / 3 cm) at 1.25.
+    pub usable_hysteresis: f64,
+    /// With the handedness searched, the best must have this many times the
+    /// support of every live, unfailed hypothesis of the other handedness,
+    /// or the handedness is undecided (not usable).
+    pub handedness_margin: f64,
     /// RNG seed (runs are deterministic).
     pub seed: u64,
 }
@@ -170,6 +213,16 @@ impl Default for AlignParams {
             r_g_adopt_angle: 1f64.to_radians(),
             r_g_average_window: 10,
             prior_evidence_pairs: 50,
+            usable_rotation_3sigma: 0.8f64.to_radians(),
+            usable_position_3sigma: 0.05,
+            usable_height_3sigma: 0.025,
+            min_distinct_turns: 2,
+            distinct_turn_separation: 0.15,
+            variance_confidence_z: 2.326,
+            variance_factor_floor: 0.01,
+            height_vertical_coupling: 2.0,
+            usable_hysteresis: 1.25,
+            handedness_margin: 2.0,
             seed: 0x001a_700d,
         }
     }

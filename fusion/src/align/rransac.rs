@@ -7,6 +7,8 @@
 //! shows as the best failing new pairs and a newly generated one winning.
 
 use super::extrinsic::Hypothesis;
+use super::gate::{self, ConfirmReason, Uncertainty3};
+use super::motion_cue::PairCue;
 use super::params::AlignParams;
 use super::ransac::{
     add_to_normal, assess, assess_tracking, generate, hypothesis_distance, solve_normal,
@@ -29,8 +31,13 @@ pub enum AlignmentState {
     /// No alignment established yet.
     #[default]
     Searching,
-    /// The best hypothesis explains the current keyframes.
+    /// The best hypothesis explains the current keyframes and its own
+    /// uncertainty is within the tolerances ([`super::gate`]): usable.
     Tracking,
+    /// A hypothesis explains the current keyframes but its evidence does not
+    /// yet put it within the tolerances (see
+    /// [`AlignmentStatus::confirm_reason`]): not usable.
+    Confirming,
     /// The established alignment lost its support (a bump?): searching anew;
     /// the old alignment must not be used for layout meanwhile.
     Realigning,
@@ -45,6 +52,7 @@ impl AlignmentState {
         match self {
             Self::Searching => "Searching",
             Self::Tracking => "Tracking",
+            Self::Confirming => "Confirming",
             Self::Realigning => "Realigning",
             Self::Lost => "Lost",
         }
@@ -79,6 +87,11 @@ pub struct KeyframeInput {
     pub r_g: Matrix3<f64>,
     /// Optional boundary evidence for refinement.
     pub boundary: Option<BoundaryInput>,
+    /// Standard error of `r_g`'s vertical (rad), as the vision's accumulator
+    /// reports it ([`crate::vision::vanishing::VpAccumulator::standard_error_deg`]);
+    /// `None`: the gate uses the scatter of the `R_g` measurements.
+    #[serde(default)]
+    pub vertical_sd: Option<f64>,
 }
 
 impl KeyframeInput {
@@ -90,6 +103,7 @@ impl KeyframeInput {
             tracks,
             r_g,
             boundary: None,
+            vertical_sd: None,
         }
     }
 }
@@ -116,6 +130,51 @@ pub struct TrackedHypothesis {
     /// Number of `R_g` measurements averaged into the hypothesis' `R_g`.
     #[serde(default)]
     pub r_g_count: u32,
+    /// Sum of the squared angles (rad^2) between each averaged `R_g`'s
+    /// vertical and the running mean before it (the vertical's scatter).
+    #[serde(default)]
+    pub r_g_sq: f64,
+    /// The latest standard error of the vertical the vision reported for a
+    /// `R_g` that agreed with the hypothesis (rad).
+    #[serde(default)]
+    pub vertical_sd: Option<f64>,
+    /// Distinct centres of rotation (`p_d`, robot frame, m) of the turning
+    /// pairs that supported it (see `AlignParams::min_distinct_turns`).
+    #[serde(default)]
+    pub turns: Vec<[f64; 2]>,
+}
+
+/// At most this many distinct turns are remembered per hypothesis.
+const MAX_TURNS: usize = 16;
+
+impl TrackedHypothesis {
+    /// Records a supporting pair's turn when it turns enough and about a
+    /// centre farther than `distinct_turn_separation` from the known ones.
+    fn note_turn(&mut self, pair: &PairObs, params: &AlignParams) {
+        if pair.rotation() < params.min_pair_rotation || self.turns.len() >= MAX_TURNS {
+            return;
+        }
+        let Ok(cue) = PairCue::new(&pair.motion, false, params.min_pair_rotation) else {
+            return;
+        };
+        let p = [cue.p_d.x, cue.p_d.y];
+        let sep = params.distinct_turn_separation;
+        if self
+            .turns
+            .iter()
+            .all(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > sep)
+        {
+            self.turns.push(p);
+        }
+    }
+
+    /// The vertical's standard deviation (rad): the vision's, else the
+    /// scatter of the averaged `R_g`.
+    fn vertical_sd(&self, params: &AlignParams) -> Option<f64> {
+        self.vertical_sd.or_else(|| {
+            gate::vertical_sigma(self.r_g_sq, self.r_g_count, params.r_g_average_window)
+        })
+    }
 }
 
 /// What a hypothesis has learned from the pairs that supported it, beyond
@@ -195,6 +254,15 @@ impl HypothesisEvidence {
         if self.normal.b.iter().any(|v| !v.is_finite()) {
             return Err(EvidenceError::NotFinite { field: "normal.b" });
         }
+        if self.normal.n_along.iter().any(|v| !v.is_finite())
+            || self.normal.b_along.iter().any(|v| !v.is_finite())
+            || !self.normal.c.is_finite()
+            || !self.normal.c_along.is_finite()
+        {
+            return Err(EvidenceError::NotFinite {
+                field: "normal.n_along, b_along, c or c_along",
+            });
+        }
         let scale = n.amax().max(1e-300);
         let asymmetry = (n - n.transpose()).amax();
         if asymmetry > 1e-9 * scale {
@@ -271,7 +339,8 @@ pub struct AlignmentStatus {
     pub best: Option<Hypothesis>,
     /// Its id.
     pub best_id: Option<u64>,
-    /// Whether the best may be used for layout (state Tracking).
+    /// Whether the best may be used for outputs (state Tracking: it passed
+    /// the gate of [`super::gate`]).
     pub usable: bool,
     /// Confidence in [0, 1]: decayed inlier ratio times dominance over rivals.
     pub confidence: f64,
@@ -293,6 +362,16 @@ pub struct AlignmentStatus {
     /// pair (diagnostics; `None` without a best or without tracks).
     #[serde(default)]
     pub best_pair: Option<PairVerdict>,
+    /// Why the best is not usable yet (state `Confirming`), else `None`.
+    #[serde(default)]
+    pub confirm_reason: Option<ConfirmReason>,
+    /// The best's 3-sigma uncertainty that the gate judged (`None` without
+    /// a best or before its fit has one).
+    #[serde(default)]
+    pub sigma3: Option<Uncertainty3>,
+    /// Distinct turns among the best's supporting pairs.
+    #[serde(default)]
+    pub distinct_turns: usize,
 }
 
 /// The recursive-RANSAC alignment tracker.
@@ -395,7 +474,18 @@ impl Aligner {
         self.next_id += 1;
         let (mut normal, r_g_count) = match evidence {
             Some(e) => match e.check_against(&h, &self.params) {
-                Ok(()) => (e.normal, e.r_g_count.max(1)),
+                Ok(()) => {
+                    let mut n = e.normal;
+                    if n.c == 0.0 && n.pairs > 0 {
+                        // Saved before the residual was kept: assume the
+                        // noise model held for it.
+                        let ab = h.similarity_ab();
+                        n.assume_unit_variance_factor(&nalgebra::Vector4::new(
+                            ab.x, ab.y, h.o.x, h.o.y,
+                        ));
+                    }
+                    (n, e.r_g_count.max(1))
+                }
                 Err(err) => {
                     tracing::warn!("alignment: restored evidence dropped: {err}");
                     (MotionCueNormal::default(), 1)
@@ -406,8 +496,7 @@ impl Aligner {
         let cap = self.params.prior_evidence_pairs;
         if normal.pairs > cap {
             let f = cap as f64 / normal.pairs as f64;
-            normal.n *= f;
-            normal.b *= f;
+            normal.scale(f);
             normal.pairs = cap;
         }
         tracing::info!(
@@ -426,8 +515,24 @@ impl Aligner {
             supported_pairs: 0,
             born: 0,
             r_g_count,
+            // The vertical's scatter and the turns must come from new
+            // keyframes: the prior is confirmed like any hypothesis.
+            r_g_sq: 0.0,
+            vertical_sd: None,
+            turns: Vec::new(),
         });
         self
+    }
+
+    /// The best guess of the mounting for what only needs a starting point
+    /// (the KLT's floor prediction), never for outputs: the usable best, a
+    /// best that explains the current keyframes while it is being confirmed,
+    /// or a restored prior awaiting confirmation ([`Self::pending_prior`]).
+    pub fn prediction(&self) -> Option<&Hypothesis> {
+        match self.status.state {
+            AlignmentState::Tracking | AlignmentState::Confirming => self.best(),
+            _ => self.pending_prior(),
+        }
     }
 
     /// The restored prior while it awaits confirmation and no new pair has
@@ -511,9 +616,14 @@ impl Aligner {
         for t in &mut self.hyps {
             let (a, b) = (t.hypothesis.r_g.row(2), input.r_g.row(2));
             let c = (a.dot(&b) / (a.norm() * b.norm()).max(1e-12)).clamp(-1.0, 1.0);
-            if c.acos() >= self.params.r_g_adopt_angle || t.hypothesis.r_g == input.r_g {
+            if c.acos() >= self.params.r_g_adopt_angle {
                 continue;
             }
+            t.vertical_sd = input.vertical_sd;
+            if t.hypothesis.r_g == input.r_g {
+                continue;
+            }
+            t.r_g_sq += c.acos().powi(2);
             let target =
                 if (t.hypothesis.r_g.determinant() > 0.0) == (input.r_g.determinant() > 0.0) {
                     let rel = nalgebra::Rotation3::from_matrix_unchecked(
@@ -564,6 +674,7 @@ impl Aligner {
                     t.support += t.last_ratio;
                     t.failures = 0;
                     t.supported_pairs += 1;
+                    t.note_turn(&pair, &self.params);
                     any_supported = true;
                 } else {
                     t.failures += 1;
@@ -608,7 +719,7 @@ impl Aligner {
             .best_tracked()
             .is_some_and(|b| b.failures == 0 && b.support >= self.params.min_tracking_support);
         if has_data && (!any_supported || !best_ok) {
-            match self.try_generate(&pair) {
+            match self.try_generate(&pair, input.vertical_sd) {
                 Ok(Some((t, its))) => {
                     iterations = its;
                     self.hyps.push(t);
@@ -689,6 +800,7 @@ impl Aligner {
     fn try_generate(
         &mut self,
         pair: &PairObs,
+        input_vertical_sd: Option<f64>,
     ) -> Result<Option<(TrackedHypothesis, usize)>, (GenerateError, usize)> {
         let min_rot = self.params.min_pair_rotation;
         let brk = self.break_index;
@@ -750,6 +862,22 @@ impl Aligner {
             let mut support = g.assess_a.epipolar.ratio() * decay
                 + g.assess_b.epipolar.ratio() * decay.powi(age(b));
             let mut supported = 2;
+            let mut turns = TrackedHypothesis {
+                id: 0,
+                hypothesis: h.clone(),
+                normal: MotionCueNormal::default(),
+                support: 0.0,
+                last_ratio: 0.0,
+                failures: 0,
+                supported_pairs: 0,
+                born: 0,
+                r_g_count: 1,
+                r_g_sq: 0.0,
+                vertical_sd: input_vertical_sd,
+                turns: Vec::new(),
+            };
+            turns.note_turn(partner, &self.params);
+            turns.note_turn(b, &self.params);
             // Gather support from the other pairs after the break.
             for (j, p) in pool.iter().enumerate() {
                 if j == i || j == b_at {
@@ -757,6 +885,7 @@ impl Aligner {
                 }
                 let a = assess(&h, p, &self.k, &self.params);
                 if a.supported {
+                    turns.note_turn(p, &self.params);
                     if let Some(f) = &a.floor {
                         add_to_normal(&mut normal, &h, p, f, &self.params);
                     }
@@ -780,6 +909,9 @@ impl Aligner {
                     supported_pairs: supported,
                     born: pair.index,
                     r_g_count: 1,
+                    r_g_sq: 0.0,
+                    vertical_sd: input_vertical_sd,
+                    turns: turns.turns,
                 },
                 its,
             )));
@@ -792,6 +924,7 @@ impl Aligner {
 
     fn merge_duplicates(&mut self) {
         let p = &self.params;
+        let p_sep = p.distinct_turn_separation;
         let mut i = 0;
         while i < self.hyps.len() {
             let mut j = i + 1;
@@ -813,6 +946,16 @@ impl Aligner {
                     k.failures = k.failures.min(dropped.failures);
                     if dropped.normal.pairs > k.normal.pairs {
                         k.normal = dropped.normal;
+                    }
+                    for p in &dropped.turns {
+                        let sep = p_sep;
+                        if k.turns.len() < MAX_TURNS
+                            && k.turns
+                                .iter()
+                                .all(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > sep)
+                        {
+                            k.turns.push(*p);
+                        }
                     }
                     self.hyps.remove(drop);
                     if drop == i {
@@ -914,14 +1057,19 @@ impl Aligner {
         let p = &self.params;
         let best = self.best_tracked().cloned();
         let total: f64 = self.hyps.iter().map(|t| t.support).sum();
-        let state = match &best {
-            Some(b)
+        let verdict = best.as_ref().map(|b| self.judge(b));
+        let state = match (&best, &verdict) {
+            (Some(b), Some(v))
                 if b.failures == 0
                     && b.support >= p.min_tracking_support
                     && b.supported_pairs >= p.min_supported_pairs =>
             {
-                self.was_established = true;
-                AlignmentState::Tracking
+                if v.reason.is_none() {
+                    self.was_established = true;
+                    AlignmentState::Tracking
+                } else {
+                    AlignmentState::Confirming
+                }
             }
             _ if self.was_established => {
                 if self.unsupported_run >= p.lost_after {
@@ -955,6 +1103,57 @@ impl Aligner {
             ransac_iterations: iterations,
             generation_error,
             best_pair: None,
+            confirm_reason: if state == AlignmentState::Confirming {
+                verdict.and_then(|v| v.reason)
+            } else {
+                None
+            },
+            sigma3: verdict.and_then(|v| v.sigma3),
+            distinct_turns: best.as_ref().map_or(0, |b| b.turns.len()),
         }
+    }
+
+    /// The usability gate on one hypothesis ([`super::gate`]).
+    fn judge(&self, t: &TrackedHypothesis) -> gate::Verdict {
+        let p = &self.params;
+        // Before the vertical has a spread (three measurements), its
+        // uncertainty is unbounded.
+        let vertical = t.vertical_sd(p).unwrap_or(f64::INFINITY);
+        let sigma3 = gate::uncertainty(&t.hypothesis, &t.normal, vertical, p);
+        let undecided = self.params.handedness == super::params::HandednessMode::Auto
+            && self.hyps.iter().any(|r| {
+                r.id != t.id
+                    && r.hypothesis.mirrored != t.hypothesis.mirrored
+                    && r.failures == 0
+                    && r.support * p.handedness_margin > t.support
+            });
+        // Hysteresis: the hypothesis usable at the last keyframe stays so
+        // while its 3 sigma is within `usable_hysteresis` times the
+        // tolerances (a pair that adds residual raises the variance factor
+        // by a few percent; flapping between Tracking and Confirming would
+        // switch the outputs on and off for nothing). The other conditions
+        // hold as they are.
+        let held = self.status.usable && self.status.best_id == Some(t.id);
+        let widened;
+        let p = if held {
+            let f = p.usable_hysteresis.max(1.0);
+            widened = AlignParams {
+                usable_rotation_3sigma: p.usable_rotation_3sigma * f,
+                usable_position_3sigma: p.usable_position_3sigma * f,
+                usable_height_3sigma: p.usable_height_3sigma * f,
+                ..p.clone()
+            };
+            &widened
+        } else {
+            p
+        };
+        gate::judge(
+            sigma3,
+            gate::Evidence {
+                distinct_turns: t.turns.len(),
+                handedness_undecided: undecided,
+            },
+            p,
+        )
     }
 }

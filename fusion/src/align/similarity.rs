@@ -78,6 +78,39 @@ pub struct MotionCueNormal {
     pub b: Vector4<f64>,
     /// Number of pairs accumulated.
     pub pairs: usize,
+    /// `sum t^T W t`: with `n` and `b` it gives the weighted residual sum of
+    /// squares of any solution (`x^T n x - 2 b^T x + c`), hence the
+    /// a-posteriori variance factor of the fit ([`Self::covariance`]).
+    /// Evidence saved before it existed has none: see
+    /// [`Self::assume_unit_variance_factor`].
+    #[serde(default)]
+    pub c: f64,
+    /// The share of `n` from each pair's equation along its translation
+    /// (the pair's two rows turned into the directions along and across
+    /// `t`; the across share is `n - n_along`): the two kinds of residual
+    /// get their own variance factor ([`Self::covariance`]). Evidence saved
+    /// before it existed has zeros: one factor for all.
+    #[serde(default = "Matrix4::zeros")]
+    pub n_along: Matrix4<f64>,
+    /// The along share of `b`.
+    #[serde(default = "Vector4::zeros")]
+    pub b_along: Vector4<f64>,
+    /// The along share of `c`.
+    #[serde(default)]
+    pub c_along: f64,
+}
+
+/// The chi-square distribution's quantile `z` standard deviations below
+/// its mean for `dof` degrees of freedom (Wilson-Hilferty: `dof (1 - 2/(9
+/// dof) - z sqrt(2/(9 dof)))^3`), bounded below by `1e-3` so that a factor
+/// divided by it stays finite. For `z = 1.645` it is the 5 % quantile
+/// (within 2 % from 10 degrees of freedom; below the exact quantile, hence
+/// more cautious, for fewer).
+pub fn chi2_lower_quantile(dof: f64, z: f64) -> f64 {
+    let k = dof.max(0.5);
+    let c = 2.0 / (9.0 * k);
+    let q = 1.0 - c - z * c.sqrt();
+    (k * q.max(0.0).powi(3)).max(1e-3)
 }
 
 impl Default for MotionCueNormal {
@@ -86,6 +119,10 @@ impl Default for MotionCueNormal {
             n: Matrix4::zeros(),
             b: Vector4::zeros(),
             pairs: 0,
+            c: 0.0,
+            n_along: Matrix4::zeros(),
+            b_along: Vector4::zeros(),
+            c_along: 0.0,
         }
     }
 }
@@ -102,7 +139,17 @@ impl MotionCueNormal {
         for (row, ti) in rows.iter().zip([t.x, t.y]) {
             self.n += row * row.transpose() * weight;
             self.b += row * ti * weight;
+            self.c += ti * ti * weight;
         }
+        // The equation along the translation: the LiDAR's error along its
+        // motion (scale, the odometry's along-track slip) differs from its
+        // error across it, and only the latter moves the heading.
+        let u = t.try_normalize(1e-9).unwrap_or_else(Vector2::x);
+        let along = rows[0] * u.x + rows[1] * u.y;
+        let ta = t.norm();
+        self.n_along += along * along.transpose() * weight;
+        self.b_along += along * ta * weight;
+        self.c_along += ta * ta * weight;
         self.pairs += 1;
     }
 
@@ -110,7 +157,103 @@ impl MotionCueNormal {
     pub fn merge(&mut self, other: &MotionCueNormal) {
         self.n += other.n;
         self.b += other.b;
+        self.c += other.c;
+        self.n_along += other.n_along;
+        self.b_along += other.b_along;
+        self.c_along += other.c_along;
         self.pairs += other.pairs;
+    }
+
+    /// Scales the accumulated information by `f` (0..1), keeping the
+    /// solution: fewer pairs' worth of the same evidence.
+    pub fn scale(&mut self, f: f64) {
+        self.n *= f;
+        self.b *= f;
+        self.c *= f;
+        self.n_along *= f;
+        self.b_along *= f;
+        self.c_along *= f;
+    }
+
+    /// Weighted residual sum of squares of the solution `x` (>= 0).
+    pub fn residual(&self, x: &Vector4<f64>) -> f64 {
+        ((x.transpose() * self.n * x)[(0, 0)] - 2.0 * self.b.dot(x) + self.c).max(0.0)
+    }
+
+    /// The along-translation share of [`Self::residual`] (>= 0).
+    fn residual_along(&self, x: &Vector4<f64>) -> f64 {
+        ((x.transpose() * self.n_along * x)[(0, 0)] - 2.0 * self.b_along.dot(x) + self.c_along)
+            .max(0.0)
+    }
+
+    /// For evidence without `c` (saved before it existed): sets `c` so that
+    /// the residual at `x` is what the noise model expects (variance factor
+    /// 1 over its `2 pairs - 4` degrees of freedom).
+    pub fn assume_unit_variance_factor(&mut self, x: &Vector4<f64>) {
+        let dof = (2.0 * self.pairs as f64 - 4.0).max(0.0);
+        let r0 = (x.transpose() * self.n * x)[(0, 0)] - 2.0 * self.b.dot(x);
+        self.c = dof - r0;
+        // No split either: one factor.
+        self.n_along = Matrix4::zeros();
+        self.b_along = Vector4::zeros();
+        self.c_along = 0.0;
+    }
+
+    /// Covariance of the solution `x = (a, b, o_x, o_y)`: the information
+    /// of the equations along the pairs' translations and of those across
+    /// them, each scaled by its own a-posteriori variance factor
+    /// (variance components: the LiDAR's along-track error is not its
+    /// cross-track error, and only the latter moves the heading), inverted.
+    /// So the uncertainty follows the residuals when the weights' noise
+    /// model (the LiDAR's translation noise, the floor's `w` variance) is
+    /// off in either direction.
+    ///
+    /// Each factor is the one-sided upper confidence bound of the residual
+    /// variance, `s_g^2 = rss_g / chi2_lower(dof_g)` with `dof_g = pairs -
+    /// 2` (`2 pairs - 4` without the split), the chi-square quantile at
+    /// `z` standard deviations below its mean ([`chi2_lower_quantile`]):
+    /// a fit of few pairs cannot claim a small residual by chance, and a fit
+    /// of many converges to `rss / dof` whatever the noise model said (a
+    /// prior at the model's `s^2 = 1` kept the gate about 2x too cautious
+    /// where the model is pessimistic). `floor` bounds each factor below
+    /// (exact synthetic data). Evidence without the split gets one factor.
+    /// Returns the covariance and the larger factor; `None` with fewer than
+    /// three pairs or a singular information matrix.
+    pub fn covariance(&self, x: &Vector4<f64>, z: f64, floor: f64) -> Option<(Matrix4<f64>, f64)> {
+        if self.pairs < 3 {
+            return None;
+        }
+        let scale = self.n.amax();
+        if scale.is_nan() || scale <= 0.0 {
+            return None;
+        }
+        let floor = floor.max(0.0);
+        let factor = |rss: f64, dof: f64| (rss / chi2_lower_quantile(dof, z)).max(floor);
+        let split = self.n_along.amax() > 0.0;
+        let (info, s2max) = if split {
+            let dof = self.pairs as f64 - 2.0;
+            let ra = self.residual_along(x);
+            let rc = (self.residual(x) - ra).max(0.0);
+            let sa = factor(ra, dof);
+            let sc = factor(rc, dof);
+            let n_across = self.n - self.n_along;
+            (self.n_along / sa + n_across / sc, sa.max(sc))
+        } else {
+            let dof = 2.0 * self.pairs as f64 - 4.0;
+            let s2 = factor(self.residual(x), dof);
+            (self.n / s2, s2)
+        };
+        if !s2max.is_finite() || s2max <= 0.0 {
+            return None;
+        }
+        let info = (info + info.transpose()) * 0.5;
+        let iscale = info.amax();
+        let min_ev = info.symmetric_eigenvalues().min();
+        if iscale.is_nan() || iscale <= 0.0 || min_ev <= 1e-12 * iscale {
+            return None;
+        }
+        let inv = info.cholesky()?.inverse();
+        Some((inv, s2max))
     }
 
     /// Re-expresses the accumulator after the above-view axes turned so that
@@ -121,6 +264,8 @@ impl MotionCueNormal {
         t.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
         self.n = t * self.n * t.transpose();
         self.b = t * self.b;
+        self.n_along = t * self.n_along * t.transpose();
+        self.b_along = t * self.b_along;
     }
 
     /// Smallest eigenvalue of the normal matrix (conditioning).

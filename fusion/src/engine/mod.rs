@@ -529,6 +529,12 @@ impl KeyframeEngine {
         let t_localised = Instant::now();
         if let (Some((pairs, r_g)), Some((from, to))) = (pair, aligner_motion) {
             let mut input = KeyframeInput::from_poses(&from, &to, pairs, r_g);
+            // The vertical's own uncertainty, for the usability gate.
+            input.vertical_sd = self
+                .front_end
+                .accumulator()
+                .standard_error_deg()
+                .map(f64::to_radians);
             if self.params.refine_with_boundaries {
                 // Step 6: the image's non-vertical segments are the
                 // ground-wall boundary candidates the LiDAR points, projected
@@ -645,13 +651,10 @@ impl KeyframeEngine {
     /// (`S` mirrors a mirrored LiDAR, `D` turns the top-down view of a proper
     /// `R_g` into the view from above; see [`crate::align`]).
     fn floor_prior(&self, prev: &Se2, cur: &Se2) -> Option<Matrix3<f64>> {
-        // A restored prior awaiting confirmation already predicts the floor
-        // (without it the pairs that are to confirm it track worse).
-        let h = if self.aligner.status().usable {
-            self.aligner.best()?
-        } else {
-            self.aligner.pending_prior()?
-        };
+        // A hypothesis being confirmed (or a restored prior awaiting
+        // confirmation) already predicts the floor: without it the pairs
+        // that are to confirm it track worse. It is only a starting point.
+        let h = self.aligner.prediction()?;
         let td = self.front_end.top_down()?;
         let motion = crate::lidar::motion_between(prev, cur);
         let s = if h.mirrored {

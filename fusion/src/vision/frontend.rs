@@ -15,8 +15,8 @@ use super::lines::{self, LineParams, LineSegment};
 use super::pyramid::Pyramid;
 use super::topdown::TopDown;
 use super::vanishing::{
-    estimate_vertical_vp, estimate_vertical_vp_joint, VerticalEstimate, VpAccumulator, VpError,
-    VpParams, VpUpdate,
+    angle_deg, estimate_vertical_vp, estimate_vertical_vp_joint, split_vertical_global,
+    VerticalEstimate, VpAccumulator, VpError, VpParams, VpUpdate,
 };
 use crate::camera::Intrinsics;
 
@@ -108,20 +108,13 @@ pub struct FrontEnd {
     intr: Intrinsics,
     params: FrontEndParams,
     acc: VpAccumulator,
-    /// Consecutive frames without an estimate consistent with the prior.
-    misses: usize,
 }
 
 impl FrontEnd {
     /// A front end for a calibrated camera.
     pub fn new(intr: Intrinsics, params: FrontEndParams) -> Self {
         let acc = VpAccumulator::new(params.vp.clone());
-        Self {
-            intr,
-            params,
-            acc,
-            misses: 0,
-        }
+        Self { intr, params, acc }
     }
 
     /// The settings.
@@ -130,9 +123,9 @@ impl FrontEnd {
     }
 
     /// Processes one frame: pyramid, corners, segments, vertical split and
-    /// vanishing point (with the accumulated direction as prior; after
-    /// `vp.change_frames` frames in a row where that finds nothing, once more
-    /// without, so that a bump can be detected). The same as
+    /// vanishing point (with the accumulated direction as prior; when that
+    /// finds nothing or jumps, once more without, so that a knock of any
+    /// size is detected). The same as
     /// [`Self::pyramid`], [`Self::features`] and [`Self::finish`] in turn.
     pub fn process(&mut self, img: &GrayView) -> Result<Frame, FrontEndError> {
         let pyramid = self.pyramid(img)?;
@@ -198,21 +191,29 @@ impl FrontEnd {
             }
         };
         let mut result = estimate(&vertical, &other, prior.as_ref());
-        // Without support around the prior for `change_frames` frames in a
-        // row, the camera may have been bumped by more than `prior_deg`:
-        // search without the prior and let the accumulator decide.
-        if result.is_err() && prior.is_some() {
-            self.misses += 1;
-        } else {
-            self.misses = 0;
-        }
-        if result.is_err() && prior.is_some() && self.misses >= p.vp.change_frames.max(1) {
-            let (v2, o2) = lines::split_vertical(&segments, None, &p.lines);
-            let r2 = estimate(&v2, &o2, None);
-            if r2.is_ok() {
-                vertical = v2;
-                other = o2;
-                result = r2;
+        // The global search (no window around the accumulated vertical):
+        // on the first frames, whenever the window finds no support (the
+        // camera may have been knocked by more than `prior_deg`), and
+        // whenever the window's estimate jumps away from the accumulated
+        // vertical (a knock within the window, or a wrong consensus in it).
+        // The accumulator decides what is kept: a frame off the running
+        // estimate counts towards a change of the mount only with
+        // `change_frames` agreeing frames in a row.
+        let jumped = match (&result, &prior) {
+            (Ok(e), Some(v)) => angle_deg(&e.direction, v) > p.vp.gate_deg,
+            _ => false,
+        };
+        if result.is_err() || jumped {
+            if let Some((v2, o2, r2)) = self.global_vertical(&segments) {
+                let better = match &result {
+                    Ok(e) => r2.support > e.support,
+                    Err(_) => true,
+                };
+                if better {
+                    vertical = v2;
+                    other = o2;
+                    result = Ok(r2);
+                }
             }
         }
         let (vertical_estimate, vertical_error, vp_update) = match result {
@@ -231,6 +232,45 @@ impl FrontEnd {
             vertical_estimate,
             vertical_error,
             vp_update,
+        }
+    }
+
+    /// The vertical searched without a prior: first among the segments
+    /// near the image's y axis (as before any prior exists), then, when
+    /// that finds none, among every segment that can be the image of a
+    /// vertical within `max_tilt_deg` ([`split_vertical_global`]); the
+    /// segments are then split again around the direction found and the
+    /// estimate repeated with it as the prior, so the verticals far from
+    /// the image centre (which lean towards the vanishing point) count.
+    fn global_vertical(
+        &self,
+        segments: &[LineSegment],
+    ) -> Option<(Vec<LineSegment>, Vec<LineSegment>, VerticalEstimate)> {
+        let p = &self.params;
+        let intr = &self.intr;
+        let estimate = |vertical: &[LineSegment], other: &[LineSegment], prior| {
+            if p.vp.joint {
+                estimate_vertical_vp_joint(vertical, other, intr, prior, &p.vp)
+            } else {
+                estimate_vertical_vp(vertical, intr, prior, &p.vp)
+            }
+        };
+        let (v1, o1) = lines::split_vertical(segments, None, &p.lines);
+        if let Ok(e) = estimate(&v1, &o1, None) {
+            return Some((v1, o1, e));
+        }
+        let (v2, o2) = split_vertical_global(
+            segments,
+            intr,
+            p.vp.max_tilt_deg,
+            p.lines.min_vertical_length,
+        );
+        let coarse = estimate(&v2, &o2, None).ok()?;
+        let vp = intr.k() * coarse.direction;
+        let (v3, o3) = lines::split_vertical(segments, Some(&vp), &p.lines);
+        match estimate(&v3, &o3, Some(&coarse.direction)) {
+            Ok(e) => Some((v3, o3, e)),
+            Err(_) => Some((v2, o2, coarse)),
         }
     }
 

@@ -654,6 +654,38 @@ fn needed_inliers(params: &VpParams, prior: Option<&Vector3<f64>>) -> usize {
     .max(2)
 }
 
+/// Splits segments for a search without a prior: vertical candidates are
+/// the segments (at least `min_vertical_length` long) whose interpretation
+/// plane contains some direction within `max_tilt_deg` of the camera's y
+/// axis (`|n . e_y| <= sin(max_tilt_deg)`), i.e. the images of every
+/// vertical line a camera tilted or rolled by up to that much can see,
+/// wherever they are in the image. (Selecting by the segment's image angle
+/// instead misses the verticals near the image's sides of a steeply tilted
+/// camera, which converge on a vanishing point below the image: at 30
+/// degrees of tilt one 900 px off the centre of a 1064 px lens leans by 26
+/// degrees.) Returns (candidates, the rest).
+pub fn split_vertical_global(
+    segs: &[LineSegment],
+    intr: &Intrinsics,
+    max_tilt_deg: f64,
+    min_vertical_length: f32,
+) -> (Vec<LineSegment>, Vec<LineSegment>) {
+    let kinv = intr.k_inv();
+    let sin_tilt = max_tilt_deg.to_radians().sin();
+    let (mut vert, mut other) = (Vec::new(), Vec::new());
+    for s in segs {
+        let n = plane_normal(&kinv, s);
+        if n.y.abs() <= sin_tilt {
+            if s.length() >= min_vertical_length {
+                vert.push(*s);
+            }
+        } else {
+            other.push(*s);
+        }
+    }
+    (vert, other)
+}
+
 /// Angle between two directions (sign-insensitive), degrees.
 pub fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     let c = a.dot(b).abs() / (a.norm() * b.norm());
@@ -762,6 +794,23 @@ impl VpAccumulator {
     /// How many mount changes were detected.
     pub fn changes(&self) -> usize {
         self.changes
+    }
+
+    /// Standard error of the estimate, degrees: the frames' weighted spread
+    /// over the root of their effective number (`(sum w)^2 / sum w^2`).
+    /// `None` before three frames. The frames' disagreement is mostly the
+    /// camera really tilting (see the module doc), which averages out over
+    /// frames; the segments' own noise is far below it.
+    pub fn standard_error_deg(&self) -> Option<f64> {
+        if self.samples.len() < 3 {
+            return None;
+        }
+        let (sw, sw2) = self
+            .samples
+            .iter()
+            .fold((0.0, 0.0), |(a, b), (_, w)| (a + w, b + w * w));
+        let n_eff = if sw2 > 0.0 { sw * sw / sw2 } else { 0.0 };
+        (n_eff > 0.0).then(|| self.spread_deg().unwrap_or(0.0) / n_eff.sqrt())
     }
 
     /// Weighted RMS angle of the frames in the window to the estimate, degrees.

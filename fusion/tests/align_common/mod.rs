@@ -6,7 +6,7 @@
 #![allow(dead_code)]
 
 use layoutd_fusion::align::rransac::BoundaryInput;
-use layoutd_fusion::align::{Hypothesis, KeyframeInput, Track};
+use layoutd_fusion::align::{AlignParams, Hypothesis, KeyframeInput, Track};
 use layoutd_fusion::camera::Intrinsics;
 use layoutd_fusion::geometry::{Se2, Segment2};
 use nalgebra::{Matrix3, Point2, Rotation3, Vector2, Vector3};
@@ -423,6 +423,9 @@ pub fn generate(cfg: &GenConfig) -> Scene {
                 lidar_points: lidar_points.clone(),
                 segments: segments.clone(),
             }),
+            // The usability gate takes the vertical's uncertainty from the
+            // scatter of these R_g (independent draws of `r_g_noise_deg`).
+            vertical_sd: None,
         };
         keyframes.push(Keyframe {
             pose,
@@ -452,4 +455,20 @@ pub fn pose_error(h: &Hypothesis, e: &Extrinsic) -> (f64, f64, f64) {
     let t = iso.translation.vector;
     let pos = (t - Vector3::new(e.o.x, e.o.y, e.d)).norm();
     (ang, pos, (t.z - e.d).abs())
+}
+
+/// The default tuning with the usability gate's tolerances opened: for the
+/// tests of what the gate does not decide (accuracy, restoring, handedness,
+/// re-alignment after a bump), written before it existed and asserting
+/// `Tracking` within a few keyframes. The gate delays usability on these
+/// streams by some 50 keyframes (the heading's 3 sigma from 2 mm LiDAR
+/// translation noise); it is tested by `align_gate.rs`.
+pub fn gate_open() -> AlignParams {
+    AlignParams {
+        usable_rotation_3sigma: f64::INFINITY,
+        usable_position_3sigma: f64::INFINITY,
+        usable_height_3sigma: f64::INFINITY,
+        min_distinct_turns: 0,
+        ..AlignParams::default()
+    }
 }
