@@ -18,6 +18,7 @@ pub mod eval;
 pub mod flood;
 pub mod geometry;
 pub mod lidar;
+pub mod map;
 pub mod pipeline;
 pub mod planar;
 pub mod render;
