@@ -9,18 +9,30 @@
 //!
 //! # Versions
 //! - 1: `state` = `{alignment, epoch, walls, keyframes}`.
-//! - 2 (this build writes): adds `state.alignment_evidence`, the motion-cue
+//! - 2: adds `state.alignment_evidence`, the motion-cue
 //!   evidence the alignment was fitted on (`{normal: {n, b, pairs},
 //!   r_g_count}`: the 4x4 information matrix `n` = sum A^T W A, column-major,
 //!   and the vector `b` = sum A^T W t of the normal equations in
 //!   `x = (d cos phi, d sin phi, o_x, o_y)`, over `pairs` keyframe pairs;
 //!   see `layoutd_fusion::align::similarity::MotionCueNormal`), or null.
+//! - 3 (this build writes): adds `state.map`, the map that survives
+//!   restarts ([`layoutd_fusion::map::SavedMap`]), or null: `map_id` (16 hex
+//!   digits), `mirrored` (the handedness when saved, or null), `walls` (every
+//!   wall of the wall map, `[id, {a, b}]`), `plan_walls`, `corners`, `region`
+//!   (the floor plan), `keyframes` (`{x, y, theta}` LiDAR poses, at most
+//!   [`layoutd_fusion::map::MAX_SAVED_KEYFRAMES`], thinned beyond) and
+//!   `keyframes_seen`; all in the map frame *as measured* (the LiDAR frame
+//!   of the map's first keyframe, not un-mirrored). The map is what the
+//!   daemon relocalises in at start; `state.walls` keeps its version 2
+//!   meaning (the engine's walls, the restored ones until an alignment is
+//!   confirmed).
 //!
-//! This build reads versions 1 and 2. A version 1 file is accepted: it is a
-//! version 2 file without evidence (the alignment is restored as a bare
-//! prior, as before; logged). Any other version is refused and set aside
-//! with the versions this build reads (a newer build's file is never
-//! half-read). An older build refuses a version 2 file the same way.
+//! This build reads versions 1 to 3. A version 1 or 2 file is accepted
+//! without the fields it lacks (version 1: the alignment is restored as a
+//! bare prior; both: no map to relocalise in; logged). Any other version is
+//! refused and set aside with the versions this build reads (a newer
+//! build's file is never half-read). An older build refuses a version 3
+//! file the same way.
 
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use std::fs::{self, File, OpenOptions};
@@ -31,7 +43,7 @@ use thiserror::Error;
 /// The format tag every layoutd state file carries.
 pub const STATE_FORMAT: &str = "layoutd-state";
 /// The version of the state file layout this build writes.
-pub const STATE_VERSION: u32 = 2;
+pub const STATE_VERSION: u32 = 3;
 /// The oldest version this build still reads (see the module docs).
 pub const OLDEST_STATE_VERSION: u32 = 1;
 
@@ -49,6 +61,30 @@ impl Validate for layoutd_fusion::engine::EngineState {
     type Error = layoutd_fusion::engine::StateError;
     fn validate(&self) -> Result<(), Self::Error> {
         layoutd_fusion::engine::EngineState::validate(self)
+    }
+}
+
+/// What the daemon persists: the engine's state (the alignment and its
+/// walls, flattened into `state` as in versions 1 and 2) and, from version
+/// 3, the map that survives restarts.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DaemonState {
+    /// The engine's state.
+    #[serde(flatten)]
+    pub engine: layoutd_fusion::engine::EngineState,
+    /// The map (`null` in a file that has none; absent before version 3).
+    #[serde(default)]
+    pub map: Option<layoutd_fusion::map::SavedMap>,
+}
+
+impl Validate for DaemonState {
+    type Error = layoutd_fusion::engine::StateError;
+    fn validate(&self) -> Result<(), Self::Error> {
+        self.engine.validate()?;
+        match &self.map {
+            Some(m) => m.validate(),
+            None => Ok(()),
+        }
     }
 }
 
@@ -239,7 +275,8 @@ fn check<T: DeserializeOwned + Validate>(bytes: &[u8]) -> Result<T, Untrusted> {
                     version = n,
                     current = STATE_VERSION,
                     "state file of an older version: read without the fields it lacks \
-                     (version 1: no alignment evidence, the alignment is a bare prior)"
+                     (version 1: no alignment evidence, the alignment is a bare prior; \
+                     versions 1 and 2: no map to relocalise in)"
                 );
             }
         }
@@ -338,10 +375,10 @@ mod tests {
         };
         assert_eq!(s.epoch, 3);
         assert!(s.alignment.is_some() && s.alignment_evidence.is_none());
-        // Saved again, it is version 2.
+        // Saved again, it is version 3.
         save_atomic(&p, &s).expect("save");
         let v: serde_json::Value = serde_json::from_slice(&fs::read(&p).expect("r")).expect("json");
-        assert_eq!(v["version"], 2);
+        assert_eq!(v["version"], 3);
         assert!(v["state"]["alignment_evidence"].is_null());
     }
 
@@ -387,9 +424,9 @@ mod tests {
         let r = reason(&v2.replace("[1.0,0.0,0.0, 0.0,1.0,0.0", "[2.0,0.0,0.0, 0.0,1.0,0.0"));
         assert!(r.contains("state.alignment.r_g: not a rotation"), "{r}");
         // A version from a newer build.
-        let r = reason(&V1.replace("\"version\":1", "\"version\":3"));
+        let r = reason(&V1.replace("\"version\":1", "\"version\":4"));
         assert!(
-            r.contains("state version 3: this build reads versions 1 to 2"),
+            r.contains("state version 4: this build reads versions 1 to 3"),
             "{r}"
         );
     }
@@ -413,6 +450,77 @@ mod tests {
         match load::<S>(&p) {
             LoadOutcome::SetAside { reason, .. } => {
                 assert!(reason.to_string().contains("version"), "{reason}")
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+
+    #[test]
+    fn version_3_keeps_the_map_and_older_versions_have_none() {
+        use layoutd_fusion::geometry::{Se2, Segment2};
+        use layoutd_fusion::map::SavedMap;
+        use nalgebra::Point2;
+        let d = tmpdir("v3");
+        let p = d.join("state.json");
+        // Versions 1 and 2 read as the daemon's state, without a map.
+        for v in [1, 2] {
+            fs::write(&p, V1.replace("\"version\":1", &format!("\"version\":{v}"))).expect("w");
+            match load::<DaemonState>(&p) {
+                LoadOutcome::Loaded(s) => {
+                    assert_eq!(s.engine.epoch, 3);
+                    assert!(s.map.is_none());
+                }
+                other => panic!("version {v}: unexpected {other:?}"),
+            }
+        }
+        let mut map = SavedMap::new(0x1234_5678_9abc_def0);
+        map.mirrored = Some(true);
+        map.walls = vec![(
+            1,
+            Segment2::new(Point2::new(0.0, 0.0), Point2::new(4.0, 0.0)),
+        )];
+        map.region = vec![
+            Point2::new(0.0, 0.0),
+            Point2::new(4.0, 0.0),
+            Point2::new(4.0, 3.0),
+        ];
+        map.push_keyframe(Se2::new(1.0, 1.0, 0.5));
+        let state = DaemonState {
+            engine: Default::default(),
+            map: Some(map),
+        };
+        save_atomic(&p, &state).expect("save");
+        let text = fs::read_to_string(&p).expect("r");
+        let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+        assert_eq!(v["version"], 3);
+        assert_eq!(v["state"]["map"]["map_id"], "123456789abcdef0");
+        // The engine's keys stay where versions 1 and 2 had them.
+        assert!(v["state"]["walls"].is_array() && v["state"]["epoch"].is_u64());
+        match load::<DaemonState>(&p) {
+            LoadOutcome::Loaded(s) => assert_eq!(s, state),
+            other => panic!("unexpected {other:?}"),
+        }
+        // A bad value in the map names its key; the file is set aside.
+        let bad = text.replace("\"theta\": 0.5", "\"theta\": 7.5");
+        assert_ne!(bad, text);
+        fs::write(&p, &bad).expect("w");
+        match load::<DaemonState>(&p) {
+            LoadOutcome::SetAside { reason, moved_to } => {
+                let r = reason.to_string();
+                assert!(r.contains("state.map.keyframes[0].theta"), "{r}");
+                assert_eq!(fs::read_to_string(moved_to.expect("kept")).expect("r"), bad);
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+        let bad = text.replace("123456789abcdef0", "12345");
+        fs::write(&p, &bad).expect("w");
+        match load::<DaemonState>(&p) {
+            LoadOutcome::SetAside { reason, .. } => {
+                let r = reason.to_string();
+                assert!(
+                    r.contains("map_id \"12345\": expected 16 hex digits") && r.contains("line"),
+                    "{r}"
+                );
             }
             other => panic!("unexpected {other:?}"),
         }

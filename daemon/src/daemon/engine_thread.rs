@@ -41,9 +41,14 @@ use super::convert::{
 use super::frame_pool::FramePool;
 use super::ingest::Candidate;
 use super::lockstep::LockstepAcks;
+use super::map::{localise_message, transform_plan, MapEvent, MapKeeper};
 use super::shared::Shared;
 use super::{DaemonError, NotReady};
-use crate::state::{save_atomic, SaveError};
+use super::saver::Saver;
+use crate::state::{DaemonState, SaveError};
+
+/// Keyframes between saves of a growing map.
+const MAP_SAVE_EVERY: u64 = 100;
 
 /// The longest the thread sleeps before serving control and checking flags.
 const TICK: Duration = Duration::from_millis(25);
@@ -60,6 +65,8 @@ pub struct EngineSetup {
     pub state_path: PathBuf,
     /// The pipeline's keyframe stage (from the restored state when there was one).
     pub pipeline: KeyframeStage,
+    /// The restored map (state file version 3), to relocalise in.
+    pub map: Option<layoutd_fusion::map::SavedMap>,
     /// Shared counters and flags.
     pub shared: Arc<Shared>,
     /// Keyframe candidates from ingest.
@@ -139,6 +146,13 @@ struct EngineLoop {
     stale_bits: u32,
     /// The frame poses and layouts are published in.
     frame: MapFrame,
+    /// The restored map, the relocalisation in it and the map to save.
+    map: MapKeeper,
+    /// The last floor plan (session world frame) and whether it was
+    /// un-mirrored: what the session's own map saves.
+    last_plan: Option<(FloorPlan, bool)>,
+    /// Writes the state file off the pose path.
+    saver: Saver,
     /// Keyframes whose floor plan gave way to the pose path.
     layouts_skipped: u64,
     /// ... and whose labels did.
@@ -165,21 +179,32 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), NotReady>>) -> Result<()
             return Err(DaemonError::Ipc(e));
         }
     };
+    let map = MapKeeper::new(setup.map);
     let mut lp = EngineLoop {
         config: setup.config,
         shared: setup.shared,
+        saver: Saver::spawn(setup.state_path.clone()),
         state_path: setup.state_path,
         pipeline: setup.pipeline,
         last_stamp_ns: 0,
         stale_bits: 0,
-        frame: MapFrame::new_session(),
+        frame: map.frame(),
+        map,
+        last_plan: None,
         layouts_skipped: 0,
         labels_skipped: 0,
     };
-    tracing::info!(
-        map_id = format_args!("{:016x}", lp.frame.map_id),
-        "poses are in a new session frame"
-    );
+    match lp.map.restored_id() {
+        Some(id) => tracing::info!(
+            map_id = format_args!("{:016x}", lp.frame.map_id),
+            restored = format_args!("{id:016x}"),
+            "poses are in a new session frame until relocalised in the restored map"
+        ),
+        None => tracing::info!(
+            map_id = format_args!("{:016x}", lp.frame.map_id),
+            "poses are in a new session frame (no saved map)"
+        ),
+    }
     // A late subscriber gets the current status at once (history 1).
     lp.publish_status(&out);
     let _ = ready.send(Ok(()));
@@ -362,24 +387,29 @@ impl EngineLoop {
         }
     }
 
-    fn save(&self, why: &str) -> Result<(), SaveError> {
-        let s = self.pipeline.persisted_state();
-        match save_atomic(&self.state_path, &s) {
-            Ok(()) => {
-                tracing::info!(
-                    path = %self.state_path.display(),
-                    epoch = s.epoch,
-                    aligned = s.alignment.is_some(),
-                    walls = s.walls.len(),
-                    "state saved ({why})"
-                );
-                Ok(())
-            }
-            Err(e) => {
-                tracing::error!(path = %self.state_path.display(), "cannot save the state ({why}): {e}");
-                Err(e)
-            }
+    /// The map to save now (see [`MapKeeper::persisted`]).
+    fn persisted_map(&self) -> Option<layoutd_fusion::map::SavedMap> {
+        let walls = self.pipeline.engine().state().walls;
+        let mirrored = self.pipeline.alignment().map(|h| h.mirrored);
+        self.map
+            .persisted(&walls, self.last_plan.as_ref(), mirrored)
+    }
+
+    fn snapshot(&self) -> DaemonState {
+        DaemonState {
+            engine: self.pipeline.persisted_state(),
+            map: self.persisted_map(),
         }
+    }
+
+    /// Saves now and waits (a request, the shutdown).
+    fn save(&self, why: &str) -> Result<(), SaveError> {
+        self.saver.save_now(self.snapshot(), why)
+    }
+
+    /// Saves on the saver thread (the pose path only takes the snapshot).
+    fn save_later(&self, why: &str) {
+        self.saver.save_later(self.snapshot(), why);
     }
 
     /// One keyframe: down into the pipeline once (the pose comes back
@@ -399,13 +429,20 @@ impl EngineLoop {
         let mut pose_ms = 0.0;
         let stale_lidar = self.stale_bits & STALE_LIDAR != 0;
         let map_frame = self.frame;
+        // Localised: poses move from the session's frame into the map's.
+        let to_map = self
+            .map
+            .world_transform(self.pipeline.alignment().is_some_and(|h| h.mirrored));
         let yielding = self.config.daemon.yielding;
         let lockstep = out.acks.enabled();
         let mut waiting = 0;
         let report = self.pipeline.process_then(&c.keyframe, frame, labels, |p| {
             pose_ms = t0.elapsed().as_secs_f64() * 1e3;
             log_events(&p.events);
-            let m = pose_message_of(p, stale_lidar, map_frame);
+            let mut m = pose_message_of(p, stale_lidar, map_frame);
+            if let Some(t) = &to_map {
+                localise_message(&mut m, t);
+            }
             if let Err(e) = out.pose.publish(&m) {
                 tracing::warn!("cannot publish the pose: {e}");
             }
@@ -413,6 +450,22 @@ impl EngineLoop {
             after_pose(&yielding, lockstep, waiting, c.received.elapsed())
         });
         let p = &report.pose;
+        // After the pose: relocalise (tens of ms, only when not behind).
+        let may_attempt = lockstep || queue.is_empty();
+        let was = self.frame;
+        let was_frame = was;
+        if let Some(e) = self.map.observe(p.map_pose, &c.keyframe.points, may_attempt) {
+            log_map_event(&e, p.id);
+        }
+        self.frame = self.map.frame();
+        if self.frame != was {
+            tracing::info!(
+                keyframe = p.id,
+                map_id = format_args!("{:016x}", self.frame.map_id),
+                localization = ?self.frame.localization,
+                "the published frame changed"
+            );
+        }
         if report.layout_skipped {
             self.layouts_skipped += 1;
             self.labels_skipped += u64::from(report.labels_skipped);
@@ -425,7 +478,7 @@ impl EngineLoop {
             );
             self.publish_status(out);
             if p.alignment_changed {
-                let _ = self.save("alignment changed");
+                self.save_later("alignment changed");
             }
             return;
         }
@@ -465,13 +518,24 @@ impl EngineLoop {
         self.publish_layout(&report, plan, out);
         if p.alignment_changed {
             // After the layout: the state holds the map too.
-            let _ = self.save("alignment changed");
+            self.save_later("alignment changed");
+        } else if processed.is_multiple_of(MAP_SAVE_EVERY) || self.frame != was_frame {
+            // The map grows: saved every so often, and when the frame changed.
+            self.save_later("map");
         }
     }
 
     /// Publishes what follows the pose: the layout, the status and the labels.
     fn publish_layout(&mut self, r: &KeyframeReport, plan: &FloorPlan, out: &mut Outputs) {
         let (id, stamp, epoch) = (r.pose.id, r.pose.stamp_ns, r.pose.epoch);
+        let plan_mirrored =
+            self.pipeline.status().usable && self.pipeline.alignment().is_some_and(|h| h.mirrored);
+        self.last_plan = Some((plan.clone(), plan_mirrored));
+        let moved = self
+            .map
+            .world_transform(plan_mirrored)
+            .map(|t| transform_plan(plan, &t));
+        let plan = moved.as_ref().unwrap_or(plan);
         match out.layout.loan_default() {
             Ok(mut sample) => {
                 if fill_layout(sample.payload_mut(), plan, id, stamp, epoch, self.frame) {
@@ -513,6 +577,46 @@ fn pose_message_of(p: &PoseReport, stale_lidar: bool, frame: MapFrame) -> Aligne
         &p.lidar_covariance,
         p.camera_pose.as_ref(),
     )
+}
+
+/// Logs what the map keeper did at a keyframe.
+fn log_map_event(e: &MapEvent, keyframe: u64) {
+    match e {
+        MapEvent::Localized {
+            pose,
+            score,
+            from_guess,
+        } => tracing::info!(
+            keyframe,
+            x = pose.x,
+            y = pose.y,
+            theta = pose.theta,
+            score,
+            from_guess,
+            "relocalised in the restored map"
+        ),
+        MapEvent::Ambiguous {
+            best,
+            second,
+            scores,
+        } => tracing::info!(
+            keyframe,
+            best = ?best,
+            second = ?second,
+            scores = ?scores,
+            "relocalisation ambiguous: two distinct poses explain the scans; not taken"
+        ),
+        MapEvent::NotFound { score } => tracing::debug!(
+            keyframe,
+            score,
+            "relocalisation: nothing in the map explains the scans yet"
+        ),
+        MapEvent::Moved { pose } => tracing::warn!(
+            keyframe,
+            pose = ?pose,
+            "the map places the robot elsewhere (carried?): the frame moved"
+        ),
+    }
 }
 
 /// Logs what the pipeline reports happened at a keyframe.
@@ -700,10 +804,13 @@ mod tests {
             config,
             shared: Arc::new(Shared::new(Arc::new(AtomicBool::new(false)))),
             state_path: dir.join("state.json"),
+            saver: Saver::spawn(dir.join("state.json")),
             pipeline: KeyframeStage::new(params.clone(), None),
             last_stamp_ns: 0,
             stale_bits: 0,
             frame: MapFrame::new_session(),
+            map: MapKeeper::new(None),
+            last_plan: None,
             layouts_skipped: 0,
             labels_skipped: 0,
         };

@@ -24,6 +24,8 @@ pub mod frame_pool;
 pub mod ingest;
 pub mod lockstep;
 pub mod logging;
+pub mod map;
+pub mod saver;
 pub mod sched;
 pub mod shared;
 
@@ -36,13 +38,12 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{bounded, unbounded, RecvTimeoutError, Sender};
 use layoutd_config::{Config, ConfigErrors, Process};
 use layoutd_fusion::align::AlignParams;
-use layoutd_fusion::engine::EngineState;
 use layoutd_fusion::pipeline::{check_restored, Pipeline, Selection};
 use sd_notify::NotifyState;
 use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
 use thiserror::Error;
 
-use crate::state::{load_checked, LoadOutcome};
+use crate::state::{load_checked, DaemonState, LoadOutcome};
 use logging::LogHandle;
 use shared::Shared;
 
@@ -129,9 +130,9 @@ impl Overrides {
 /// value outside the mount's plausible ranges in `align` or the map's
 /// extent: [`check_restored`]) is logged with the reason and where it was
 /// moved (never deleted).
-pub fn restore_state(path: &Path, align: &AlignParams) -> Option<EngineState> {
-    let plausible = |s: &EngineState| check_restored(s, align);
-    match load_checked::<EngineState, _>(path, plausible) {
+pub fn restore_state(path: &Path, align: &AlignParams) -> Option<DaemonState> {
+    let plausible = |s: &DaemonState| check_restored(&s.engine, align);
+    match load_checked::<DaemonState, _>(path, plausible) {
         LoadOutcome::Missing => {
             tracing::info!(path = %path.display(), "no saved state: starting fresh");
             None
@@ -139,10 +140,11 @@ pub fn restore_state(path: &Path, align: &AlignParams) -> Option<EngineState> {
         LoadOutcome::Loaded(s) => {
             tracing::info!(
                 path = %path.display(),
-                epoch = s.epoch,
-                aligned = s.alignment.is_some(),
-                walls = s.walls.len(),
-                keyframes = s.keyframes,
+                epoch = s.engine.epoch,
+                aligned = s.engine.alignment.is_some(),
+                walls = s.engine.walls.len(),
+                keyframes = s.engine.keyframes,
+                map = %s.map.as_ref().map_or_else(|| "none".to_string(), |m| format!("{:016x}", m.map_id)),
                 "restored saved state as a prior (to be confirmed by new keyframes)"
             );
             Some(s)
@@ -232,7 +234,10 @@ pub fn run(
     let shared = Arc::new(Shared::new(stop));
     let state_path = config.daemon.state_dir.join(STATE_FILE);
     let params = convert::engine_params(&config, None);
-    let prior = restore_state(&state_path, &params.align);
+    let (prior, map) = match restore_state(&state_path, &params.align) {
+        Some(s) => (Some(s.engine), s.map),
+        None => (None, None),
+    };
     // One pipeline, its two stages on two threads.
     let (scans, keyframes) = Pipeline::new(params, prior, Selection::Odometry).split();
 
@@ -251,6 +256,7 @@ pub fn run(
         config: config.clone(),
         state_path: state_path.clone(),
         pipeline: keyframes,
+        map,
         shared: shared.clone(),
         candidates: cand_rx.clone(),
         reloads: engine_reload_rx,
@@ -539,6 +545,7 @@ mod tests {
     /// (never restored, so never saved again), with the key and why.
     #[test]
     fn implausible_state_is_set_aside() {
+        use layoutd_fusion::engine::EngineState;
         use layoutd_fusion::align::Hypothesis;
         use layoutd_fusion::geometry::Segment2;
         use nalgebra::{Matrix3, Point2, Vector2};
@@ -562,7 +569,10 @@ mod tests {
             keyframes: 40,
         };
         crate::state::save_atomic(&path, &good).expect("save");
-        assert_eq!(restore_state(&path, &align), Some(good.clone()));
+        assert_eq!(
+            restore_state(&path, &align).map(|s| s.engine),
+            Some(good.clone())
+        );
         type Edit = fn(&mut EngineState);
         let cases: [(Edit, &str); 5] = [
             (

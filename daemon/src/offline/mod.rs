@@ -9,4 +9,5 @@ mod outputs;
 mod run;
 
 pub use eval::{evaluate, EvalReport};
+pub use outputs::{write_floorplan, write_floorplan_svg};
 pub use run::{run_dataset, RunOptions, RunSummary};

@@ -44,8 +44,12 @@ pub struct SavedMap {
     /// The handedness the alignment had decided when saved (`None`:
     /// undecided; the world frame is then the map frame as measured).
     pub mirrored: Option<bool>,
-    /// Walls: id and segment, map frame.
+    /// Every wall of the wall map (furniture faces included: all of it is
+    /// structure a scan can be matched against): id and segment, map frame.
     pub walls: Vec<(u32, Segment2)>,
+    /// The floor plan's walls (the outline's, docs/design.md §7.2): id and
+    /// segment, map frame; what an export draws.
+    pub plan_walls: Vec<(u32, Segment2)>,
     /// Corners of the floor plan, map frame.
     pub corners: Vec<Point2<f64>>,
     /// Outline of the floor region (a simple polygon), map frame.
@@ -107,6 +111,7 @@ impl SavedMap {
             map_id: map_id.max(1),
             mirrored: None,
             walls: Vec::new(),
+            plan_walls: Vec::new(),
             corners: Vec::new(),
             region: Vec::new(),
             keyframes: Vec::new(),
@@ -122,6 +127,7 @@ impl SavedMap {
         }
         for (what, n, max) in [
             ("walls", self.walls.len(), MAX_SAVED_WALLS),
+            ("plan_walls", self.plan_walls.len(), MAX_SAVED_WALLS),
             ("region", self.region.len(), MAX_SAVED_REGION),
             ("corners", self.corners.len(), MAX_SAVED_REGION),
             ("keyframes", self.keyframes.len(), MAX_SAVED_KEYFRAMES),
@@ -136,6 +142,10 @@ impl SavedMap {
         for (i, (id, s)) in self.walls.iter().enumerate() {
             check_point(format!("map.walls[{i}].a (wall {id})"), &s.a)?;
             check_point(format!("map.walls[{i}].b (wall {id})"), &s.b)?;
+        }
+        for (i, (id, s)) in self.plan_walls.iter().enumerate() {
+            check_point(format!("map.plan_walls[{i}].a (wall {id})"), &s.a)?;
+            check_point(format!("map.plan_walls[{i}].b (wall {id})"), &s.b)?;
         }
         for (i, p) in self.corners.iter().enumerate() {
             check_point(format!("map.corners[{i}]"), p)?;
