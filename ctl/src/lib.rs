@@ -7,6 +7,7 @@ pub mod control_cmd;
 pub mod diagnose;
 pub mod echo;
 pub mod json;
+pub mod map_cmd;
 pub mod offline_cmd;
 pub mod services;
 
@@ -115,6 +116,11 @@ pub enum Command {
     Eval(offline_cmd::EvalArgs),
     /// Write a simulated dataset (built-in scenario or TOML file).
     Sim(offline_cmd::SimArgs),
+    /// The map that survives restarts: save, export, clear, info (map service).
+    #[command(subcommand)]
+    Map(map_cmd::MapCmd),
+    /// Localise in the restored map near a given pose (map service).
+    Localize(map_cmd::LocalizeArgs),
 }
 
 /// Runs a parsed command line.
@@ -136,6 +142,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run(a) => offline_cmd::run(cli.global.config.as_ref(), &a),
         Command::Eval(a) => offline_cmd::eval(&a),
         Command::Sim(a) => offline_cmd::sim(&a),
+        Command::Map(c) => map_cmd::run(&cli.global.target()?, &c),
+        Command::Localize(a) => map_cmd::localize(&cli.global.target()?, &a),
     }
 }
 

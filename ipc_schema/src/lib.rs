@@ -32,11 +32,13 @@
 
 pub mod lock;
 pub mod lockstep;
+mod map_messages;
 mod messages;
 mod names;
 pub mod transport;
 mod util;
 
+pub use map_messages::*;
 pub use messages::*;
 pub use names::*;
 pub use util::{fnv1a64, mono_to_unix_ns, monotonic_now_ns};

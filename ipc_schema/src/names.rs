@@ -60,3 +60,9 @@ pub fn service_name(root: &str, topic: Topic) -> String {
 pub fn control_service_name(root: &str) -> String {
     format!("{root}/control")
 }
+
+/// The map request-response service under `root` (`layoutctl map`,
+/// `layoutctl localize`; [`crate::MapRequest`] / [`crate::MapResponse`]).
+pub fn map_service_name(root: &str) -> String {
+    format!("{root}/map")
+}

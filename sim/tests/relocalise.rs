@@ -182,8 +182,7 @@ fn an_asymmetric_room_relocalises_from_random_starts() {
             a.worst.0 <= 0.3 && a.worst.1 <= 5f64.to_radians(),
             "start {i} at {s:?}: a confident wrong localisation, {a:?}"
         );
-        if a
-            .error
+        if a.error
             .is_some_and(|(d, th)| d <= 0.05 && th <= 1f64.to_radians())
         {
             good += 1;

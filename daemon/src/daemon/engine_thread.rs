@@ -26,7 +26,7 @@ use layoutd_fusion::pipeline::{
 };
 use layoutd_ipc::transport::{
     AlignmentPublisher, ControlServer, Ipc, IpcError, IpcOptions, IpcService, LabelsPublisher,
-    LayoutPublisher, PosePublisher,
+    LayoutPublisher, MapServer, PosePublisher,
 };
 use layoutd_ipc::{
     monotonic_now_ns, AlignedPose, AlignmentState, AlignmentStatus, ControlCommand, ControlRequest,
@@ -41,11 +41,13 @@ use super::convert::{
 use super::frame_pool::FramePool;
 use super::ingest::Candidate;
 use super::lockstep::LockstepAcks;
-use super::map::{localise_message, transform_plan, MapEvent, MapKeeper};
+use super::map::{export, localise_message, transform_plan, ExportFormat, MapEvent, MapKeeper};
+use super::saver::Saver;
 use super::shared::Shared;
 use super::{DaemonError, NotReady};
-use super::saver::Saver;
 use crate::state::{DaemonState, SaveError};
+use layoutd_fusion::geometry::Se2;
+use layoutd_ipc::{MapCommand, MapExportFormat, MapRequest, MapResponse};
 
 /// Keyframes between saves of a growing map.
 const MAP_SAVE_EVERY: u64 = 100;
@@ -205,6 +207,14 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), NotReady>>) -> Result<()
             "poses are in a new session frame (no saved map)"
         ),
     }
+    let map_server = match out.ipc.map_server() {
+        Ok(s) => s,
+        Err(e) => {
+            let e = Arc::new(e);
+            let _ = ready.send(Err(NotReady::Ipc(e.clone())));
+            return Err(DaemonError::Ipc(e));
+        }
+    };
     // A late subscriber gets the current status at once (history 1).
     lp.publish_status(&out);
     let _ = ready.send(Ok(()));
@@ -212,6 +222,7 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), NotReady>>) -> Result<()
     let result = lp.run_loop(
         &mut out,
         &control,
+        &map_server,
         &setup.candidates,
         &setup.reloads,
         &setup.frame_pool,
@@ -226,6 +237,7 @@ impl EngineLoop {
         &mut self,
         out: &mut Outputs,
         control: &ControlServer<IpcService>,
+        map_server: &MapServer<IpcService>,
         candidates: &Receiver<Candidate>,
         reloads: &Receiver<Config>,
         frame_pool: &FramePool,
@@ -255,6 +267,7 @@ impl EngineLoop {
                 self.config = c;
             }
             control.serve_pending(|req| self.handle_control(req, out))?;
+            map_server.serve_pending(|req| self.handle_map(req, out))?;
             self.check_stale(out);
             match candidates.recv_timeout(TICK) {
                 Ok(c) => {
@@ -387,6 +400,115 @@ impl EngineLoop {
         }
     }
 
+    /// Answers a map service request (`layoutctl map`, `localize`).
+    fn handle_map(&mut self, req: &MapRequest, out: &Outputs) -> MapResponse {
+        let id = req.request_id;
+        let (result, message) = match MapCommand::from_code(req.command) {
+            Some(MapCommand::Info) => (CONTROL_OK, self.map.info(self.persisted_map().as_ref())),
+            Some(MapCommand::Save) => match self.save("map save request") {
+                Ok(()) => (
+                    CONTROL_OK,
+                    format!("state and map saved to {}", self.state_path.display()),
+                ),
+                Err(e) => (CONTROL_FAILED, format!("cannot save the state: {e}")),
+            },
+            Some(MapCommand::Export) => self.export(req),
+            Some(MapCommand::Clear) => {
+                let was = self.map.restored_id();
+                self.map.clear();
+                self.frame = self.map.frame();
+                self.publish_status(out);
+                tracing::info!("map cleared over the map service");
+                let msg = match was {
+                    Some(m) => format!(
+                        "forgot map {m:016x}: this session's map ({:016x}) is the map from now on",
+                        self.frame.map_id
+                    ),
+                    None => format!(
+                        "no restored map; this session's map ({:016x}) is the map",
+                        self.frame.map_id
+                    ),
+                };
+                (CONTROL_OK, msg)
+            }
+            Some(MapCommand::Localize) => {
+                let [x, y, theta] = req.pose;
+                if ![x, y, theta].iter().all(|v| v.is_finite()) {
+                    (
+                        CONTROL_FAILED,
+                        format!("pose ({x}, {y}, {theta}): not finite numbers"),
+                    )
+                } else {
+                    let mirrored = self.pipeline.alignment().is_some_and(|h| h.mirrored);
+                    match self.map.localise_at(Se2::new(x, y, theta), mirrored) {
+                        Ok(()) => {
+                            self.frame = self.map.frame();
+                            self.publish_status(out);
+                            (
+                                CONTROL_OK,
+                                format!(
+                                    "localising near ({x:.3}, {y:.3}, {theta:.3}) at the next keyframe"
+                                ),
+                            )
+                        }
+                        Err(e) => (CONTROL_FAILED, e.to_string()),
+                    }
+                }
+            }
+            None => (
+                CONTROL_UNKNOWN_COMMAND,
+                format!("unknown map command code {}", req.command),
+            ),
+        };
+        let mut r = MapResponse::new(id, result, &message);
+        r.map_id = self.frame.map_id;
+        r.localization = self.frame.localization as u32;
+        if let Some(m) = self.persisted_map() {
+            r.saved_map_id = m.map_id;
+            r.map_keyframes = m.keyframes.len() as u64;
+            r.map_walls = m.walls.len() as u32;
+        }
+        r
+    }
+
+    fn export(&self, req: &MapRequest) -> (u32, String) {
+        let Some(path) = req.path() else {
+            return (CONTROL_FAILED, "the output directory is not UTF-8".into());
+        };
+        let dir = std::path::Path::new(path);
+        if !dir.is_absolute() {
+            return (
+                CONTROL_FAILED,
+                format!("output directory {path:?}: must be absolute (the daemon writes it)"),
+            );
+        }
+        let format = match MapExportFormat::from_code(req.format) {
+            Some(MapExportFormat::Nav2) => ExportFormat::Nav2,
+            Some(MapExportFormat::Floorplan) => ExportFormat::Floorplan,
+            Some(MapExportFormat::Svg) => ExportFormat::Svg,
+            None => {
+                return (
+                    CONTROL_FAILED,
+                    format!("unknown export format code {}", req.format),
+                )
+            }
+        };
+        let Some(m) = self.persisted_map() else {
+            return (
+                CONTROL_FAILED,
+                "no map yet: nothing mapped in this session and none restored".into(),
+            );
+        };
+        match export(&m, format, dir) {
+            Ok(files) => {
+                let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+                tracing::info!(files = %names.join(", "), "map exported");
+                (CONTROL_OK, format!("wrote {}", names.join(", ")))
+            }
+            Err(e) => (CONTROL_FAILED, e.to_string()),
+        }
+    }
+
     /// The map to save now (see [`MapKeeper::persisted`]).
     fn persisted_map(&self) -> Option<layoutd_fusion::map::SavedMap> {
         let walls = self.pipeline.engine().state().walls;
@@ -454,7 +576,10 @@ impl EngineLoop {
         let may_attempt = lockstep || queue.is_empty();
         let was = self.frame;
         let was_frame = was;
-        if let Some(e) = self.map.observe(p.map_pose, &c.keyframe.points, may_attempt) {
+        if let Some(e) = self
+            .map
+            .observe(p.map_pose, &c.keyframe.points, may_attempt)
+        {
             log_map_event(&e, p.id);
         }
         self.frame = self.map.frame();

@@ -584,8 +584,7 @@ mod tests {
                         (t > 1e-9 && (0.0..=1.0).contains(&u)).then_some(t)
                     })
                     .fold(f64::INFINITY, f64::min);
-                t.is_finite()
-                    .then(|| Point2::new(t * a.cos(), t * a.sin()))
+                t.is_finite().then(|| Point2::new(t * a.cos(), t * a.sin()))
             })
             .collect()
     }
@@ -614,7 +613,10 @@ mod tests {
             }
         );
         let t = k.world_transform(false).expect("localised");
-        assert!((t.x - 1.5).abs() < 0.01 && (t.y - 1.2).abs() < 0.01, "{t:?}");
+        assert!(
+            (t.x - 1.5).abs() < 0.01 && (t.y - 1.2).abs() < 0.01,
+            "{t:?}"
+        );
         // Moving on: tracked.
         let step = Se2::new(0.3, 0.0, 0.1);
         let e = k.observe(step, &scan(&room(), &start.compose(&step)), true);
@@ -624,18 +626,27 @@ mod tests {
         assert_eq!(m.keyframes.len(), 2);
         assert!(m.validate().is_ok());
         // Localising at a given pose.
-        k.localise_at(Se2::new(1.4, 1.3, 0.25), false).expect("a map");
+        k.localise_at(Se2::new(1.4, 1.3, 0.25), false)
+            .expect("a map");
         assert_eq!(k.frame().localization, LocalizationState::Localizing);
         let e = k.observe(step, &scan(&room(), &start.compose(&step)), true);
         assert!(
-            matches!(e, Some(MapEvent::Localized { from_guess: true, .. })),
+            matches!(
+                e,
+                Some(MapEvent::Localized {
+                    from_guess: true,
+                    ..
+                })
+            ),
             "{e:?}"
         );
         // Clear: the session's map is the map.
         k.clear();
         assert_eq!(k.frame().localization, LocalizationState::Session);
         assert!(k.localise_at(Se2::identity(), false).is_err());
-        let m = k.persisted(&room(), None, Some(false)).expect("session map");
+        let m = k
+            .persisted(&room(), None, Some(false))
+            .expect("session map");
         assert_eq!(m.map_id, k.frame().map_id);
         assert_eq!(m.keyframes.len(), 3);
     }

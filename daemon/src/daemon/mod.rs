@@ -545,8 +545,8 @@ mod tests {
     /// (never restored, so never saved again), with the key and why.
     #[test]
     fn implausible_state_is_set_aside() {
-        use layoutd_fusion::engine::EngineState;
         use layoutd_fusion::align::Hypothesis;
+        use layoutd_fusion::engine::EngineState;
         use layoutd_fusion::geometry::Segment2;
         use nalgebra::{Matrix3, Point2, Vector2};
         let d = tmp("implausible");

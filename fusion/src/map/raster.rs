@@ -6,8 +6,10 @@
 //! it within one cell of a wall are occupied (the walls bound the free
 //! floor without eating into it); everything else is unknown. With
 //! map_server's `negate: 0` a pixel `p` means occupancy `(255 - p) / 255`:
-//! free 254 (< `free_thresh` 0.25), occupied 0 (> `occupied_thresh` 0.65),
-//! unknown 205 (in between), as map_saver writes them. The PGM's first row
+//! free 254 (occupancy 0.004 < `free_thresh` 0.25), occupied 0 (1.0 >
+//! `occupied_thresh` 0.65), unknown 128 (0.498, between the two whatever
+//! thresholds a reader uses; map_saver's 205 is 0.196, which a reader with
+//! `free_thresh` 0.25 takes for free). The PGM's first row
 //! is the map's top (largest y); `origin` is the pose of the lower-left
 //! pixel's corner.
 
@@ -20,7 +22,7 @@ pub const FREE: u8 = 254;
 /// PGM value of an occupied cell.
 pub const OCCUPIED: u8 = 0;
 /// PGM value of an unknown cell.
-pub const UNKNOWN: u8 = 205;
+pub const UNKNOWN: u8 = 128;
 
 /// A trinary occupancy raster, rows bottom (smallest y) first.
 #[derive(Debug, Clone, PartialEq)]
@@ -136,8 +138,8 @@ pub fn occupancy(
             for pair in xs.chunks_exact(2) {
                 // Cells whose centre x lies in [pair[0], pair[1]).
                 let from = ((pair[0] - origin.x) / resolution - 0.5).ceil().max(0.0) as usize;
-                let to = (((pair[1] - origin.x) / resolution - 0.5).ceil().max(0.0) as usize)
-                    .min(width);
+                let to =
+                    (((pair[1] - origin.x) / resolution - 0.5).ceil().max(0.0) as usize).min(width);
                 for c in &mut cells[iy * width + from.min(width)..iy * width + to] {
                     *c = FREE;
                 }
@@ -211,7 +213,9 @@ mod tests {
             Point2::new(2.0, 1.0),
             Point2::new(0.0, 1.0),
         ];
-        let walls: Vec<Segment2> = (0..4).map(|i| Segment2::new(sq[i], sq[(i + 1) % 4])).collect();
+        let walls: Vec<Segment2> = (0..4)
+            .map(|i| Segment2::new(sq[i], sq[(i + 1) % 4]))
+            .collect();
         let o = occupancy(&sq, &walls, 0.1, 0.3).expect("raster");
         let free = o.cells.iter().filter(|&&c| c == FREE).count();
         assert_eq!(free, 20 * 10);

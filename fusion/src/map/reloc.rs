@@ -174,9 +174,13 @@ impl Pyramid {
         let reach = 3.0 * p.sigma;
         let k = -1.0 / (2.0 * p.sigma * p.sigma);
         for s in walls {
-            let x0 = (((s.a.x.min(s.b.x) - reach - origin.x) / res).floor().max(0.0)) as usize;
+            let x0 = (((s.a.x.min(s.b.x) - reach - origin.x) / res)
+                .floor()
+                .max(0.0)) as usize;
             let x1 = ((((s.a.x.max(s.b.x) + reach - origin.x) / res).ceil()) as usize).min(w - 1);
-            let y0 = (((s.a.y.min(s.b.y) - reach - origin.y) / res).floor().max(0.0)) as usize;
+            let y0 = (((s.a.y.min(s.b.y) - reach - origin.y) / res)
+                .floor()
+                .max(0.0)) as usize;
             let y1 = ((((s.a.y.max(s.b.y) + reach - origin.y) / res).ceil()) as usize).min(h - 1);
             for iy in y0..=y1 {
                 for ix in x0..=x1 {
@@ -373,7 +377,9 @@ impl Relocaliser {
         let headings: Vec<f64> = match win.heading {
             None => {
                 let k = (2.0 * PI / step).round() as usize;
-                (0..k).map(|i| -PI + i as f64 * 2.0 * PI / k as f64).collect()
+                (0..k)
+                    .map(|i| -PI + i as f64 * 2.0 * PI / k as f64)
+                    .collect()
             }
             Some((c, half)) => {
                 let k = (half / step).ceil() as i64;
@@ -420,8 +426,12 @@ impl Relocaliser {
             let x0 = py.origin.x + f64::from(nd.cx) * py.res;
             let y0 = py.origin.y + f64::from(nd.cy) * py.res;
             // Farthest corner of the block from the best.
-            let fx = (best_pose.x - x0).abs().max((x0 + size - best_pose.x).abs());
-            let fy = (best_pose.y - y0).abs().max((y0 + size - best_pose.y).abs());
+            let fx = (best_pose.x - x0)
+                .abs()
+                .max((x0 + size - best_pose.x).abs());
+            let fy = (best_pose.y - y0)
+                .abs()
+                .max((y0 + size - best_pose.y).abs());
             fx.hypot(fy) > dd
         };
         let second = branch_and_bound(py, &offsets, win, top, second_threshold, |nd| {
@@ -679,8 +689,7 @@ mod tests {
                         (t > 1e-9 && (0.0..=1.0).contains(&u)).then_some(t)
                     })
                     .fold(f64::INFINITY, f64::min);
-                t.is_finite()
-                    .then(|| Point2::new(t * a.cos(), t * a.sin()))
+                t.is_finite().then(|| Point2::new(t * a.cos(), t * a.sin()))
             })
             .collect()
     }
@@ -699,7 +708,10 @@ mod tests {
         let truth = Se2::new(1.7, 1.3, 2.1);
         match r.localise(&scan(&l, &truth)) {
             RelocOutcome::Localized(m) => {
-                assert!((m.pose.x - truth.x).hypot(m.pose.y - truth.y) < 0.01, "{m:?}");
+                assert!(
+                    (m.pose.x - truth.x).hypot(m.pose.y - truth.y) < 0.01,
+                    "{m:?}"
+                );
                 assert!(wrap_angle(m.pose.theta - truth.theta).abs() < 0.2f64.to_radians());
             }
             other => panic!("{other:?}"),

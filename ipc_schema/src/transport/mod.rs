@@ -42,6 +42,7 @@ mod control;
 pub mod diagnose;
 mod error;
 mod inspect;
+mod map;
 mod pubsub;
 pub mod settings;
 
@@ -63,6 +64,7 @@ use iceoryx2::service::static_config::StaticConfig;
 pub use control::{ControlClient, ControlServer};
 pub use error::{IpcError, SchemaMismatch};
 pub use inspect::{NodeInfo, NodeLiveness, ServiceInfo};
+pub use map::{MapClient, MapServer};
 pub use pubsub::{
     Announcements, SliceLoan, SlicePublisher, SliceSample, SliceSubscriber, StructPublisher,
     StructSubscriber, WaitOutcome,
@@ -393,6 +395,18 @@ impl<S: Service> Ipc<S> {
     /// A client of the control service.
     pub fn control_client(&self) -> Result<ControlClient<S>, IpcError> {
         control::client(self)
+    }
+
+    // ------------------------------------------------------------------ map
+
+    /// The daemon's end of the map service.
+    pub fn map_server(&self) -> Result<MapServer<S>, IpcError> {
+        map::server(self)
+    }
+
+    /// A client of the map service.
+    pub fn map_client(&self) -> Result<MapClient<S>, IpcError> {
+        map::client(self)
     }
 
     // ---------------------------------------------------------------- inspect

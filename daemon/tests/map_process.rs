@@ -1,0 +1,351 @@
+//! A map that survives a restart, across processes (issue 20): a replay
+//! process (the `replay-driver` code in lockstep) -> layoutd -> this test,
+//! on the simulator's room.
+//!
+//! `restart_relocalises_and_exports`:
+//! 1. The first layoutd maps the room's first keyframes; its poses are in
+//!    a `session` frame. Over the map service (`ROOT/map`, what `layoutctl
+//!    map` and `layoutctl localize` use) the map is exported for Nav2 and
+//!    as floorplan.json; an independent reader (Python: PIL for the PGM,
+//!    PyYAML for the YAML, in a venv) reads the Nav2 pair back and scores
+//!    its free cells against floorplan.json's region at the export's
+//!    resolution: F-score >= 99 %. (Skipped, saying so, where python3 or
+//!    its venv module is absent.)
+//! 2. SIGTERM: the state file is version 3 and holds the map with the first
+//!    session's id.
+//! 3. The second layoutd restores it and is replayed keyframes from the
+//!    middle of the first run's path (an unknown start for it): poses are
+//!    `localizing` in a new session frame first, then `localized` in the
+//!    saved map's frame with its id within three keyframes, each localised
+//!    pose within 10 cm / 2 deg of the simulator's truth in that frame.
+//!    `map info` says so; `localize` without a usable pose is refused with
+//!    a reason.
+//!
+//! Own `main` (`harness = false`) so that it is also the replay process.
+//! Unique roots and folders; waits on messages, logs and exits with
+//! deadlines, never on sleeps.
+
+use std::fs;
+use std::path::Path;
+use std::process::{Command, ExitCode};
+use std::time::{Duration, Instant};
+
+use layoutd_fusion::geometry::{wrap_angle, Se2};
+use layoutd_ipc::transport::Ipc;
+use layoutd_ipc::{
+    AlignedPose, LocalizationState, MapCommand, MapExportFormat, MapRequest, MapResponse,
+    CONTROL_FAILED, CONTROL_OK,
+};
+use layoutd_sim::{Scenario, Simulator};
+
+mod python_support;
+mod support;
+use support::{DaemonConfig, Env, Proc};
+
+/// The first run: the room's keyframes 1..=MAP_UNTIL.
+const MAP_UNTIL: usize = 45;
+/// The second run starts here (a place the first run passed) ...
+const RESTART_AT: usize = 16;
+/// ... and runs to here.
+const RESTART_UNTIL: usize = 25;
+
+fn room() -> Simulator {
+    Simulator::new(Scenario::builtin("room").expect("builtin room")).expect("simulator")
+}
+
+fn request(
+    ipc: &Ipc,
+    command: MapCommand,
+    pose: [f64; 3],
+    format: MapExportFormat,
+    path: &str,
+) -> MapResponse {
+    let client = ipc.map_client().expect("map client");
+    let id = client.next_request_id();
+    let req = MapRequest::new(command, id, pose, format, path).expect("request");
+    let r = client
+        .request(req, Duration::from_secs(10))
+        .expect("the daemon answers the map service");
+    assert_eq!(r.request_id, id);
+    r
+}
+
+/// The pose and status subscribers (made before the replay starts, so that
+/// no pose is missed).
+struct Subs {
+    poses: layoutd_ipc::transport::PoseSubscriber,
+    statuses: layoutd_ipc::transport::AlignmentSubscriber,
+}
+
+/// Reads poses until the replay ended: in lockstep it ends once layoutd
+/// acknowledged its last scan, after that scan's pose (scans that moved too
+/// little are no keyframe and have none).
+fn poses(subs: &Subs, replay: &mut Proc, limit: Duration) -> Vec<AlignedPose> {
+    let (sub, status) = (&subs.poses, &subs.statuses);
+    let mut out = Vec::new();
+    let t0 = Instant::now();
+    loop {
+        let _ = status
+            .receive_timeout(Duration::from_millis(200))
+            .expect("status");
+        let ended = replay.exited();
+        while let Some(p) = sub.receive().expect("pose") {
+            out.push(*p.payload());
+        }
+        if let Some(s) = ended {
+            assert!(s.success(), "replay failed: {s:?}");
+            return out;
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "the replay did not end within {limit:?} ({} poses)",
+            out.len()
+        );
+    }
+}
+
+const READER: &str = r#"
+import json, sys, yaml
+from PIL import Image
+d = sys.argv[1]
+meta = yaml.safe_load(open(d + "/map.yaml"))
+img = Image.open(d + "/" + meta["image"])
+assert img.mode == "L", img.mode
+w, h = img.size
+res = float(meta["resolution"])
+ox, oy = float(meta["origin"][0]), float(meta["origin"][1])
+neg = int(meta["negate"])
+free_t = float(meta["free_thresh"])
+region = json.load(open(d + "/floorplan.json"))["region"]
+def inside(x, y):
+    c = False
+    n = len(region)
+    for i in range(n):
+        ax, ay = region[i]
+        bx, by = region[i - 1]
+        if (ay > y) != (by > y) and x < (bx - ax) * (y - ay) / (by - ay) + ax:
+            c = not c
+    return c
+px = img.load()
+tp = fp = fn = 0
+for row in range(h):
+    y = oy + (h - 1 - row + 0.5) * res
+    for col in range(w):
+        x = ox + (col + 0.5) * res
+        p = px[col, row]
+        occ = (p / 255.0) if neg else ((255 - p) / 255.0)
+        free = occ < free_t
+        ins = inside(x, y)
+        tp += free and ins
+        fp += free and not ins
+        fn += (not free) and ins
+prec = tp / max(tp + fp, 1)
+rec = tp / max(tp + fn, 1)
+f = 2 * prec * rec / max(prec + rec, 1e-12)
+print(f"size {w}x{h} res {res} free {tp + fp} region {tp + fn} precision {prec:.4f} recall {rec:.4f} F {f:.4f}")
+"#;
+
+/// The Nav2 pair read back by PIL and PyYAML; the F-score against the
+/// region, or why it could not be checked here.
+fn nav2_readback(env: &Env, dir: &Path) -> Result<f64, String> {
+    if let Some(why) = python_support::python_missing() {
+        return Err(why);
+    }
+    let venv = env.dir.join("venv");
+    python_support::run_ok(
+        Command::new("python3").arg("-m").arg("venv").arg(&venv),
+        "python3 -m venv",
+    );
+    python_support::run_ok(
+        Command::new(venv.join("bin/pip"))
+            .args([
+                "install",
+                "--disable-pip-version-check",
+                "--quiet",
+                "pillow",
+                "pyyaml",
+            ])
+            .env("PIP_CACHE_DIR", python_support::pip_cache()),
+        "pip install pillow pyyaml",
+    );
+    let out = Command::new(venv.join("bin/python"))
+        .arg("-c")
+        .arg(READER)
+        .arg(dir)
+        .output()
+        .expect("run the reader");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "the reader failed: {text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!("nav2 export read back: {}", text.trim());
+    let f = text
+        .rsplit("F ")
+        .next()
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .expect("the reader prints F");
+    Ok(f)
+}
+
+fn restart_relocalises_and_exports() {
+    let env = Env::new("map", "restart");
+    env.write_config(&DaemonConfig {
+        lockstep: true,
+        keyframe_distance_m: 0.05,
+        ..DaemonConfig::default()
+    });
+    let sim = room();
+    let first = env.dir.join("first");
+    let second = env.dir.join("second");
+    support::write_room(&sim, &first, 1..=MAP_UNTIL);
+    support::write_room(&sim, &second, RESTART_AT..=RESTART_UNTIL);
+    let ipc = env.ipc();
+    let subs = Subs {
+        poses: ipc.pose_subscriber().expect("pose sub"),
+        statuses: ipc.alignment_subscriber().expect("status sub"),
+    };
+
+    // 1. Map, export, read back.
+    let mut daemon = env.layoutd(1);
+    env.wait_log(1, "layoutd ready", Duration::from_secs(20));
+    let mut replay = env.replay(&first);
+    let seen = poses(&subs, &mut replay, Duration::from_secs(240));
+    assert!(seen.len() >= MAP_UNTIL * 3 / 4, "{} keyframes", seen.len());
+    let session = seen[0].map_id;
+    assert!(seen
+        .iter()
+        .all(|p| p.map_id == session && p.localization == LocalizationState::Session as u32));
+    let info = request(&ipc, MapCommand::Info, [0.0; 3], MapExportFormat::Nav2, "");
+    println!("first run: {}", info.message());
+    assert_eq!((info.result, info.saved_map_id), (CONTROL_OK, session));
+    assert!(
+        info.map_walls >= 6 && info.map_keyframes == seen.len() as u64,
+        "{}",
+        info.message()
+    );
+    let out = env.dir.join("export");
+    let out_s = out.to_str().expect("utf-8");
+    for f in [MapExportFormat::Nav2, MapExportFormat::Floorplan] {
+        let r = request(&ipc, MapCommand::Export, [0.0; 3], f, out_s);
+        assert_eq!(r.result, CONTROL_OK, "{}", r.message());
+    }
+    let r = request(
+        &ipc,
+        MapCommand::Export,
+        [0.0; 3],
+        MapExportFormat::Nav2,
+        "relative/dir",
+    );
+    assert_eq!(r.result, CONTROL_FAILED);
+    assert!(r.message().contains("must be absolute"), "{}", r.message());
+    let yaml = fs::read_to_string(out.join("map.yaml")).expect("map.yaml");
+    for key in [
+        "image:",
+        "resolution:",
+        "origin:",
+        "negate:",
+        "occupied_thresh:",
+        "free_thresh:",
+        "mode:",
+    ] {
+        assert!(yaml.contains(key), "{key} in {yaml}");
+    }
+    match nav2_readback(&env, &out) {
+        Ok(f) => assert!(
+            f >= 0.99,
+            "F-score {f} of the Nav2 export against the region"
+        ),
+        Err(why) => eprintln!("SKIPPED the Nav2 read-back by Python: {why}"),
+    }
+    drop(replay);
+
+    // 2. Shutdown: the map is in the state file.
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit(Duration::from_secs(20)).success());
+    let saved: serde_json::Value =
+        serde_json::from_slice(&fs::read(env.state_path()).expect("state.json")).expect("json");
+    assert_eq!(saved["version"], 3);
+    let map = &saved["state"]["map"];
+    assert_eq!(map["map_id"], format!("{session:016x}"));
+    assert_eq!(
+        map["keyframes"].as_array().map_or(0, Vec::len),
+        info.map_keyframes as usize,
+        "one pose per keyframe"
+    );
+
+    // 3. Restart in the middle of the path: relocalised.
+    let mut daemon = env.layoutd(2);
+    env.wait_log(2, "layoutd ready", Duration::from_secs(20));
+    assert!(env.log(2).contains("until relocalised in the restored map"));
+    let mut replay = env.replay(&second);
+    let seen = poses(&subs, &mut replay, Duration::from_secs(120));
+    // The truth of the second run's keyframes in the first run's frame (the
+    // first keyframe's LiDAR frame: the simulator's map frame).
+    let truths: Vec<Se2> = sim.keyframes()[RESTART_AT - 1..RESTART_UNTIL]
+        .iter()
+        .map(|k| sim.map_pose_at(k.scan_start_ns))
+        .collect();
+    let first_localized = seen
+        .iter()
+        .position(|p| p.localization == LocalizationState::Localized as u32)
+        .expect("localised at some keyframe");
+    println!("second run: localised from keyframe {first_localized} on");
+    assert!(first_localized <= 3, "localised within three keyframes");
+    assert_eq!(seen[0].localization, LocalizationState::Localizing as u32);
+    assert_ne!(seen[0].map_id, session, "a new session frame until then");
+    for (k, p) in seen.iter().enumerate().skip(first_localized) {
+        assert_eq!(
+            p.localization,
+            LocalizationState::Localized as u32,
+            "keyframe {k}"
+        );
+        assert_eq!(p.map_id, session, "the saved map's frame");
+        let got = Se2::new(p.lidar_pose[0], p.lidar_pose[1], p.lidar_pose[2]);
+        // The nearest truth (scans that were no keyframe have no pose; a
+        // wrong localisation is metres off any of them).
+        let truth = *truths
+            .iter()
+            .min_by(|a, b| {
+                let da = (a.x - got.x).hypot(a.y - got.y);
+                let db = (b.x - got.x).hypot(b.y - got.y);
+                da.total_cmp(&db)
+            })
+            .expect("truths");
+        let d = (got.x - truth.x).hypot(got.y - truth.y);
+        let a = wrap_angle(got.theta - truth.theta).abs().to_degrees();
+        println!("keyframe {k}: {d:.3} m, {a:.2} deg from the truth");
+        assert!(d <= 0.10 && a <= 2.0, "keyframe {k}: {d} m, {a} deg off");
+    }
+    let info = request(&ipc, MapCommand::Info, [0.0; 3], MapExportFormat::Nav2, "");
+    println!("second run: {}", info.message());
+    assert_eq!(info.map_id, session);
+    assert_eq!(info.localization, LocalizationState::Localized as u32);
+    assert!(info.message().contains("localized"), "{}", info.message());
+    let r = request(
+        &ipc,
+        MapCommand::Localize,
+        [f64::NAN, 0.0, 0.0],
+        MapExportFormat::Nav2,
+        "",
+    );
+    assert_eq!(r.result, CONTROL_FAILED);
+    assert!(r.message().contains("not finite"), "{}", r.message());
+    drop(replay);
+    daemon.signal(libc::SIGTERM);
+    assert!(daemon.wait_exit(Duration::from_secs(20)).success());
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("--replay") {
+        return support::replay_child(&args[2..], "map-replay");
+    }
+    let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
+    let tests: [(&str, fn()); 1] = [(
+        "restart_relocalises_and_exports",
+        restart_relocalises_and_exports,
+    )];
+    support::run_tests(&tests, filter.as_deref())
+}
