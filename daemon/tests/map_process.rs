@@ -1,4 +1,4 @@
-//! A map that survives a restart, across processes (issue 20): a replay
+//! A map that survives a restart, across processes: a replay
 //! process (the `replay-driver` code in lockstep) -> layoutd -> this test,
 //! on the simulator's room.
 //!

@@ -1,5 +1,5 @@
-//! One global relocalisation attempt (`layoutd_fusion::map::reloc`; issue
-//! 20's target: under 200 ms per attempt) and building the relocaliser
+//! One global relocalisation attempt (`layoutd_fusion::map::reloc`; the
+//! target: under 200 ms per attempt) and building the relocaliser
 //! (the likelihood pyramid, once per restored map).
 //!
 //! The map is a 12 x 8 m L-shaped room with three boxes; the scan is

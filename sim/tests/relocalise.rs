@@ -1,5 +1,5 @@
 //! Global relocalisation in a saved map (`layoutd_fusion::map::reloc`) on
-//! the simulator: issue 20's "must show".
+//! the simulator.
 //!
 //! The map is made the way the daemon makes it: the scenario's keyframe
 //! scans through the pipeline's scan stage (filter + odometry), their wall

@@ -219,7 +219,7 @@ mod tests {
         let o = occupancy(&sq, &walls, 0.1, 0.3).expect("raster");
         let free = o.cells.iter().filter(|&&c| c == FREE).count();
         assert_eq!(free, 20 * 10);
-        assert!(o.cells.iter().any(|&c| c == OCCUPIED));
+        assert!(o.cells.contains(&OCCUPIED));
         let pgm = o.to_pgm();
         let header = format!("P5\n{} {}\n255\n", o.width, o.height);
         assert!(pgm.starts_with(header.as_bytes()));

@@ -437,9 +437,8 @@ impl Relocaliser {
         let second = branch_and_bound(py, &offsets, win, top, second_threshold, |nd| {
             if nd.level == 0 {
                 let p = self.cell_pose(py, &headings, nd);
-                let far = (p.x - best_pose.x).hypot(p.y - best_pose.y) > dd
-                    || wrap_angle(p.theta - best_pose.theta).abs() > da;
-                far
+                (p.x - best_pose.x).hypot(p.y - best_pose.y) > dd
+                    || wrap_angle(p.theta - best_pose.theta).abs() > da
             } else {
                 block_far(nd)
             }
@@ -544,9 +543,7 @@ impl Relocaliser {
             if used < 6 {
                 return None;
             }
-            let Some(dx) = (a + Matrix3::identity() * 1e-9).lu().solve(&(-b)) else {
-                return None;
-            };
+            let dx = (a + Matrix3::identity() * 1e-9).lu().solve(&(-b))?;
             pose = Se2::new(pose.x + dx.x, pose.y + dx.y, pose.theta + dx.z);
             if dx.xy().norm() < 1e-5 && dx.z.abs() < 1e-6 && it >= 4 {
                 break;
