@@ -70,11 +70,39 @@ fn request(
     r
 }
 
-/// The pose and status subscribers (made before the replay starts, so that
-/// no pose is missed).
+/// The pose, layout and status subscribers (made before the replay
+/// starts, so that no pose is missed).
 struct Subs {
     poses: layoutd_ipc::transport::PoseSubscriber,
+    layouts: layoutd_ipc::transport::LayoutSubscriber,
     statuses: layoutd_ipc::transport::AlignmentSubscriber,
+}
+
+/// `layoutctl ARGS` against the test's daemon: its exit status and output.
+fn layoutctl(env: &Env, args: &[&str]) -> (bool, String) {
+    let out = Command::new(std::env::current_exe().expect("test exe"))
+        .arg("--layoutctl")
+        .arg("--config")
+        .arg(env.config_path())
+        .args(args)
+        .output()
+        .expect("layoutctl");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!("layoutctl {}: {}", args.join(" "), text.trim());
+    (out.status.success(), text)
+}
+
+/// The frame of the last layout received.
+fn last_layout_frame(subs: &Subs) -> Option<(u64, u32)> {
+    let mut last = None;
+    while let Some(l) = subs.layouts.receive().expect("layout") {
+        last = Some((l.payload().map_id, l.payload().localization));
+    }
+    last
 }
 
 /// Reads poses until the replay ended: in lockstep it ends once layoutd
@@ -204,6 +232,7 @@ fn restart_relocalises_and_exports() {
     let ipc = env.ipc();
     let subs = Subs {
         poses: ipc.pose_subscriber().expect("pose sub"),
+        layouts: ipc.layout_subscriber().expect("layout sub"),
         statuses: ipc.alignment_subscriber().expect("status sub"),
     };
 
@@ -217,6 +246,10 @@ fn restart_relocalises_and_exports() {
     assert!(seen
         .iter()
         .all(|p| p.map_id == session && p.localization == LocalizationState::Session as u32));
+    assert_eq!(
+        last_layout_frame(&subs),
+        Some((session, LocalizationState::Session as u32))
+    );
     let info = request(&ipc, MapCommand::Info, [0.0; 3], MapExportFormat::Nav2, "");
     println!("first run: {}", info.message());
     assert_eq!((info.result, info.saved_map_id), (CONTROL_OK, session));
@@ -323,6 +356,34 @@ fn restart_relocalises_and_exports() {
     assert_eq!(info.map_id, session);
     assert_eq!(info.localization, LocalizationState::Localized as u32);
     assert!(info.message().contains("localized"), "{}", info.message());
+    assert_eq!(
+        last_layout_frame(&subs),
+        Some((session, LocalizationState::Localized as u32)),
+        "layouts are in the saved map's frame too"
+    );
+    // The command line, on the same service.
+    let (ok, text) = layoutctl(&env, &["map", "info", "--json"]);
+    assert!(
+        ok && text.contains("\"localization\":\"localized\""),
+        "{text}"
+    );
+    let svg = env.dir.join("svg");
+    let (ok, text) = layoutctl(
+        &env,
+        &[
+            "map",
+            "export",
+            "--format",
+            "svg",
+            "--out",
+            svg.to_str().expect("utf-8"),
+        ],
+    );
+    assert!(ok && svg.join("floorplan.svg").is_file(), "{text}");
+    let (ok, text) = layoutctl(&env, &["localize", "--pose", "1,2"]);
+    assert!(!ok && text.contains("expected x,y,theta"), "{text}");
+    let (ok, text) = layoutctl(&env, &["localize", "--pose", "2.3,-0.1,1.57"]);
+    assert!(ok && text.contains("localising near"), "{text}");
     let r = request(
         &ipc,
         MapCommand::Localize,
@@ -341,6 +402,13 @@ fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("--replay") {
         return support::replay_child(&args[2..], "map-replay");
+    }
+    // `layoutctl` (its own crate, so no CARGO_BIN_EXE here): this binary
+    // runs its code as a process of its own.
+    if args.get(1).map(String::as_str) == Some("--layoutctl") {
+        return layoutctl::main_from(
+            std::iter::once("layoutctl".to_string()).chain(args[2..].iter().cloned()),
+        );
     }
     let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
     let tests: [(&str, fn()); 1] = [(

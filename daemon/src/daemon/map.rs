@@ -229,7 +229,14 @@ impl MapKeeper {
                     }
                     self.unexplained = 0;
                 }
-                _ => self.unexplained += 1,
+                _ => {
+                    // The scans before do not go with this one (the robot
+                    // may have been carried): attempts use it alone.
+                    self.unexplained += 1;
+                    while self.recent.len() > 1 {
+                        self.recent.pop_front();
+                    }
+                }
             }
             let map_now = self.t_map_session.unwrap_or(t).compose(&map_pose);
             self.added.push(map_now);
@@ -237,7 +244,7 @@ impl MapKeeper {
                 return None;
             }
             // Carried elsewhere? Only a unique answer away from here moves.
-            let out = reloc.localise(&self.stacked());
+            let out = reloc.localise(points);
             if let RelocOutcome::Localized(m) = out {
                 let far = (m.pose.x - map_now.x).hypot(m.pose.y - map_now.y) > MOVED_DISTANCE
                     || wrap_angle(m.pose.theta - map_now.theta).abs() > MOVED_ANGLE;
@@ -640,6 +647,20 @@ mod tests {
             ),
             "{e:?}"
         );
+        // Carried elsewhere: the map no longer explains the scans where
+        // the odometry says the robot is; a unique answer moves the frame.
+        let carried = Se2::new(5.6, 1.6, -1.2);
+        let e = k.observe(step, &scan(&room(), &carried), true);
+        match e {
+            Some(MapEvent::Moved { pose }) => {
+                assert!((pose.x - 5.6).hypot(pose.y - 1.6) < 0.02, "{pose:?}")
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(k.frame().localization, LocalizationState::Localized);
+        let t = k.world_transform(false).expect("localised");
+        let here = t.compose(&step);
+        assert!((here.x - 5.6).hypot(here.y - 1.6) < 0.02, "{here:?}");
         // Clear: the session's map is the map.
         k.clear();
         assert_eq!(k.frame().localization, LocalizationState::Session);
@@ -648,7 +669,7 @@ mod tests {
             .persisted(&room(), None, Some(false))
             .expect("session map");
         assert_eq!(m.map_id, k.frame().map_id);
-        assert_eq!(m.keyframes.len(), 3);
+        assert_eq!(m.keyframes.len(), 4);
     }
 
     #[test]
