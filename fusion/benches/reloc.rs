@@ -85,6 +85,12 @@ fn bench(c: &mut Criterion) {
         let guess = Se2::new(-2.0, 1.5, 2.2);
         b.iter(|| black_box(reloc.localise_near(black_box(&points), &guess, 1.0, 0.5)))
     });
+    // What the daemon does at every keyframe while localised: the
+    // point-to-wall refinement from the predicted pose.
+    c.bench_function("reloc/track_refine", |b| {
+        let predicted = Se2::new(truth.x + 0.05, truth.y - 0.03, truth.theta + 0.01);
+        b.iter(|| black_box(reloc.refine(black_box(&points), &predicted)))
+    });
     c.bench_function("reloc/build_pyramid_12x8m", |b| {
         b.iter(|| black_box(Relocaliser::new(black_box(&w), RelocParams::default())))
     });
