@@ -149,6 +149,14 @@ impl MapKeeper {
             .as_ref()
             .map(|m| Relocaliser::new(&m.wall_segments(), RelocParams::default()))
             .filter(Relocaliser::has_map);
+        if let (Some(m), None) = (&restored, &reloc) {
+            tracing::warn!(
+                map_id = format_args!("{:016x}", m.map_id),
+                walls = m.walls.len(),
+                "the restored map has no walls to relocalise against: it is kept, \
+                 poses stay in the session frame (layoutctl map clear to start a new map)"
+            );
+        }
         let state = if reloc.is_some() {
             LocalizationState::Localizing
         } else {

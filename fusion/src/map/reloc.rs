@@ -134,6 +134,9 @@ pub struct RelocMatch {
     pub inliers: f64,
 }
 
+/// Cells per pyramid level at most (see [`Pyramid::build`]).
+const MAX_CELLS: usize = 4 << 20;
+
 /// The map's walls as a pyramid of likelihood fields (see the module docs).
 #[derive(Debug, Clone)]
 struct Pyramid {
@@ -163,16 +166,23 @@ impl Pyramid {
         }
         let pad = p.margin + 4.0 * p.sigma;
         let origin = Point2::new(lo.x - pad, lo.y - pad);
-        let res = p.resolution;
-        let w = (((hi.x - lo.x) + 2.0 * pad) / res).ceil() as usize + 1;
-        let h = (((hi.y - lo.y) + 2.0 * pad) / res).ceil() as usize + 1;
-        // A map is at most a building: refuse a grid beyond 64 M cells.
-        if w.checked_mul(h).is_none_or(|n| n > 64 << 20) {
+        let (ex, ey) = ((hi.x - lo.x) + 2.0 * pad, (hi.y - lo.y) + 2.0 * pad);
+        // At most MAX_CELLS per level (7 levels of f32: 112 MB): a map
+        // larger than 100 x 100 m at 5 cm gets coarser cells (the
+        // refinement, on the walls themselves, keeps the accuracy).
+        let res = p
+            .resolution
+            .max((ex * ey / MAX_CELLS as f64).sqrt())
+            .max(1e-3);
+        let w = (ex / res).ceil() as usize + 1;
+        let h = (ey / res).ceil() as usize + 1;
+        if w.checked_mul(h).is_none_or(|n| n > 2 * MAX_CELLS) {
             return None;
         }
         let mut field = vec![0f32; w * h];
-        let reach = 3.0 * p.sigma;
-        let k = -1.0 / (2.0 * p.sigma * p.sigma);
+        let sigma = p.sigma.max(res);
+        let reach = 3.0 * sigma;
+        let k = -1.0 / (2.0 * sigma * sigma);
         for s in walls {
             let x0 = (((s.a.x.min(s.b.x) - reach - origin.x) / res)
                 .floor()
@@ -239,7 +249,7 @@ impl Pyramid {
         let clamp = |v: i32| if v < 0 && v > -block { 0 } else { v };
         let mut s = 0f32;
         for &(ox, oy) in offsets {
-            let (x, y) = (clamp(ox + cx), clamp(oy + cy));
+            let (x, y) = (clamp(ox.saturating_add(cx)), clamp(oy.saturating_add(cy)));
             if x >= 0 && y >= 0 && x < w && y < h {
                 s += g[(y * w + x) as usize];
             }
@@ -550,7 +560,11 @@ impl Relocaliser {
             }
         }
         let moved = (pose.x - start.x).hypot(pose.y - start.y);
-        if moved > 4.0 * self.params.resolution + 2.0 * base
+        let res = self
+            .pyramid
+            .as_ref()
+            .map_or(self.params.resolution, |p| p.res);
+        if moved > 4.0 * res + 2.0 * base
             || wrap_angle(pose.theta - start.theta).abs() > 3.0 * self.params.angle_step
         {
             // The refinement slid away from the peak the search found.
@@ -720,6 +734,9 @@ mod tests {
         let r = Relocaliser::new(&rect, RelocParams::default());
         let out = r.localise(&scan(&rect, &Se2::new(2.2, 1.6, 0.4)));
         assert!(matches!(out, RelocOutcome::Ambiguous { .. }), "{out:?}");
+        // A map larger than the grid's cap gets coarser cells, not none.
+        let long = room(&[(0.0, 0.0), (400.0, 0.0), (400.0, 12.0), (0.0, 12.0)]);
+        assert!(Relocaliser::new(&long, RelocParams::default()).has_map());
         // An empty map finds nothing.
         let none = Relocaliser::new(&[], RelocParams::default());
         assert!(matches!(
