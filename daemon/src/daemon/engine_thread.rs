@@ -26,7 +26,7 @@ use layoutd_fusion::pipeline::{
 };
 use layoutd_ipc::transport::{
     AlignmentPublisher, ControlServer, Ipc, IpcError, IpcOptions, IpcService, LabelsPublisher,
-    LayoutPublisher, PosePublisher,
+    LayoutPublisher, MapServer, PosePublisher,
 };
 use layoutd_ipc::{
     monotonic_now_ns, AlignedPose, AlignmentState, AlignmentStatus, ControlCommand, ControlRequest,
@@ -41,9 +41,16 @@ use super::convert::{
 use super::frame_pool::FramePool;
 use super::ingest::Candidate;
 use super::lockstep::LockstepAcks;
+use super::map::{export, localise_message, transform_plan, ExportFormat, MapEvent, MapKeeper};
+use super::saver::Saver;
 use super::shared::Shared;
 use super::{DaemonError, NotReady};
-use crate::state::{save_atomic, SaveError};
+use crate::state::{DaemonState, SaveError};
+use layoutd_fusion::geometry::Se2;
+use layoutd_ipc::{MapCommand, MapExportFormat, MapRequest, MapResponse};
+
+/// Keyframes between saves of a growing map.
+const MAP_SAVE_EVERY: u64 = 100;
 
 /// The longest the thread sleeps before serving control and checking flags.
 const TICK: Duration = Duration::from_millis(25);
@@ -60,6 +67,8 @@ pub struct EngineSetup {
     pub state_path: PathBuf,
     /// The pipeline's keyframe stage (from the restored state when there was one).
     pub pipeline: KeyframeStage,
+    /// The restored map (state file version 3), to relocalise in.
+    pub map: Option<layoutd_fusion::map::SavedMap>,
     /// Shared counters and flags.
     pub shared: Arc<Shared>,
     /// Keyframe candidates from ingest.
@@ -139,6 +148,13 @@ struct EngineLoop {
     stale_bits: u32,
     /// The frame poses and layouts are published in.
     frame: MapFrame,
+    /// The restored map, the relocalisation in it and the map to save.
+    map: MapKeeper,
+    /// The last floor plan (session world frame) and whether it was
+    /// un-mirrored: what the session's own map saves.
+    last_plan: Option<(FloorPlan, bool)>,
+    /// Writes the state file off the pose path.
+    saver: Saver,
     /// Keyframes whose floor plan gave way to the pose path.
     layouts_skipped: u64,
     /// ... and whose labels did.
@@ -165,21 +181,40 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), NotReady>>) -> Result<()
             return Err(DaemonError::Ipc(e));
         }
     };
+    let map = MapKeeper::new(setup.map);
     let mut lp = EngineLoop {
         config: setup.config,
         shared: setup.shared,
+        saver: Saver::spawn(setup.state_path.clone()),
         state_path: setup.state_path,
         pipeline: setup.pipeline,
         last_stamp_ns: 0,
         stale_bits: 0,
-        frame: MapFrame::new_session(),
+        frame: map.frame(),
+        map,
+        last_plan: None,
         layouts_skipped: 0,
         labels_skipped: 0,
     };
-    tracing::info!(
-        map_id = format_args!("{:016x}", lp.frame.map_id),
-        "poses are in a new session frame"
-    );
+    match lp.map.restored_id() {
+        Some(id) => tracing::info!(
+            map_id = format_args!("{:016x}", lp.frame.map_id),
+            restored = format_args!("{id:016x}"),
+            "poses are in a new session frame until relocalised in the restored map"
+        ),
+        None => tracing::info!(
+            map_id = format_args!("{:016x}", lp.frame.map_id),
+            "poses are in a new session frame (no saved map)"
+        ),
+    }
+    let map_server = match out.ipc.map_server() {
+        Ok(s) => s,
+        Err(e) => {
+            let e = Arc::new(e);
+            let _ = ready.send(Err(NotReady::Ipc(e.clone())));
+            return Err(DaemonError::Ipc(e));
+        }
+    };
     // A late subscriber gets the current status at once (history 1).
     lp.publish_status(&out);
     let _ = ready.send(Ok(()));
@@ -187,6 +222,7 @@ pub fn run(setup: EngineSetup, ready: Sender<Result<(), NotReady>>) -> Result<()
     let result = lp.run_loop(
         &mut out,
         &control,
+        &map_server,
         &setup.candidates,
         &setup.reloads,
         &setup.frame_pool,
@@ -201,6 +237,7 @@ impl EngineLoop {
         &mut self,
         out: &mut Outputs,
         control: &ControlServer<IpcService>,
+        map_server: &MapServer<IpcService>,
         candidates: &Receiver<Candidate>,
         reloads: &Receiver<Config>,
         frame_pool: &FramePool,
@@ -230,6 +267,7 @@ impl EngineLoop {
                 self.config = c;
             }
             control.serve_pending(|req| self.handle_control(req, out))?;
+            map_server.serve_pending(|req| self.handle_map(req, out))?;
             self.check_stale(out);
             match candidates.recv_timeout(TICK) {
                 Ok(c) => {
@@ -362,24 +400,138 @@ impl EngineLoop {
         }
     }
 
-    fn save(&self, why: &str) -> Result<(), SaveError> {
-        let s = self.pipeline.persisted_state();
-        match save_atomic(&self.state_path, &s) {
-            Ok(()) => {
-                tracing::info!(
-                    path = %self.state_path.display(),
-                    epoch = s.epoch,
-                    aligned = s.alignment.is_some(),
-                    walls = s.walls.len(),
-                    "state saved ({why})"
-                );
-                Ok(())
+    /// Answers a map service request (`layoutctl map`, `localize`).
+    fn handle_map(&mut self, req: &MapRequest, out: &Outputs) -> MapResponse {
+        let id = req.request_id;
+        let (result, message) = match MapCommand::from_code(req.command) {
+            Some(MapCommand::Info) => (CONTROL_OK, self.map.info(self.persisted_map().as_ref())),
+            Some(MapCommand::Save) => match self.save("map save request") {
+                Ok(()) => (
+                    CONTROL_OK,
+                    format!("state and map saved to {}", self.state_path.display()),
+                ),
+                Err(e) => (CONTROL_FAILED, format!("cannot save the state: {e}")),
+            },
+            Some(MapCommand::Export) => self.export(req),
+            Some(MapCommand::Clear) => {
+                let was = self.map.restored_id();
+                self.map.clear();
+                self.frame = self.map.frame();
+                self.publish_status(out);
+                tracing::info!("map cleared over the map service");
+                let msg = match was {
+                    Some(m) => format!(
+                        "forgot map {m:016x}: this session's map ({:016x}) is the map from now on",
+                        self.frame.map_id
+                    ),
+                    None => format!(
+                        "no restored map; this session's map ({:016x}) is the map",
+                        self.frame.map_id
+                    ),
+                };
+                (CONTROL_OK, msg)
             }
-            Err(e) => {
-                tracing::error!(path = %self.state_path.display(), "cannot save the state ({why}): {e}");
-                Err(e)
+            Some(MapCommand::Localize) => {
+                let [x, y, theta] = req.pose;
+                if ![x, y, theta].iter().all(|v| v.is_finite()) {
+                    (
+                        CONTROL_FAILED,
+                        format!("pose ({x}, {y}, {theta}): not finite numbers"),
+                    )
+                } else {
+                    let mirrored = self.pipeline.alignment().is_some_and(|h| h.mirrored);
+                    match self.map.localise_at(Se2::new(x, y, theta), mirrored) {
+                        Ok(()) => {
+                            self.frame = self.map.frame();
+                            self.publish_status(out);
+                            (
+                                CONTROL_OK,
+                                format!(
+                                    "localising near ({x:.3}, {y:.3}, {theta:.3}) at the next keyframe"
+                                ),
+                            )
+                        }
+                        Err(e) => (CONTROL_FAILED, e.to_string()),
+                    }
+                }
             }
+            None => (
+                CONTROL_UNKNOWN_COMMAND,
+                format!("unknown map command code {}", req.command),
+            ),
+        };
+        let mut r = MapResponse::new(id, result, &message);
+        r.map_id = self.frame.map_id;
+        r.localization = self.frame.localization as u32;
+        if let Some(m) = self.persisted_map() {
+            r.saved_map_id = m.map_id;
+            r.map_keyframes = m.keyframes.len() as u64;
+            r.map_walls = m.walls.len() as u32;
         }
+        r
+    }
+
+    fn export(&self, req: &MapRequest) -> (u32, String) {
+        let Some(path) = req.path() else {
+            return (CONTROL_FAILED, "the output directory is not UTF-8".into());
+        };
+        let dir = std::path::Path::new(path);
+        if !dir.is_absolute() {
+            return (
+                CONTROL_FAILED,
+                format!("output directory {path:?}: must be absolute (the daemon writes it)"),
+            );
+        }
+        let format = match MapExportFormat::from_code(req.format) {
+            Some(MapExportFormat::Nav2) => ExportFormat::Nav2,
+            Some(MapExportFormat::Floorplan) => ExportFormat::Floorplan,
+            Some(MapExportFormat::Svg) => ExportFormat::Svg,
+            None => {
+                return (
+                    CONTROL_FAILED,
+                    format!("unknown export format code {}", req.format),
+                )
+            }
+        };
+        let Some(m) = self.persisted_map() else {
+            return (
+                CONTROL_FAILED,
+                "no map yet: nothing mapped in this session and none restored".into(),
+            );
+        };
+        match export(&m, format, dir) {
+            Ok(files) => {
+                let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+                tracing::info!(files = %names.join(", "), "map exported");
+                (CONTROL_OK, format!("wrote {}", names.join(", ")))
+            }
+            Err(e) => (CONTROL_FAILED, e.to_string()),
+        }
+    }
+
+    /// The map to save now (see [`MapKeeper::persisted`]).
+    fn persisted_map(&self) -> Option<layoutd_fusion::map::SavedMap> {
+        let walls = self.pipeline.engine().state().walls;
+        let mirrored = self.pipeline.alignment().map(|h| h.mirrored);
+        self.map
+            .persisted(&walls, self.last_plan.as_ref(), mirrored)
+    }
+
+    fn snapshot(&self) -> DaemonState {
+        DaemonState {
+            engine: self.pipeline.persisted_state(),
+            map: self.persisted_map(),
+        }
+    }
+
+    /// Saves now and waits (a request, the shutdown).
+    fn save(&self, why: &str) -> Result<(), SaveError> {
+        self.saver.save_now(self.snapshot(), why)
+    }
+
+    /// Saves on the saver thread (the pose path only takes the snapshot).
+    fn save_later(&self, why: &str) {
+        self.saver.save_later(self.snapshot(), why);
     }
 
     /// One keyframe: down into the pipeline once (the pose comes back
@@ -399,13 +551,20 @@ impl EngineLoop {
         let mut pose_ms = 0.0;
         let stale_lidar = self.stale_bits & STALE_LIDAR != 0;
         let map_frame = self.frame;
+        // Localised: poses move from the session's frame into the map's.
+        let to_map = self
+            .map
+            .world_transform(self.pipeline.alignment().is_some_and(|h| h.mirrored));
         let yielding = self.config.daemon.yielding;
         let lockstep = out.acks.enabled();
         let mut waiting = 0;
         let report = self.pipeline.process_then(&c.keyframe, frame, labels, |p| {
             pose_ms = t0.elapsed().as_secs_f64() * 1e3;
             log_events(&p.events);
-            let m = pose_message_of(p, stale_lidar, map_frame);
+            let mut m = pose_message_of(p, stale_lidar, map_frame);
+            if let Some(t) = &to_map {
+                localise_message(&mut m, t);
+            }
             if let Err(e) = out.pose.publish(&m) {
                 tracing::warn!("cannot publish the pose: {e}");
             }
@@ -413,6 +572,25 @@ impl EngineLoop {
             after_pose(&yielding, lockstep, waiting, c.received.elapsed())
         });
         let p = &report.pose;
+        // After the pose: relocalise (tens of ms, only when not behind).
+        let may_attempt = lockstep || queue.is_empty();
+        let was = self.frame;
+        let was_frame = was;
+        if let Some(e) = self
+            .map
+            .observe(p.map_pose, &c.keyframe.points, may_attempt)
+        {
+            log_map_event(&e, p.id);
+        }
+        self.frame = self.map.frame();
+        if self.frame != was {
+            tracing::info!(
+                keyframe = p.id,
+                map_id = format_args!("{:016x}", self.frame.map_id),
+                localization = ?self.frame.localization,
+                "the published frame changed"
+            );
+        }
         if report.layout_skipped {
             self.layouts_skipped += 1;
             self.labels_skipped += u64::from(report.labels_skipped);
@@ -425,7 +603,7 @@ impl EngineLoop {
             );
             self.publish_status(out);
             if p.alignment_changed {
-                let _ = self.save("alignment changed");
+                self.save_later("alignment changed");
             }
             return;
         }
@@ -465,13 +643,24 @@ impl EngineLoop {
         self.publish_layout(&report, plan, out);
         if p.alignment_changed {
             // After the layout: the state holds the map too.
-            let _ = self.save("alignment changed");
+            self.save_later("alignment changed");
+        } else if processed.is_multiple_of(MAP_SAVE_EVERY) || self.frame != was_frame {
+            // The map grows: saved every so often, and when the frame changed.
+            self.save_later("map");
         }
     }
 
     /// Publishes what follows the pose: the layout, the status and the labels.
     fn publish_layout(&mut self, r: &KeyframeReport, plan: &FloorPlan, out: &mut Outputs) {
         let (id, stamp, epoch) = (r.pose.id, r.pose.stamp_ns, r.pose.epoch);
+        let plan_mirrored =
+            self.pipeline.status().usable && self.pipeline.alignment().is_some_and(|h| h.mirrored);
+        self.last_plan = Some((plan.clone(), plan_mirrored));
+        let moved = self
+            .map
+            .world_transform(plan_mirrored)
+            .map(|t| transform_plan(plan, &t));
+        let plan = moved.as_ref().unwrap_or(plan);
         match out.layout.loan_default() {
             Ok(mut sample) => {
                 if fill_layout(sample.payload_mut(), plan, id, stamp, epoch, self.frame) {
@@ -513,6 +702,46 @@ fn pose_message_of(p: &PoseReport, stale_lidar: bool, frame: MapFrame) -> Aligne
         &p.lidar_covariance,
         p.camera_pose.as_ref(),
     )
+}
+
+/// Logs what the map keeper did at a keyframe.
+fn log_map_event(e: &MapEvent, keyframe: u64) {
+    match e {
+        MapEvent::Localized {
+            pose,
+            score,
+            from_guess,
+        } => tracing::info!(
+            keyframe,
+            x = pose.x,
+            y = pose.y,
+            theta = pose.theta,
+            score,
+            from_guess,
+            "relocalised in the restored map"
+        ),
+        MapEvent::Ambiguous {
+            best,
+            second,
+            scores,
+        } => tracing::info!(
+            keyframe,
+            best = ?best,
+            second = ?second,
+            scores = ?scores,
+            "relocalisation ambiguous: two distinct poses explain the scans; not taken"
+        ),
+        MapEvent::NotFound { score } => tracing::debug!(
+            keyframe,
+            score,
+            "relocalisation: nothing in the map explains the scans yet"
+        ),
+        MapEvent::Moved { pose } => tracing::warn!(
+            keyframe,
+            pose = ?pose,
+            "the map places the robot elsewhere (carried?): the frame moved"
+        ),
+    }
 }
 
 /// Logs what the pipeline reports happened at a keyframe.
@@ -700,10 +929,13 @@ mod tests {
             config,
             shared: Arc::new(Shared::new(Arc::new(AtomicBool::new(false)))),
             state_path: dir.join("state.json"),
+            saver: Saver::spawn(dir.join("state.json")),
             pipeline: KeyframeStage::new(params.clone(), None),
             last_stamp_ns: 0,
             stale_bits: 0,
             frame: MapFrame::new_session(),
+            map: MapKeeper::new(None),
+            last_plan: None,
             layouts_skipped: 0,
             labels_skipped: 0,
         };
