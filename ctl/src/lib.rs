@@ -4,10 +4,12 @@
 
 pub mod config_cmd;
 pub mod control_cmd;
+pub mod convert_cmd;
 pub mod diagnose;
 pub mod echo;
 pub mod json;
 pub mod offline_cmd;
+pub mod record_cmd;
 pub mod services;
 
 use std::path::PathBuf;
@@ -115,6 +117,10 @@ pub enum Command {
     Eval(offline_cmd::EvalArgs),
     /// Write a simulated dataset (built-in scenario or TOML file).
     Sim(offline_cmd::SimArgs),
+    /// Record the services into an MCAP file (or --repair a cut one).
+    Record(record_cmd::RecordArgs),
+    /// Turn a dataset folder into an MCAP recording.
+    Convert(convert_cmd::ConvertArgs),
 }
 
 /// Runs a parsed command line.
@@ -136,6 +142,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run(a) => offline_cmd::run(cli.global.config.as_ref(), &a),
         Command::Eval(a) => offline_cmd::eval(&a),
         Command::Sim(a) => offline_cmd::sim(&a),
+        Command::Record(a) => record_cmd::run(&cli.global, &a),
+        Command::Convert(a) => convert_cmd::run(cli.global.config.as_ref(), &a),
     }
 }
 

@@ -8,7 +8,10 @@ use std::process::ExitCode;
 /// `layoutctl run --dataset DIR --out OUT`.
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
-    /// Dataset folder in the paper's layout (or the simulator's output).
+    /// Dataset folder in the paper's layout (or the simulator's output), or
+    /// a recording (`.mcap`, from `layoutctl record`): run as the daemon
+    /// ran it, with the recording's config (unless --config) and the state
+    /// file the daemon had when the recording started.
     #[arg(long)]
     pub dataset: PathBuf,
     /// Output folder (the offline output contract).
@@ -60,9 +63,19 @@ pub struct SimArgs {
 
 /// Runs `layoutctl run`.
 pub fn run(config: Option<&PathBuf>, a: &RunArgs) -> Result<ExitCode> {
-    let mut cfg = match config {
-        Some(p) => layoutd_config::load_file(p).map_err(|e| anyhow::anyhow!("{e}"))?,
-        None => layoutd_config::Config::default(),
+    let recording = layoutd::offline::is_recording(&a.dataset);
+    let info = if recording {
+        Some(layoutd::offline::recording_info(&a.dataset)?)
+    } else {
+        None
+    };
+    let mut cfg = match (config, info.as_ref().and_then(|i| i.config_text.as_ref())) {
+        (Some(p), _) => layoutd_config::load_file(p).map_err(|e| anyhow::anyhow!("{e}"))?,
+        (None, Some(text)) => {
+            let name = format!("{} (its recorded config)", a.dataset.display());
+            layoutd_config::from_str(text, &name).map_err(|e| anyhow::anyhow!("{e}"))?
+        }
+        (None, None) => layoutd_config::Config::default(),
     };
     if let Some(h) = &a.handedness {
         cfg.daemon.alignment.handedness = match h.as_str() {
@@ -74,6 +87,9 @@ pub fn run(config: Option<&PathBuf>, a: &RunArgs) -> Result<ExitCode> {
     }
     if a.lidar_only {
         cfg.daemon.localization.fuse_camera = false;
+    }
+    if let Some(info) = info {
+        return run_recording(&cfg, &info, a);
     }
     let params = layoutd::daemon::convert::engine_params(&cfg, None);
     let opts = RunOptions {
@@ -96,6 +112,51 @@ pub fn run(config: Option<&PathBuf>, a: &RunArgs) -> Result<ExitCode> {
     );
     for k in &s.skipped {
         eprintln!("skipped: {k}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `layoutctl run --dataset F.mcap`: the daemon's pipeline over a recording.
+fn run_recording(
+    cfg: &layoutd_config::Config,
+    info: &layoutd::offline::RecordingInfo,
+    a: &RunArgs,
+) -> Result<ExitCode> {
+    let prior = match &info.state_json {
+        Some(json) => {
+            std::fs::create_dir_all(&a.out)
+                .with_context(|| format!("creating {}", a.out.display()))?;
+            // The daemon's own loader and checks, on the recorded file.
+            let path = a.out.join("start_state.json");
+            std::fs::write(&path, json).with_context(|| format!("writing {}", path.display()))?;
+            let align = layoutd::daemon::convert::engine_params(cfg, None).align;
+            layoutd::daemon::restore_state(&path, &align)
+        }
+        None => None,
+    };
+    let t = std::time::Instant::now();
+    let opts = layoutd::offline::RecordingRunOptions {
+        config: cfg.clone(),
+        prior,
+    };
+    let s = layoutd::offline::run_recording(&a.dataset, &a.out, &opts)?;
+    eprintln!(
+        "{} keyframes ({} scans, {} frames, {} keyframes without a frame) in {:.1} s -> {}",
+        s.keyframes,
+        s.scans,
+        s.frames,
+        s.unpaired,
+        t.elapsed().as_secs_f64(),
+        s.out.display()
+    );
+    if let layoutd_record::End::Truncated {
+        at_byte, file_len, ..
+    } = &s.end
+    {
+        eprintln!(
+            "{}: cut after byte {at_byte} of {file_len}: ran on the complete chunks before it",
+            a.dataset.display()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -18,12 +18,12 @@
 //! every part carries the metadata records, so each is a recording of its own.
 
 use std::borrow::Cow;
-use std::cell::Cell;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::rc::Rc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mcap::records::{MessageHeader, Metadata};
@@ -99,7 +99,7 @@ pub type Counts = BTreeMap<String, u64>;
 struct Part {
     path: PathBuf,
     writer: Writer<Counting>,
-    len: Rc<Cell<u64>>,
+    len: Arc<AtomicU64>,
     channels: HashMap<String, u16>,
     schemas: HashMap<String, u16>,
     chunk_started: Option<Instant>,
@@ -160,12 +160,12 @@ impl SessionWriter {
             .chunk_size(Some(self.options.chunk_size))
             .profile(self.options.profile.clone())
             .library(format!("layoutd-record {}", env!("CARGO_PKG_VERSION")));
-        let len = Rc::new(Cell::new(0));
+        let len = Arc::new(AtomicU64::new(0));
         let writer = opts
             .create(Counting {
                 inner: BufWriter::with_capacity(1 << 20, file),
                 pos: 0,
-                len: Rc::clone(&len),
+                len: Arc::clone(&len),
             })
             .map_err(|source| WriteError::Write {
                 path: path.clone(),
@@ -373,7 +373,7 @@ impl SessionWriter {
 
 impl Part {
     fn writer_position(&mut self) -> u64 {
-        self.len.get()
+        self.len.load(Ordering::Relaxed)
     }
 }
 
@@ -382,16 +382,14 @@ impl Part {
 struct Counting {
     inner: BufWriter<File>,
     pos: u64,
-    len: Rc<Cell<u64>>,
+    len: Arc<AtomicU64>,
 }
 
 impl Write for Counting {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         let n = self.inner.write(buf)?;
         self.pos += n as u64;
-        if self.pos > self.len.get() {
-            self.len.set(self.pos);
-        }
+        self.len.fetch_max(self.pos, Ordering::Relaxed);
         Ok(n)
     }
 

@@ -6,7 +6,12 @@
 mod eval;
 mod history;
 mod outputs;
+mod recording;
 mod run;
 
 pub use eval::{evaluate, EvalReport};
+pub use recording::{
+    is_recording, keyframe_row, recording_info, run_recording, RecordingInfo, RecordingRunOptions,
+    RecordingSummary, KEYFRAMES_CSV_HEADER,
+};
 pub use run::{run_dataset, RunOptions, RunSummary};

@@ -25,7 +25,7 @@ use layoutd_ipc::transport::{Ipc, IpcOptions};
     about = "Replays a dataset folder onto ROOT/scan and ROOT/frame"
 )]
 struct Args {
-    /// Dataset folder (overrides `replay.dataset`).
+    /// Dataset folder, or a recording (`.mcap`, from `layoutctl record`) (overrides `replay.dataset`).
     #[arg(long)]
     dataset: Option<PathBuf>,
     /// Times real time (overrides `replay.speed`).

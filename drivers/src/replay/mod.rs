@@ -3,6 +3,7 @@
 //! simulator's output.
 //!
 //! - [`dataset`]: the folder layout and loading a keyframe whole.
+//! - [`mcap`]: a recording (`layoutctl record`) instead of a folder.
 //! - [`lockstep`]: the ack protocol for deterministic runs (in `layoutd-ipc`,
 //!   which the daemon shares).
 //!
@@ -17,6 +18,7 @@
 //! scan is stamped as one instant (start = end, sample offsets 0).
 
 pub mod dataset;
+pub mod mcap;
 pub use layoutd_ipc::lockstep;
 
 use std::path::PathBuf;
@@ -208,6 +210,13 @@ impl<'i> Replayer<'i> {
     /// Runs the replay.
     pub fn run(&self) -> Result<ReplaySummary, ReplayError> {
         let s = &self.settings;
+        if s.dataset
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+            && s.dataset.is_file()
+        {
+            return self.run_recording();
+        }
         let ds = Dataset::open(&s.dataset)?;
         let last_index = ds.keyframes.last().map_or(0, |k| k.index);
         tracing::info!(
