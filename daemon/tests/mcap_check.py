@@ -81,7 +81,7 @@ def main():
         else:
             reader = NonSeekingReader(f, validate_crcs=True)
             try:
-                for schema, channel, message in reader.iter_messages():
+                for schema, channel, message in reader.iter_messages(log_time_order=False):
                     c = out["channels"].setdefault(
                         channel.topic,
                         {

@@ -187,7 +187,12 @@ fn assert_same_sensors(a: &[Message], b: &[Message]) {
         let (xa, xb) = (sensors(a, topic), sensors(b, topic));
         assert_eq!(xa.len(), xb.len(), "{topic:?}: as many messages");
         assert!(!xa.is_empty(), "{topic:?}: recorded");
-        let shift = xb[0].stamp_ns() as i128 - xa[0].stamp_ns() as i128;
+        // One shift of the raw stamps (a scan's middle stamp rounds).
+        let raw = |m: &Message| match m {
+            Message::Scan { header, .. } => header.stamp_start_ns,
+            other => other.stamp_ns(),
+        };
+        let shift = raw(xb[0]) as i128 - raw(xa[0]) as i128;
         for (k, (ma, mb)) in xa.iter().zip(&xb).enumerate() {
             match (ma, mb) {
                 (
@@ -304,7 +309,10 @@ fn recorded_session_replays_exactly() {
     let off1 = offline_rows(&env, &rec1, &env.dir.join("offline1"));
     assert_eq!(off1.len(), KEYFRAMES, "one offline keyframe per live one");
     for (k, (a, b)) in live_rows.iter().zip(&off1).enumerate() {
-        assert_eq!(a, b, "keyframe {k}: live (left) and offline from the recording (right)");
+        assert_eq!(
+            a, b,
+            "keyframe {k}: live (left) and offline from the recording (right)"
+        );
     }
     let tracking = live
         .statuses
@@ -346,24 +354,34 @@ fn mcap_venv(env: &Env) -> Option<python_support::Venv> {
         println!("SKIPPED the Python MCAP reader: {why}");
         return None;
     }
-    let dir = env.dir.join("venv");
-    python_support::run_ok(
-        Command::new("python3").arg("-m").arg("venv").arg(&dir),
-        "python3 -m venv",
-    );
-    let venv = python_support::Venv { dir };
-    python_support::run_ok(
-        Command::new(venv.bin("pip"))
-            .args([
-                "install",
-                "--disable-pip-version-check",
-                "--quiet",
-                "mcap",
-                "mcap-protobuf-support",
-            ])
-            .env("PIP_CACHE_DIR", python_support::pip_cache()),
-        "pip install mcap mcap-protobuf-support",
-    );
+    // One venv for the runs (kept under the target directory): created
+    // and installed when it cannot import the packages.
+    let _ = env;
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("mcap-venv");
+    let venv = python_support::Venv { dir: dir.clone() };
+    let ready = Command::new(venv.bin("python"))
+        .args(["-c", "import mcap, mcap_protobuf"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ready {
+        let _ = fs::remove_dir_all(&dir);
+        python_support::run_ok(
+            Command::new("python3").arg("-m").arg("venv").arg(&dir),
+            "python3 -m venv",
+        );
+        python_support::run_ok(
+            Command::new(venv.bin("pip"))
+                .args([
+                    "install",
+                    "--disable-pip-version-check",
+                    "--quiet",
+                    "mcap",
+                    "mcap-protobuf-support",
+                ])
+                .env("PIP_CACHE_DIR", python_support::pip_cache()),
+            "pip install mcap mcap-protobuf-support",
+        );
+    }
     Some(venv)
 }
 
@@ -399,7 +417,12 @@ fn python_check_complete(env: &Env, rec: &Path, ours: &BTreeMap<String, u64>) {
     let Some(venv) = mcap_venv(env) else { return };
     let v = python_report(&venv, "complete", rec);
     assert_eq!(&python_counts(&v), ours, "every channel and its count");
-    let schema = |t: &str| v["channels"][t]["schema"].as_str().unwrap_or("").to_string();
+    let schema = |t: &str| {
+        v["channels"][t]["schema"]
+            .as_str()
+            .unwrap_or("")
+            .to_string()
+    };
     let expected = [
         ("/lidar/points", "foxglove.PointCloud"),
         ("/tf", "foxglove.FrameTransforms"),
@@ -431,7 +454,12 @@ fn python_check_complete(env: &Env, rec: &Path, ours: &BTreeMap<String, u64>) {
         .iter()
         .filter_map(|m| m.as_str())
         .collect();
-    for name in ["layoutd.versions", "layoutd.config", "layoutd.clock", "layoutd.summary"] {
+    for name in [
+        "layoutd.versions",
+        "layoutd.config",
+        "layoutd.clock",
+        "layoutd.summary",
+    ] {
         assert!(meta.contains(&name), "metadata {name} in {meta:?}");
     }
     println!(
@@ -508,7 +536,11 @@ fn sigkilled_recorder_keeps_its_chunks() {
     recorder.wait_exit(Duration::from_secs(10));
 
     let got = recorded(&rec);
-    assert!(got.len() as u64 >= WAITED, "{} of {WAITED} scans", got.len());
+    assert!(
+        got.len() as u64 >= WAITED,
+        "{} of {WAITED} scans",
+        got.len()
+    );
     assert_eq!(got[..WAITED as usize], published[..], "bit for bit");
     let mut r = RecordingReader::open(&rec).expect("open");
     while r.next_message().expect("read").is_some() {}
@@ -568,8 +600,14 @@ fn main() -> ExitCode {
     }
     let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
     let tests: [(&str, fn()); 2] = [
-        ("recorded_session_replays_exactly", recorded_session_replays_exactly),
-        ("sigkilled_recorder_keeps_its_chunks", sigkilled_recorder_keeps_its_chunks),
+        (
+            "recorded_session_replays_exactly",
+            recorded_session_replays_exactly,
+        ),
+        (
+            "sigkilled_recorder_keeps_its_chunks",
+            sigkilled_recorder_keeps_its_chunks,
+        ),
     ];
     support::run_tests(&tests, filter.as_deref())
 }
