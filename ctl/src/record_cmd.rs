@@ -261,8 +261,8 @@ fn repair(input: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
 
 /// What the receiver hands the writer.
 enum ToWriter {
-    /// A message.
-    Message(Incoming),
+    /// A message (boxed: the queue holds pointers, not the largest message).
+    Message(Box<Incoming>),
     /// The receiver's counts at the end (the `layoutd.summary` metadata).
     Summary(BTreeMap<String, String>),
 }
@@ -414,7 +414,7 @@ fn receive_loop(
             message,
             received_ns: monotonic_now_ns(),
         };
-        match tx.try_send(ToWriter::Message(incoming)) {
+        match tx.try_send(ToWriter::Message(Box::new(incoming))) {
             Ok(()) => true,
             Err(TrySendError::Full(_)) => {
                 *counts.queue_drops.entry(topic).or_insert(0) += 1;
@@ -564,7 +564,7 @@ fn write_loop(
         };
     loop {
         let inc = match rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(ToWriter::Message(i)) => i,
+            Ok(ToWriter::Message(i)) => *i,
             Ok(ToWriter::Summary(map)) => {
                 w.metadata(meta::SUMMARY, map)?;
                 continue;

@@ -484,7 +484,7 @@ fn sigkilled_recorder_keeps_its_chunks() {
     let mut published: Vec<Vec<u8>> = Vec::new();
     const WAITED: u64 = 12;
     let publish = |k: u64| {
-        let kf = sim.keyframes()[k as usize % sim.keyframes().len()].clone();
+        let kf = sim.keyframes()[k as usize % sim.keyframes().len()];
         let scan = sim.scan_at(kf.scan_start_ns);
         let returns: Vec<layoutd_dataset::Return> = scan
             .samples
