@@ -275,7 +275,7 @@ impl FoxgloveEncoder {
                 ImageBuffer::from_raw(w as u32, ht as u32, rgb)
                     .ok_or_else(|| bad("RGB buffer size".into()))?;
             let img = if (out_w, out_h) != (w as u32, ht as u32) {
-                imageops::resize(&img, out_w, out_h, imageops::FilterType::Triangle)
+                imageops::thumbnail(&img, out_w, out_h)
             } else {
                 img
             };
@@ -294,7 +294,7 @@ impl FoxgloveEncoder {
             let img = GrayImage::from_raw(w as u32, ht as u32, gray)
                 .ok_or_else(|| bad("gray buffer size".into()))?;
             let img = if (out_w, out_h) != (w as u32, ht as u32) {
-                imageops::resize(&img, out_w, out_h, imageops::FilterType::Triangle)
+                imageops::thumbnail(&img, out_w, out_h)
             } else {
                 img
             };
