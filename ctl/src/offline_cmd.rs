@@ -138,14 +138,16 @@ fn run_recording(
     let opts = layoutd::offline::RecordingRunOptions {
         config: cfg.clone(),
         prior,
+        calibration_check: !a.no_overlays,
     };
     let s = layoutd::offline::run_recording(&a.dataset, &a.out, &opts)?;
     eprintln!(
-        "{} keyframes ({} scans, {} frames, {} keyframes without a frame) in {:.1} s -> {}",
+        "{} keyframes ({} scans, {} frames, {} keyframes without a frame, {} calibration checks) in {:.1} s -> {}",
         s.keyframes,
         s.scans,
         s.frames,
         s.unpaired,
+        s.calibration_checks,
         t.elapsed().as_secs_f64(),
         s.out.display()
     );

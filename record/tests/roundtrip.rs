@@ -206,3 +206,43 @@ fn a_file_that_is_not_mcap_is_named() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_split_session_is_parts_that_are_recordings_of_their_own() {
+    let d = dir("split");
+    let msgs = session(20);
+    let path = d.join("s.mcap");
+    let mut w = SessionWriter::create(
+        &path,
+        WriterOptions {
+            chunk_size: 16 << 10,
+            split_size: Some(100 << 10),
+            ..WriterOptions::default()
+        },
+    )
+    .expect("create");
+    w.metadata(
+        "layoutd.config",
+        BTreeMap::from([("text".to_string(), "x".to_string())]),
+    )
+    .expect("metadata");
+    for m in &msgs {
+        w.write_raw(m, m.stamp_ns()).expect("write");
+    }
+    let parts = w.finish().expect("finish");
+    assert!(parts.len() > 2, "{parts:?}");
+    assert_eq!(parts[0], path);
+    assert_eq!(parts[1], d.join("s.1.mcap"));
+    let mut all = Vec::new();
+    for p in &parts {
+        let mut r = RecordingReader::open(p).expect("open part");
+        while let Some(m) = r.next_message().expect("read part") {
+            all.push(m.message.to_bytes());
+        }
+        assert_eq!(r.end(), &End::Complete, "{}", p.display());
+        assert!(r.metadata_named("layoutd.config").is_some(), "{}", p.display());
+    }
+    let want: Vec<Vec<u8>> = msgs.iter().map(Message::to_bytes).collect();
+    assert_eq!(all, want, "the parts hold the session in order");
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -3,6 +3,7 @@
 //! (the paper's layout, or the simulator's output), writing the offline output
 //! contract (docs/design.md §9.1).
 
+pub mod calibration_check;
 mod eval;
 mod history;
 mod outputs;

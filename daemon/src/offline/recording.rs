@@ -14,6 +14,10 @@
 //! (`daemon::convert`). The daemon's state file recorded at the start is
 //! the prior, as the daemon restored it.
 //!
+//! Every [`CALIBRATION_CHECK_EVERY`]-th keyframe with a usable alignment
+//! also gets a calibration check picture, `calibration/<keyframe id>.png`
+//! ([`super::calibration_check`]).
+//!
 //! Besides the output contract's floorplan.json, trajectory.csv,
 //! alignment.json and floorplan.svg, it writes `keyframes.csv`: per
 //! keyframe the published pose and alignment status fields with every
@@ -87,6 +91,9 @@ pub struct RecordingRunOptions {
     pub config: Config,
     /// The prior: the recorded state file (`None`: start fresh).
     pub prior: Option<EngineState>,
+    /// Write calibration check pictures (`calibration/`, see
+    /// [`super::calibration_check`]).
+    pub calibration_check: bool,
 }
 
 /// What a run over a recording produced.
@@ -100,6 +107,8 @@ pub struct RecordingSummary {
     pub keyframes: u64,
     /// Keyframes without a frame within the tolerance.
     pub unpaired: u64,
+    /// Calibration check pictures written.
+    pub calibration_checks: u64,
     /// How the file ended (a cut file is read up to its last complete chunk).
     pub end: End,
     /// Output folder.
@@ -205,8 +214,17 @@ struct Pending {
     keyframe: Keyframe,
 }
 
+/// Every this many keyframes with a usable alignment get a calibration
+/// check picture (`calibration/<keyframe id>.png`).
+pub const CALIBRATION_CHECK_EVERY: u64 = 10;
+
 struct Run {
     pipeline: Pipeline,
+    /// The config's intrinsics (scaled to each frame for the pictures).
+    intrinsics: layoutd_fusion::camera::Intrinsics,
+    /// Where the calibration check pictures go (None: none).
+    check_dir: Option<PathBuf>,
+    checks: u64,
     tolerance_ns: u64,
     frames: VecDeque<Gray>,
     pending: Option<Pending>,
@@ -312,6 +330,41 @@ impl Run {
             ..Default::default()
         };
         let status = status_message(stage.status(), &extras);
+        if let (Some(dir), Some(f), Some(t)) = (
+            &self.check_dir,
+            frame.as_ref(),
+            report.pose.camera_pose.as_ref(),
+        ) {
+            if report.pose.id % CALIBRATION_CHECK_EVERY == 0 {
+                let k = if (f.width, f.height) == (self.intrinsics.width, self.intrinsics.height) {
+                    self.intrinsics
+                } else {
+                    self.intrinsics.scaled(f.width, f.height)
+                };
+                let walls: Vec<_> = report
+                    .plan
+                    .as_ref()
+                    .map(|p| p.walls.iter().map(|w| (w.segment.a, w.segment.b)).collect())
+                    .unwrap_or_default();
+                let mirrored = report.pose.status.best.as_ref().is_some_and(|b| b.mirrored);
+                let img = super::calibration_check::picture(
+                    &f.pixels,
+                    f.width,
+                    f.height,
+                    &k,
+                    t,
+                    &report.pose.lidar_pose,
+                    mirrored,
+                    &kf.points,
+                    &walls,
+                );
+                let path = dir.join(format!("{}.png", report.pose.id));
+                match img.save(&path) {
+                    Ok(()) => self.checks += 1,
+                    Err(e) => tracing::warn!("{}: {e}", path.display()),
+                }
+            }
+        }
         let Some(pose) = pose else { return };
         self.rows.push_str(&keyframe_row(&pose, &status));
         self.rows.push('\n');
@@ -347,7 +400,14 @@ pub fn run_recording(
 ) -> Result<RecordingSummary> {
     let reader = RecordingReader::open(path)?;
     let params = engine_params(&opts.config, None);
+    let check_dir = opts.calibration_check.then(|| out.join("calibration"));
+    if let Some(d) = &check_dir {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
     let mut run = Run {
+        intrinsics: params.intrinsics,
+        check_dir,
+        checks: 0,
         pipeline: Pipeline::new(params, opts.prior.clone(), Selection::Odometry),
         tolerance_ns: opts.config.daemon.pairing.tolerance().as_nanos() as u64,
         frames: VecDeque::new(),
@@ -418,6 +478,7 @@ pub fn run_recording(
         frames,
         keyframes: run.keyframes,
         unpaired: run.unpaired,
+        calibration_checks: run.checks,
         end,
         out: out.to_path_buf(),
     })
