@@ -325,7 +325,11 @@ pub fn point_cloud(samples: &[LidarSample], ts: Timestamp) -> PointCloud {
     const STRIDE: u32 = 20;
     let mut data = Vec::with_capacity(samples.len() * STRIDE as usize);
     for s in samples {
-        if s.flags & SAMPLE_FLAG_NO_RETURN != 0 || s.range_m.is_nan() || s.range_m <= 0.0 || !s.angle_rad.is_finite() {
+        if s.flags & SAMPLE_FLAG_NO_RETURN != 0
+            || s.range_m.is_nan()
+            || s.range_m <= 0.0
+            || !s.angle_rad.is_finite()
+        {
             continue;
         }
         let (sin, cos) = s.angle_rad.sin_cos();
