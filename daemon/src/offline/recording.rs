@@ -335,7 +335,7 @@ impl Run {
             frame.as_ref(),
             report.pose.camera_pose.as_ref(),
         ) {
-            if report.pose.id % CALIBRATION_CHECK_EVERY == 0 {
+            if report.pose.id.is_multiple_of(CALIBRATION_CHECK_EVERY) {
                 let k = if (f.width, f.height) == (self.intrinsics.width, self.intrinsics.height) {
                     self.intrinsics
                 } else {
