@@ -4,11 +4,13 @@
 
 pub mod config_cmd;
 pub mod control_cmd;
+pub mod convert_cmd;
 pub mod diagnose;
 pub mod echo;
 pub mod json;
 pub mod map_cmd;
 pub mod offline_cmd;
+pub mod record_cmd;
 pub mod services;
 
 use std::path::PathBuf;
@@ -121,6 +123,10 @@ pub enum Command {
     Map(map_cmd::MapCmd),
     /// Localise in the restored map near a given pose (map service).
     Localize(map_cmd::LocalizeArgs),
+    /// Record the services into an MCAP file (or --repair a cut one).
+    Record(record_cmd::RecordArgs),
+    /// Turn a dataset folder into an MCAP recording.
+    Convert(convert_cmd::ConvertArgs),
 }
 
 /// Runs a parsed command line.
@@ -144,6 +150,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Sim(a) => offline_cmd::sim(&a),
         Command::Map(c) => map_cmd::run(&cli.global.target()?, &c),
         Command::Localize(a) => map_cmd::localize(&cli.global.target()?, &a),
+        Command::Record(a) => record_cmd::run(&cli.global, &a),
+        Command::Convert(a) => convert_cmd::run(cli.global.config.as_ref(), &a),
     }
 }
 

@@ -3,11 +3,17 @@
 //! (the paper's layout, or the simulator's output), writing the offline output
 //! contract (docs/design.md §9.1).
 
+pub mod calibration_check;
 mod eval;
 mod history;
 mod outputs;
+mod recording;
 mod run;
 
 pub use eval::{evaluate, EvalReport};
 pub use outputs::{write_floorplan, write_floorplan_svg};
+pub use recording::{
+    is_recording, keyframe_row, recording_info, run_recording, RecordingInfo, RecordingRunOptions,
+    RecordingSummary, KEYFRAMES_CSV_HEADER,
+};
 pub use run::{run_dataset, RunOptions, RunSummary};
