@@ -53,6 +53,10 @@ use serde::{Deserialize, Serialize};
 pub use error::{ConfigError, ConfigErrors, ErrorKind, Location};
 pub use reload::{diff, merge_live, reload_class, Change, ConfigDiff, Process, Reload};
 pub use schema::known_keys;
+pub use sections::bridge::{
+    BridgeConfig, BridgeFrames, BridgeTopics, ScanFormat, TopicConfig, ZenohMode,
+    MAX_TOPIC_RATE_HZ,
+};
 pub use sections::camera::{CameraConfig, PixelFormat, MAX_FRAME_BYTES_LIMIT, V4L_BY_ID_DIR};
 pub use sections::common::{
     secs, Backoff, IpcConfig, LogConfig, LogLevel, DEFAULT_SERVICE_ROOT, MAX_SERVICE_ROOT_LEN,
@@ -137,6 +141,8 @@ pub struct Config {
     pub replay: ReplayConfig,
     /// `layoutd`.
     pub daemon: DaemonConfig,
+    /// `layoutd-bridge`.
+    pub bridge: BridgeConfig,
 }
 
 impl Config {
@@ -172,6 +178,7 @@ impl Config {
         self.camera.check(&mut c.table("camera"));
         self.replay.check(&mut c.table("replay"));
         self.daemon.check(&mut c.table("daemon"));
+        self.bridge.check(&mut c.table("bridge"));
         out
     }
 

@@ -1,5 +1,6 @@
 //! One module per `[section]` of the config file.
 
+pub mod bridge;
 pub mod camera;
 pub mod common;
 pub mod daemon;
