@@ -204,8 +204,9 @@ pub fn zenoh_config(cfg: &BridgeConfig) -> Result<zenoh::Config, BridgeError> {
         "connect/retry",
         "{ period_init_ms: 250, period_max_ms: 2000, period_increase_factor: 2 }".into(),
     )?;
-    // rmw_zenoh's sessions do not use timestamps; they cost nothing here.
-    set("timestamping/enabled", "false".into())?;
+    // The advanced publishers of TRANSIENT_LOCAL topics order their cache by
+    // timestamp (rmw_zenoh's session config enables timestamping as well).
+    set("timestamping/enabled", "true".into())?;
     Ok(z)
 }
 
