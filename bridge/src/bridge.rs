@@ -144,11 +144,17 @@ impl Output {
         let attachment = keys::attachment(seq, unix_ns, &self.gid).to_vec();
         let (matched, result) = match &self.publisher {
             ZPublisher::Plain(p) => (
-                p.matching_status().wait().map(|m| m.matching()).unwrap_or(true),
+                p.matching_status()
+                    .wait()
+                    .map(|m| m.matching())
+                    .unwrap_or(true),
                 p.put(bytes).attachment(attachment).wait(),
             ),
             ZPublisher::Cached(p) => (
-                p.matching_status().wait().map(|m| m.matching()).unwrap_or(true),
+                p.matching_status()
+                    .wait()
+                    .map(|m| m.matching())
+                    .unwrap_or(true),
                 p.put(bytes).attachment(attachment).wait(),
             ),
         };
@@ -256,7 +262,13 @@ fn outputs_of(cfg: &BridgeConfig) -> Vec<(&'static str, &'static str, &'static s
     };
     let all = [
         ("scan", "scan", scan_type, Qos::DEFAULT, t.scan.enabled),
-        ("odom", "odom", msgs::Odometry::TYPE_NAME, Qos::DEFAULT, t.odom.enabled),
+        (
+            "odom",
+            "odom",
+            msgs::Odometry::TYPE_NAME,
+            Qos::DEFAULT,
+            t.odom.enabled,
+        ),
         (
             "pose",
             "pose",
@@ -281,8 +293,20 @@ fn outputs_of(cfg: &BridgeConfig) -> Vec<(&'static str, &'static str, &'static s
             Qos::STATIC,
             t.tf_static.enabled,
         ),
-        ("map", "map", msgs::OccupancyGrid::TYPE_NAME, Qos::STATIC, t.map.enabled),
-        ("walls", "walls", msgs::MarkerArray::TYPE_NAME, Qos::DEFAULT, t.walls.enabled),
+        (
+            "map",
+            "map",
+            msgs::OccupancyGrid::TYPE_NAME,
+            Qos::STATIC,
+            t.map.enabled,
+        ),
+        (
+            "walls",
+            "walls",
+            msgs::MarkerArray::TYPE_NAME,
+            Qos::DEFAULT,
+            t.walls.enabled,
+        ),
         (
             "diagnostics",
             "diagnostics",

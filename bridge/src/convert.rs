@@ -8,9 +8,8 @@
 //! one the daemon published ([`Clock`]).
 
 use layoutd_ipc::{
-    AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, FrameHeader, Layout,
-    LidarSample, LocalizationState, ScanHeader, FOURCC_GREY, FOURCC_RGB3, FOURCC_YUYV,
-    SAMPLE_FLAG_NO_RETURN,
+    AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, FrameHeader, Layout, LidarSample,
+    LocalizationState, ScanHeader, FOURCC_GREY, FOURCC_RGB3, FOURCC_YUYV, SAMPLE_FLAG_NO_RETURN,
 };
 
 use crate::msgs::*;
@@ -74,7 +73,9 @@ pub fn laser_scan(
         }
         let a = a.rem_euclid(std::f64::consts::TAU);
         let i = ((a / step).round() as usize) % n;
-        let err = (a - i as f64 * step).abs().min((a - (i as f64 * step + std::f64::consts::TAU)).abs());
+        let err = (a - i as f64 * step)
+            .abs()
+            .min((a - (i as f64 * step + std::f64::consts::TAU)).abs());
         if err >= best[i] {
             continue;
         }
@@ -132,7 +133,12 @@ pub fn point_cloud(
         header: header(clock.ros_time(h.stamp_start_ns), frame),
         height: 1,
         width: count,
-        fields: vec![field("x", 0), field("y", 4), field("z", 8), field("intensity", 12)],
+        fields: vec![
+            field("x", 0),
+            field("y", 4),
+            field("z", 8),
+            field("intensity", 12),
+        ],
         is_bigendian: false,
         point_step: 16,
         row_step: 16 * count,
@@ -288,12 +294,7 @@ pub const MAX_GRID_CELLS: usize = 4_000_000;
 /// The floor region (a closed polygon) as an OccupancyGrid: cells whose
 /// centre lies inside it free (0), cells a wall passes through occupied
 /// (100), the rest unknown (-1). One cell of margin around the region.
-pub fn occupancy_grid(
-    l: &Layout,
-    offset_ns: i64,
-    map: &str,
-    resolution: f64,
-) -> OccupancyGrid {
+pub fn occupancy_grid(l: &Layout, offset_ns: i64, map: &str, resolution: f64) -> OccupancyGrid {
     let region: Vec<[f64; 2]> = l.region[..(l.region_count as usize).min(l.region.len())]
         .iter()
         .copied()
@@ -448,7 +449,10 @@ pub fn wall_markers(l: &Layout, offset_ns: i64, map: &str) -> MarkerArray {
                     b: 0.9,
                     a: 1.0,
                 },
-                walls.iter().flat_map(|w| [point(w.a), point(w.b)]).collect(),
+                walls
+                    .iter()
+                    .flat_map(|w| [point(w.a), point(w.b)])
+                    .collect(),
             ),
             marker(
                 "corners",
@@ -532,7 +536,10 @@ pub fn diagnostics(s: &AlignmentStatus, counts: &BridgeCounts, robot: &str) -> D
         kv("reason", reason_name(s.reason).into()),
         kv("keyframe_id", s.keyframe_id.to_string()),
         kv("epoch", s.epoch.to_string()),
-        kv("keyframes_since_change", s.keyframes_since_change.to_string()),
+        kv(
+            "keyframes_since_change",
+            s.keyframes_since_change.to_string(),
+        ),
         kv("has_hypothesis", (s.has_hypothesis != 0).to_string()),
         kv("d", s.d.to_string()),
         kv("phi", s.phi.to_string()),
@@ -581,7 +588,9 @@ pub enum FrameError {
         fourcc: u32,
     },
     /// Header and payload disagree.
-    #[error("frame {sequence}: {width}x{height} stride {stride} needs {need} bytes, payload has {have}")]
+    #[error(
+        "frame {sequence}: {width}x{height} stride {stride} needs {need} bytes, payload has {have}"
+    )]
     Size {
         /// The frame's sequence.
         sequence: u64,
@@ -738,7 +747,10 @@ mod tests {
         };
         let m = pose_stamped(&p, "map");
         let c = m.pose.covariance.0;
-        assert_eq!((c[0], c[1], c[5], c[6], c[30], c[35]), (1., 2., 3., 4., 7., 9.));
+        assert_eq!(
+            (c[0], c[1], c[5], c[6], c[30], c[35]),
+            (1., 2., 3., 4., 7., 9.)
+        );
         assert!((m.pose.pose.orientation.z - (0.5f64).sqrt()).abs() < 1e-12);
     }
 

@@ -195,10 +195,7 @@ fn field_type(ty: &str, package: &str) -> Result<FieldType, String> {
         }
         None => (ty, None),
     };
-    let number = |s: &str| {
-        s.parse::<u64>()
-            .map_err(|_| format!("{s:?} is not a size"))
-    };
+    let number = |s: &str| s.parse::<u64>().map_err(|_| format!("{s:?} is not a size"));
     let (scalar, string_capacity, nested) = match base.split_once("<=") {
         Some((s, bound)) if s == "string" || s == "wstring" => {
             let id = primitive_id(s).unwrap_or_default() + BOUNDED_STRING_SHIFT;
@@ -354,7 +351,10 @@ mod tests {
         assert_eq!(t.nested_type_name, "geometry_msgs/msg/Point");
         let t = field_type("string<=8[<=4]", "x").unwrap();
         assert_eq!((t.type_id, t.capacity, t.string_capacity), (21 + 96, 4, 8));
-        assert_eq!(field_type("Header", "x").unwrap().nested_type_name, "std_msgs/msg/Header");
+        assert_eq!(
+            field_type("Header", "x").unwrap().nested_type_name,
+            "std_msgs/msg/Header"
+        );
         assert!(field_type("float64[x]", "x").is_err());
     }
 

@@ -17,7 +17,10 @@ use layoutd_bridge::bridge::Bridge;
 use layoutd_config::ZenohMode;
 
 #[derive(Debug, Parser)]
-#[command(version, about = "layoutd's poses, scans and map as ROS 2 topics over Zenoh (rmw_zenoh)")]
+#[command(
+    version,
+    about = "layoutd's poses, scans and map as ROS 2 topics over Zenoh (rmw_zenoh)"
+)]
 struct Cli {
     /// The config file (its [ipc], [log] and [bridge] sections).
     #[arg(long, default_value = layoutd_config::DEFAULT_CONFIG_PATH)]
@@ -48,7 +51,10 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(errors) => {
             eprintln!("{errors}");
-            eprintln!("layoutd-bridge: {}: refusing to start", cli.config.display());
+            eprintln!(
+                "layoutd-bridge: {}: refusing to start",
+                cli.config.display()
+            );
             return ExitCode::from(2);
         }
     };

@@ -501,10 +501,7 @@ mod tests {
     #[test]
     fn header_bytes_are_cdr_le() {
         let h = Header {
-            stamp: Time {
-                sec: 1,
-                nanosec: 2,
-            },
+            stamp: Time { sec: 1, nanosec: 2 },
             frame_id: "map".into(),
         };
         assert_eq!(

@@ -51,7 +51,11 @@ impl Proc {
     fn wait_exit(&mut self, limit: Duration) {
         let t0 = Instant::now();
         while self.child.try_wait().expect("try_wait").is_none() {
-            assert!(t0.elapsed() < limit, "{} did not exit in {limit:?}", self.name);
+            assert!(
+                t0.elapsed() < limit,
+                "{} did not exit in {limit:?}",
+                self.name
+            );
             std::thread::sleep(Duration::from_millis(5));
         }
     }
@@ -195,7 +199,11 @@ fn write_room(dir: &Path, n: usize) {
     let sim = Simulator::new(Scenario::builtin("room").expect("room")).expect("simulator");
     std::fs::create_dir_all(dir.join("lidar")).expect("lidar dir");
     std::fs::create_dir_all(dir.join("images")).expect("images dir");
-    for kf in sim.keyframes().iter().filter(|k| (1..=n).contains(&k.number)) {
+    for kf in sim
+        .keyframes()
+        .iter()
+        .filter(|k| (1..=n).contains(&k.number))
+    {
         let k = kf.number;
         let scan = sim.scan_at(kf.scan_start_ns);
         std::fs::write(dir.join(format!("lidar/{k}.txt")), scan.to_dataset_text()).expect("scan");
@@ -219,13 +227,15 @@ fn child_main(args: &[String]) -> Option<ExitCode> {
             let config = layoutd_config::check_file(&path).expect("config");
             let log = layoutd::daemon::logging::init(config.log.level);
             let overrides = layoutd::daemon::Overrides::default();
-            Some(match layoutd::daemon::run(config, &path, &overrides, &log) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("layoutd: {e}");
-                    ExitCode::FAILURE
-                }
-            })
+            Some(
+                match layoutd::daemon::run(config, &path, &overrides, &log) {
+                    Ok(()) => ExitCode::SUCCESS,
+                    Err(e) => {
+                        eprintln!("layoutd: {e}");
+                        ExitCode::FAILURE
+                    }
+                },
+            )
         }
         Some("--replay") => {
             let ipc = Ipc::open_with(&args[2], &IpcOptions::new("bridge-test-replay"))
@@ -294,8 +304,14 @@ impl Relay {
                     continue;
                 };
                 let pairs = [
-                    (inbound.try_clone().expect("clone"), outbound.try_clone().expect("clone")),
-                    (outbound.try_clone().expect("clone"), inbound.try_clone().expect("clone")),
+                    (
+                        inbound.try_clone().expect("clone"),
+                        outbound.try_clone().expect("clone"),
+                    ),
+                    (
+                        outbound.try_clone().expect("clone"),
+                        inbound.try_clone().expect("clone"),
+                    ),
                 ];
                 {
                     let mut l = l.lock().expect("relay list");
@@ -348,15 +364,21 @@ impl Far {
         c.insert_json5("mode", "\"peer\"").expect("mode");
         c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
             .expect("listen");
-        c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .expect("scouting");
         let session = zenoh::open(c).wait().expect("far session");
         let (tx, rx) = mpsc::channel();
         let tx = Mutex::new(tx);
         let sub = session
             .declare_subscriber(key.to_string())
             .callback(move |s| {
-                let att = s.attachment().map(|a| a.to_bytes().to_vec()).unwrap_or_default();
-                let (seq, unix_ns) = parse_attachment(&att).map(|(a, b, _)| (a, b)).unwrap_or((-1, 0));
+                let att = s
+                    .attachment()
+                    .map(|a| a.to_bytes().to_vec())
+                    .unwrap_or_default();
+                let (seq, unix_ns) = parse_attachment(&att)
+                    .map(|(a, b, _)| (a, b))
+                    .unwrap_or((-1, 0));
                 let _ = tx.lock().map(|t| {
                     t.send(Got {
                         key: s.key_expr().to_string(),
@@ -472,23 +494,56 @@ fn delivers_scans_poses_and_map() {
     wait_line(&brx, "ready zid=", LIMIT);
     // The bridge is connected when its node's token shows on the far side.
     let t0 = Instant::now();
-    while !far.liveliness().iter().any(|k| k.contains("/NN/%/%robot1/layoutd_bridge")) {
-        assert!(t0.elapsed() < LIMIT, "the bridge's node token never arrived");
+    while !far
+        .liveliness()
+        .iter()
+        .any(|k| k.contains("/NN/%/%robot1/layoutd_bridge"))
+    {
+        assert!(
+            t0.elapsed() < LIMIT,
+            "the bridge's node token never arrived"
+        );
     }
     let tokens = far.liveliness();
-    for t in ["%robot1%scan/sensor_msgs::msg::dds_::LaserScan_/RIHS01_", "%robot1%pose/", "%robot1%map/nav_msgs::msg::dds_::OccupancyGrid_/", "%robot1%tf_static/tf2_msgs::msg::dds_::TFMessage_/"] {
-        assert!(tokens.iter().any(|k| k.contains("/MP/") && k.contains(t)), "no publisher token with {t}: {tokens:#?}");
+    for t in [
+        "%robot1%scan/sensor_msgs::msg::dds_::LaserScan_/RIHS01_",
+        "%robot1%pose/",
+        "%robot1%map/nav_msgs::msg::dds_::OccupancyGrid_/",
+        "%robot1%tf_static/tf2_msgs::msg::dds_::TFMessage_/",
+    ] {
+        assert!(
+            tokens.iter().any(|k| k.contains("/MP/") && k.contains(t)),
+            "no publisher token with {t}: {tokens:#?}"
+        );
     }
-    assert!(tokens.iter().any(|k| k.contains("%robot1%tf_static/") && k.ends_with("/:1:,1:,:,:,,")), "tf_static is not TRANSIENT_LOCAL depth 1: {tokens:#?}");
+    assert!(
+        tokens
+            .iter()
+            .any(|k| k.contains("%robot1%tf_static/") && k.ends_with("/:1:,1:,:,:,,")),
+        "tf_static is not TRANSIENT_LOCAL depth 1: {tokens:#?}"
+    );
 
     let mut replay = env.replay(false);
     let mut all = Vec::new();
-    far.collect_until(&mut all, LIMIT, "scans, poses, odom, tf, map, walls, diagnostics", |a| {
-        ["robot1/scan", "robot1/pose", "robot1/odom", "robot1/tf", "robot1/map", "robot1/walls", "robot1/diagnostics"]
+    far.collect_until(
+        &mut all,
+        LIMIT,
+        "scans, poses, odom, tf, map, walls, diagnostics",
+        |a| {
+            [
+                "robot1/scan",
+                "robot1/pose",
+                "robot1/odom",
+                "robot1/tf",
+                "robot1/map",
+                "robot1/walls",
+                "robot1/diagnostics",
+            ]
             .iter()
             .all(|t| has(a, t) > 0)
-            && has(a, "robot1/pose") >= 10
-    });
+                && has(a, "robot1/pose") >= 10
+        },
+    );
     replay.wait_exit(LIMIT);
     // The poses layoutd published, by stamp.
     let mut published: BTreeMap<u64, AlignedPose> = BTreeMap::new();
@@ -512,12 +567,20 @@ fn delivers_scans_poses_and_map() {
         assert_eq!((x, y), (p.lidar_pose[0], p.lidar_pose[1]));
         let theta = 2.0 * qz.atan2(qw);
         let d = (theta - p.lidar_pose[2]).rem_euclid(std::f64::consts::TAU);
-        assert!(d < 1e-9 || std::f64::consts::TAU - d < 1e-9, "theta {theta} vs {}", p.lidar_pose[2]);
+        assert!(
+            d < 1e-9 || std::f64::consts::TAU - d < 1e-9,
+            "theta {theta} vs {}",
+            p.lidar_pose[2]
+        );
         matched += 1;
     }
     assert!(matched >= 5, "only {matched} poses matched layoutd's");
     // Sequence numbers rise by one per publisher: nothing was lost here.
-    let seqs: Vec<i64> = all.iter().filter(|g| topic_of(&g.key) == "robot1/pose").map(|g| g.seq).collect();
+    let seqs: Vec<i64> = all
+        .iter()
+        .filter(|g| topic_of(&g.key) == "robot1/pose")
+        .map(|g| g.seq)
+        .collect();
     assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "{seqs:?}");
     python_check(&env.dir, &all, &published);
     bridge.term();
@@ -527,9 +590,14 @@ fn delivers_scans_poses_and_map() {
 /// Decodes every sample with the Python `rosbags` CDR reader and compares
 /// the poses with layoutd's.
 fn python_check(dir: &Path, all: &[Got], published: &BTreeMap<u64, AlignedPose>) {
-    let missing = match Command::new("python3").args(["-c", "import venv, ensurepip"]).output() {
+    let missing = match Command::new("python3")
+        .args(["-c", "import venv, ensurepip"])
+        .output()
+    {
         Err(e) => Some(format!("python3 cannot be run ({e})")),
-        Ok(o) if !o.status.success() => Some("python3 has no venv module (install python3-venv)".into()),
+        Ok(o) if !o.status.success() => {
+            Some("python3 has no venv module (install python3-venv)".into())
+        }
         Ok(_) => None,
     };
     if let Some(why) = missing {
@@ -539,14 +607,32 @@ fn python_check(dir: &Path, all: &[Got], published: &BTreeMap<u64, AlignedPose>)
     let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bridge-rosbags-venv");
     let python = venv.join("bin/python");
     if !python.exists() {
-        let ok = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().expect("venv").success();
+        let ok = Command::new("python3")
+            .arg("-m")
+            .arg("venv")
+            .arg(&venv)
+            .status()
+            .expect("venv")
+            .success();
         assert!(ok, "python3 -m venv failed");
         let out = Command::new(venv.join("bin/pip"))
-            .args(["install", "--quiet", "--disable-pip-version-check", "rosbags==0.11.*"])
-            .env("PIP_CACHE_DIR", Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-cache/pip"))
+            .args([
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+                "rosbags==0.11.*",
+            ])
+            .env(
+                "PIP_CACHE_DIR",
+                Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-cache/pip"),
+            )
             .output()
             .expect("pip");
-        assert!(out.status.success(), "pip install rosbags: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "pip install rosbags: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     // The samples (key, hex payload) and layoutd's poses as JSON lines.
     let mut text = String::new();
@@ -566,9 +652,19 @@ fn python_check(dir: &Path, all: &[Got], published: &BTreeMap<u64, AlignedPose>)
     let poses_file = dir.join("poses.jsonl");
     std::fs::write(&poses_file, poses).expect("poses");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_samples.py");
-    let out = Command::new(&python).arg(script).arg(&samples).arg(&poses_file).output().expect("python");
+    let out = Command::new(&python)
+        .arg(script)
+        .arg(&samples)
+        .arg(&poses_file)
+        .output()
+        .expect("python");
     println!("{}", String::from_utf8_lossy(&out.stdout));
-    assert!(out.status.success(), "rosbags decoding failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "rosbags decoding failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 fn relay_cut_then_restored() {
@@ -603,12 +699,21 @@ fn relay_cut_then_restored() {
     }
     let before = all.len();
     relay.restore();
-    far.collect_until(&mut all, LIMIT, "poses after the restore", |a| a.len() >= before + 3);
+    far.collect_until(&mut all, LIMIT, "poses after the restore", |a| {
+        a.len() >= before + 3
+    });
     let seqs: Vec<i64> = all.iter().map(|g| g.seq).collect();
-    let gap: i64 = seqs.windows(2).map(|w| w[1] - w[0] - 1).filter(|&d| d > 0).sum();
+    let gap: i64 = seqs
+        .windows(2)
+        .map(|w| w[1] - w[0] - 1)
+        .filter(|&d| d > 0)
+        .sum();
     println!("relay cut {:.1} s: {during} poses published meanwhile; gap of {gap} in the sequence numbers", cut_at.elapsed().as_secs_f64());
     assert!(gap >= 3, "no gap counted in {seqs:?}");
-    assert!(seqs.windows(2).all(|w| w[1] > w[0]), "out of order: {seqs:?}");
+    assert!(
+        seqs.windows(2).all(|w| w[1] > w[0]),
+        "out of order: {seqs:?}"
+    );
     bridge.term();
     let line = wait_line(&brx, "exiting:", LIMIT);
     let unmatched: u64 = line
@@ -617,18 +722,26 @@ fn relay_cut_then_restored() {
         .and_then(|r| r.split_whitespace().next())
         .and_then(|v| v.parse().ok())
         .expect("unmatched count");
-    assert!(unmatched >= 3, "the bridge counted {unmatched} unmatched puts: {line}");
+    assert!(
+        unmatched >= 3,
+        "the bridge counted {unmatched} unmatched puts: {line}"
+    );
     bridge.wait_exit(LIMIT);
 }
 
 fn three_robots_one_wildcard() {
     let far_port = free_port();
     let far = Far::open(far_port, "0/*/pose/**");
-    let envs: Vec<Env> = (1..=3).map(|i| Env::new(&format!("fleet{i}"), false)).collect();
+    let envs: Vec<Env> = (1..=3)
+        .map(|i| Env::new(&format!("fleet{i}"), false))
+        .collect();
     let mut procs = Vec::new();
     for (i, env) in envs.iter().enumerate() {
         procs.push(env.layoutd());
-        let (b, rx) = env.bridge(&format!("robot{}", i + 1), &format!("tcp/127.0.0.1:{far_port}"));
+        let (b, rx) = env.bridge(
+            &format!("robot{}", i + 1),
+            &format!("tcp/127.0.0.1:{far_port}"),
+        );
         wait_line(&rx, "ready zid=", LIMIT);
         procs.push(b);
         procs.push(env.replay(true));
@@ -642,8 +755,15 @@ fn three_robots_one_wildcard() {
     let mut gids: BTreeMap<String, std::collections::BTreeSet<Vec<u8>>> = BTreeMap::new();
     for i in 1..=3 {
         let topic = format!("robot{i}/pose");
-        let seqs: Vec<i64> = all.iter().filter(|g| topic_of(&g.key) == topic).map(|g| g.seq).collect();
-        assert!(seqs.windows(2).all(|w| w[1] > w[0]), "{topic}: mixed or reordered {seqs:?}");
+        let seqs: Vec<i64> = all
+            .iter()
+            .filter(|g| topic_of(&g.key) == topic)
+            .map(|g| g.seq)
+            .collect();
+        assert!(
+            seqs.windows(2).all(|w| w[1] > w[0]),
+            "{topic}: mixed or reordered {seqs:?}"
+        );
         for g in all.iter().filter(|g| topic_of(&g.key) == topic) {
             let a = read_pose(&g.payload);
             assert_eq!(a.2, "map");
@@ -674,7 +794,11 @@ fn main() -> ExitCode {
         ran += 1;
         let t0 = Instant::now();
         let ok = std::panic::catch_unwind(f).is_ok();
-        println!("test {name} ... {} ({:.1} s)", if ok { "ok" } else { "FAILED" }, t0.elapsed().as_secs_f64());
+        println!(
+            "test {name} ... {} ({:.1} s)",
+            if ok { "ok" } else { "FAILED" },
+            t0.elapsed().as_secs_f64()
+        );
         failed += usize::from(!ok);
     }
     println!("test result: {} passed; {failed} failed", ran - failed);

@@ -88,7 +88,9 @@ fn computed_type_hashes_match_the_published_ones() {
     for (ty, expected, source) in PUBLISHED {
         let got = type_hash(ty).unwrap_or_else(|e| panic!("{ty}: {e}"));
         if got != *expected {
-            wrong.push(format!("{ty}: computed {got}, published {expected} ({source})"));
+            wrong.push(format!(
+                "{ty}: computed {got}, published {expected} ({source})"
+            ));
         }
     }
     assert!(wrong.is_empty(), "{wrong:#?}");

@@ -54,7 +54,10 @@ fn the_unit_has_the_daemons_hardening_except_networking() {
         "IPAddressDeny",
         "RestrictAddressFamilies",
     ];
-    for (k, v) in daemon.iter().filter(|(k, _)| !not_hardening.contains(&k.as_str())) {
+    for (k, v) in daemon
+        .iter()
+        .filter(|(k, _)| !not_hardening.contains(&k.as_str()))
+    {
         assert!(
             bridge.iter().any(|(bk, bv)| bk == k && bv == v),
             "layoutd-bridge.service lacks {k}={v} of layoutd.service"
@@ -85,8 +88,10 @@ fn the_unit_verifies_and_reports_its_exposure() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
     let unit = dir.join("layoutd-bridge.service");
-    let text = read("layoutd-bridge.service")
-        .replace("/usr/bin/layoutd-bridge", env!("CARGO_BIN_EXE_layoutd-bridge"));
+    let text = read("layoutd-bridge.service").replace(
+        "/usr/bin/layoutd-bridge",
+        env!("CARGO_BIN_EXE_layoutd-bridge"),
+    );
     std::fs::write(&unit, text).expect("unit copy");
     let out = Command::new("systemd-analyze")
         .args(["verify", "--man=no"])

@@ -54,8 +54,7 @@ pub use error::{ConfigError, ConfigErrors, ErrorKind, Location};
 pub use reload::{diff, merge_live, reload_class, Change, ConfigDiff, Process, Reload};
 pub use schema::known_keys;
 pub use sections::bridge::{
-    BridgeConfig, BridgeFrames, BridgeTopics, ScanFormat, TopicConfig, ZenohMode,
-    MAX_TOPIC_RATE_HZ,
+    BridgeConfig, BridgeFrames, BridgeTopics, ScanFormat, TopicConfig, ZenohMode, MAX_TOPIC_RATE_HZ,
 };
 pub use sections::camera::{CameraConfig, PixelFormat, MAX_FRAME_BYTES_LIMIT, V4L_BY_ID_DIR};
 pub use sections::common::{
