@@ -426,7 +426,7 @@ impl Bridge {
             threads: Vec::new(),
         };
         let want = |names: &[&str]| names.iter().any(|n| bridge.shared.output(n).is_some());
-        let mut readers: Vec<(&'static str, fn(&Shared) -> Result<(), IpcError>)> = Vec::new();
+        let mut readers: Vec<(&'static str, Reader)> = Vec::new();
         if want(&["scan"]) {
             readers.push(("scan", read_scans));
         }
@@ -513,6 +513,9 @@ fn declare_token(
             message: e.to_string(),
         })
 }
+
+/// A reader thread's body.
+type Reader = fn(&Shared) -> Result<(), IpcError>;
 
 /// How long a reader waits before looking at the stop flag again.
 const WAIT_SLICE: Duration = Duration::from_millis(100);

@@ -81,7 +81,8 @@ pub fn laser_scan(
         }
         best[i] = err;
         let r = s.range_m;
-        let no_return = s.flags & SAMPLE_FLAG_NO_RETURN != 0 || !(r > 0.0) || !r.is_finite();
+        let no_return =
+            s.flags & SAMPLE_FLAG_NO_RETURN != 0 || r.is_nan() || r <= 0.0 || r.is_infinite();
         ranges[i] = if no_return { f32::INFINITY } else { r };
         intensities[i] = s.quality as f32;
     }
@@ -114,7 +115,11 @@ pub fn point_cloud(
     let mut data = Vec::with_capacity(valid.len() * 16);
     let mut count = 0u32;
     for s in valid {
-        if s.flags & SAMPLE_FLAG_NO_RETURN != 0 || !(s.range_m > 0.0) || !s.range_m.is_finite() {
+        if s.flags & SAMPLE_FLAG_NO_RETURN != 0
+            || s.range_m.is_nan()
+            || s.range_m <= 0.0
+            || s.range_m.is_infinite()
+        {
             continue;
         }
         let (sin, cos) = s.angle_rad.sin_cos();

@@ -751,8 +751,7 @@ fn three_robots_one_wildcard() {
         (1..=3).all(|i| has(a, &format!("robot{i}/pose")) >= 5)
     });
     // One publisher per robot: each stream's sequence numbers rise on their
-    // own, and each robot's attachment GID is its own.
-    let mut gids: BTreeMap<String, std::collections::BTreeSet<Vec<u8>>> = BTreeMap::new();
+    // own (two streams mixed under one key would interleave them).
     for i in 1..=3 {
         let topic = format!("robot{i}/pose");
         let seqs: Vec<i64> = all
@@ -768,7 +767,6 @@ fn three_robots_one_wildcard() {
             let a = read_pose(&g.payload);
             assert_eq!(a.2, "map");
         }
-        gids.insert(topic, std::collections::BTreeSet::new());
     }
     assert_eq!(count_by_topic(&all).len(), 3, "{:?}", count_by_topic(&all));
     drop(procs);
