@@ -76,9 +76,9 @@ fn lines(child: &mut Child, tag: String) -> Receiver<String> {
         for line in BufReader::new(pipe).lines() {
             let Ok(line) = line else { break };
             eprintln!("[{tag}] {line}");
-            if tx.send(line).is_err() {
-                break;
-            }
+            // Keep draining the pipe when nobody waits on the lines any
+            // more: a full pipe would block the child's logging.
+            let _ = tx.send(line);
         }
     });
     rx
@@ -360,8 +360,14 @@ struct Far {
 
 impl Far {
     fn open(port: u16, key: &str) -> Far {
+        Far::open_as("peer", port, key)
+    }
+
+    /// `mode`: "peer", or "router" for a base station that several robots join.
+    fn open_as(mode: &str, port: u16, key: &str) -> Far {
         let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"peer\"").expect("mode");
+        c.insert_json5("mode", &format!("\"{mode}\""))
+            .expect("mode");
         c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
             .expect("listen");
         c.insert_json5("scouting/multicast/enabled", "false")
