@@ -130,7 +130,9 @@ fn run_recording(
             let path = a.out.join("start_state.json");
             std::fs::write(&path, json).with_context(|| format!("writing {}", path.display()))?;
             let align = layoutd::daemon::convert::engine_params(cfg, None).align;
-            layoutd::daemon::restore_state(&path, &align)
+            // The engine's part: the offline run on a recording does not
+            // relocalise in a recorded map (its poses stay in the session frame).
+            layoutd::daemon::restore_state(&path, &align).map(|s| s.engine)
         }
         None => None,
     };
