@@ -37,10 +37,11 @@ use support::{DaemonConfig, Env, Proc};
 
 /// Poses the script and layoutctl receive.
 const POSES: usize = 10;
-/// Keyframes replayed: more than the poses asked for (the daemon makes a
-/// keyframe of a scan only after enough motion, and its first one ends the
-/// start-up).
-const KEYFRAMES: usize = 16;
+/// Keyframes replayed, every scan a keyframe: more than the poses asked for,
+/// and enough for the labels asked for, which the daemon publishes only once
+/// the alignment is usable (the validity gate, docs/design.md §6.8: from
+/// about the room's keyframe 13).
+const KEYFRAMES: usize = 30;
 /// What layoutctl echoes of each topic (`--count`): the script compares
 /// every pose and the layout, and of the other topics those it also has.
 const ECHOES: [(&str, usize); 6] = [
@@ -71,6 +72,8 @@ fn python_package_against_layoutd() {
     let env = Env::new("py", "client");
     env.write_config(&DaemonConfig {
         lockstep: true,
+        keyframe_distance_m: 0.05,
+        keyframe_rotation_rad: Some(0.01),
         ..DaemonConfig::default()
     });
     // With the labels topic too (the last table of the file).
