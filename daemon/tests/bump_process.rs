@@ -408,7 +408,7 @@ fn bump_realigns_across_processes() {
     // end of this replay the new alignment has about 4 pairs, mostly turns
     // with ~5 cm of travel: the motion cues then leave the yaw with a nominal
     // sd of about 3.5 deg, and the final yaw moves 0.2-0.9 deg with any
-    // setting of the floor-motion gates (measured 0.349 deg here; offline,
+    // setting of the floor-motion gates (measured 0.349 deg before the validity gate; offline,
     // with every scan a keyframe, sim/tests/bump_pipeline.rs ends at 0.06 deg).
     let last_number = rows.last().map_or(0, |r| r.0);
     let end = rows.last().and_then(|r| r.3).expect("aligned at the end");
