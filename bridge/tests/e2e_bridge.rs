@@ -510,18 +510,27 @@ fn delivers_scans_poses_and_map() {
             "the bridge's node token never arrived"
         );
     }
-    let tokens = far.liveliness();
+    // The publishers' tokens follow the node's, one by one: wait for each.
     for t in [
         "%robot1%scan/sensor_msgs::msg::dds_::LaserScan_/RIHS01_",
         "%robot1%pose/",
         "%robot1%map/nav_msgs::msg::dds_::OccupancyGrid_/",
         "%robot1%tf_static/tf2_msgs::msg::dds_::TFMessage_/",
     ] {
-        assert!(
-            tokens.iter().any(|k| k.contains("/MP/") && k.contains(t)),
-            "no publisher token with {t}: {tokens:#?}"
-        );
+        let t0 = Instant::now();
+        while !far
+            .liveliness()
+            .iter()
+            .any(|k| k.contains("/MP/") && k.contains(t))
+        {
+            assert!(
+                t0.elapsed() < LIMIT,
+                "no publisher token with {t}: {:#?}",
+                far.liveliness()
+            );
+        }
     }
+    let tokens = far.liveliness();
     assert!(
         tokens
             .iter()
