@@ -491,7 +491,8 @@ fn camera_rotation_yawed(pitch: f64, roll: f64, yaw: f64) -> Matrix3<f64> {
     camera_rotation(pitch, roll) * yaw.matrix().transpose()
 }
 
-/// The vertical is found from the first frame for steep mounts
+/// The vertical is found from the first frames (`change_frames` of them
+/// must agree) for steep mounts
 /// (tilt up to 35 deg, any yaw, a few degrees of roll) without a prior, and
 /// after a knock larger than the prior window (`VpParams::prior_deg`) the
 /// front end searches globally again, so the accumulator adopts the new
@@ -505,15 +506,20 @@ fn front_end_finds_steep_verticals_without_a_prior_and_after_a_knock() {
         let r = camera_rotation_yawed(pitch, roll, yaw);
         let img = render_room(&intr, &r, &c);
         let mut fe = FrontEnd::new(intr, params.clone());
-        let frame = fe.process(&img.view()).expect("frame");
+        // No frame alone starts the estimate: `change_frames` agreeing ones do.
+        let mut frame = fe.process(&img.view()).expect("frame");
+        for _ in 1..params.vp.change_frames {
+            assert!(fe.vertical().is_none(), "one frame started the vertical");
+            frame = fe.process(&img.view()).expect("frame");
+        }
         let v = fe.vertical().unwrap_or_else(|| {
             panic!(
-                "pitch {pitch} roll {roll} yaw {yaw}: no vertical in the first frame ({:?})",
+                "pitch {pitch} roll {roll} yaw {yaw}: no vertical in the first frames ({:?})",
                 frame.vertical_error
             )
         });
         let err = angle_deg(&v, &true_down(&r));
-        println!("pitch {pitch} roll {roll} yaw {yaw}: first-frame vertical off by {err:.3} deg");
+        println!("pitch {pitch} roll {roll} yaw {yaw}: first vertical off by {err:.3} deg");
         assert!(err < 0.2, "pitch {pitch}: {err} deg");
     }
     // A knock of 12 deg of tilt (more than the 5 deg prior window).

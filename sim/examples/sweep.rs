@@ -121,7 +121,7 @@ fn replay(name: &str, opts: &SweepOptions) -> ExitCode {
         Ok(r) => {
             for k in &r.rows {
                 println!(
-                    "kf {:3} truth epoch {} {:12} epoch {:2} usable {:5} hand {:?} err {} tracks {}",
+                    "kf {:3} truth epoch {} {:12} epoch {:2} usable {:5} hand {:?} err {} 3sigma {} tracks {}",
                     k.index,
                     k.truth_epoch,
                     k.state,
@@ -129,6 +129,12 @@ fn replay(name: &str, opts: &SweepOptions) -> ExitCode {
                     k.usable,
                     k.handedness_right,
                     k.error.map_or("-".into(), |e| format!(
+                        "{:.2} deg / {:.1} cm / {:.1} cm",
+                        e[0],
+                        100.0 * e[1],
+                        100.0 * e[2]
+                    )),
+                    k.sigma3.map_or("-".into(), |e| format!(
                         "{:.2} deg / {:.1} cm / {:.1} cm",
                         e[0],
                         100.0 * e[1],

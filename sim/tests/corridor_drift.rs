@@ -292,7 +292,11 @@ fn fused_poses_do_not_slide_along_the_corridor() {
     // local-map point, which made every step creep back towards its initial
     // guess; measured to the fitted local line it drifts about 2.2 % (still
     // a corridor a fifth short over the whole 50 m), so the precondition is
-    // 1.5 %, and the fused drift must be at most 1 % and a fifth of it.
+    // 1.5 %, and the fused drift must be at most 1 % and a quarter of it.
+    // (A fifth until the vertical needed three agreeing frames counted in
+    // distinct lines, docs/design.md §6.1: the camera now joins 7 keyframes
+    // later here, 46 fused keyframes of 70 instead of 53, and the drift over
+    // these first 10 m went from 0.02 % to 0.44 %, against 2.18 % without.)
     assert!(
         lidar >= 0.015,
         "LiDAR-only drift {:.2} % (the scenario is not degenerate enough)",
@@ -300,7 +304,7 @@ fn fused_poses_do_not_slide_along_the_corridor() {
     );
     assert!(fused <= 0.01, "fused drift {:.2} %", 100.0 * fused);
     assert!(
-        fused <= lidar / 5.0,
+        fused <= lidar / 4.0,
         "fused drift {:.2} % against LiDAR-only {:.2} %",
         100.0 * fused,
         100.0 * lidar

@@ -619,7 +619,12 @@ impl Aligner {
             if c.acos() >= self.params.r_g_adopt_angle {
                 continue;
             }
-            t.vertical_sd = input.vertical_sd;
+            // The hypothesis' own vertical is a running mean: after the
+            // vertical's source changes (the floor's normals, then vanishing
+            // points again) it still differs from the one measured now,
+            // and that difference is error the gate must count until the
+            // mean has caught up, whatever the new source's precision.
+            t.vertical_sd = input.vertical_sd.map(|sd| sd.hypot(c.acos()));
             if t.hypothesis.r_g == input.r_g {
                 continue;
             }

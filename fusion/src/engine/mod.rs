@@ -474,7 +474,7 @@ impl KeyframeEngine {
                 .then(|| h.clone())
         });
         let mut pair: Option<(Vec<align::Track>, Matrix3<f64>)> = None;
-        if let (Some(klt), Some(td)) = (klt, self.front_end.top_down()) {
+        if let Some(klt) = klt {
             let pairs: Vec<align::Track> = klt
                 .iter()
                 .filter(|t| t.is_ok())
@@ -485,8 +485,15 @@ impl KeyframeEngine {
                     )
                 })
                 .collect();
-            tracks = pairs.len();
-            pair = Some((pairs, td.r_g));
+            // The floor's normal from the same tracks: the vertical where
+            // the walls give no vanishing point (docs/design.md §6.1). A pair
+            // without one (a turn in place, too few floor tracks) adds
+            // nothing, which is not an error.
+            let _ = self.front_end.observe_floor_motion(&pairs);
+            if let Some(td) = self.front_end.top_down() {
+                tracks = pairs.len();
+                pair = Some((pairs, td.r_g));
+            }
         }
         // Fused localisation (docs/design.md §8): the camera's floor motion fused
         // with the ICP motion by information, refined over the window.
@@ -532,8 +539,7 @@ impl KeyframeEngine {
             // The vertical's own uncertainty, for the usability gate.
             input.vertical_sd = self
                 .front_end
-                .accumulator()
-                .standard_error_deg()
+                .vertical_standard_error_deg()
                 .map(f64::to_radians);
             if self.params.refine_with_boundaries {
                 // Step 6: the image's non-vertical segments are the

@@ -9,6 +9,7 @@ use nalgebra::{Matrix3, Point2, Vector3};
 use thiserror::Error;
 
 use super::corners::{self, CornerParams};
+use super::floor_normal::{floor_normal, FloorNormalError, FloorNormalParams};
 use super::image::GrayView;
 use super::klt::{self, KltParams, Track};
 use super::lines::{self, LineParams, LineSegment};
@@ -35,6 +36,12 @@ pub struct FrontEndParams {
     pub lines: LineParams,
     /// Vanishing point and accumulator.
     pub vp: VpParams,
+    /// The vertical from the floor's homography (docs/design.md §6.1).
+    pub floor: FloorNormalParams,
+    /// The floor's normals are accumulated with this gate, degrees: one
+    /// pair's normal is a few tenths of a degree less precise than a
+    /// frame's vanishing point.
+    pub floor_gate_deg: f64,
 }
 
 impl Default for FrontEndParams {
@@ -46,6 +53,8 @@ impl Default for FrontEndParams {
             klt: KltParams::default(),
             lines: LineParams::default(),
             vp: VpParams::default(),
+            floor: FloorNormalParams::default(),
+            floor_gate_deg: 2.0,
         }
     }
 }
@@ -108,13 +117,34 @@ pub struct FrontEnd {
     intr: Intrinsics,
     params: FrontEndParams,
     acc: VpAccumulator,
+    /// The floor's normals, one per keyframe pair.
+    floor: VpAccumulator,
+    /// Frames finished.
+    frames: u64,
+    /// The frame whose vanishing point the accumulator last accepted.
+    vp_accepted_at: Option<u64>,
+    /// The frame at which the floor's normals last declared a change of
+    /// the mount.
+    floor_changed_at: Option<u64>,
 }
 
 impl FrontEnd {
     /// A front end for a calibrated camera.
     pub fn new(intr: Intrinsics, params: FrontEndParams) -> Self {
         let acc = VpAccumulator::new(params.vp.clone());
-        Self { intr, params, acc }
+        let floor = VpAccumulator::new(VpParams {
+            gate_deg: params.floor_gate_deg,
+            ..params.vp.clone()
+        });
+        Self {
+            intr,
+            params,
+            acc,
+            floor,
+            frames: 0,
+            vp_accepted_at: None,
+            floor_changed_at: None,
+        }
     }
 
     /// The settings.
@@ -178,7 +208,7 @@ impl FrontEnd {
     pub fn finish(&mut self, pyramid: Pyramid, features: Features) -> Frame {
         let p = &self.params;
         let Features { corners, segments } = features;
-        let prior = self.acc.direction();
+        let prior = self.vertical();
         let prior_vp = prior.map(|d| self.intr.k() * d);
         let (mut vertical, mut other) =
             lines::split_vertical(&segments, prior_vp.as_ref(), &p.lines);
@@ -219,10 +249,14 @@ impl FrontEnd {
         let (vertical_estimate, vertical_error, vp_update) = match result {
             Ok(e) => {
                 let u = self.acc.push(&e);
+                if u != VpUpdate::Rejected {
+                    self.vp_accepted_at = Some(self.frames);
+                }
                 (Some(e), None, Some(u))
             }
             Err(e) => (None, Some(e), None),
         };
+        self.frames += 1;
         Frame {
             pyramid,
             corners,
@@ -368,16 +402,75 @@ impl FrontEnd {
         (features, Some(tracks))
     }
 
-    /// The accumulated vertical direction (camera frame, towards the floor).
-    pub fn vertical(&self) -> Option<Vector3<f64>> {
-        self.acc.direction()
+    /// The floor's motion between the previous keyframe and this one (KLT
+    /// pixel pairs): one floor normal into its accumulator. Call after
+    /// [`Self::finish`] of this frame.
+    pub fn observe_floor_motion(
+        &mut self,
+        tracks: &[(Point2<f64>, Point2<f64>)],
+    ) -> Result<VpUpdate, FloorNormalError> {
+        let e = floor_normal(tracks, &self.intr, &self.params.floor)?;
+        let u = self.floor.push(&e);
+        if u == VpUpdate::Changed {
+            self.floor_changed_at = Some(self.frames);
+        }
+        Ok(u)
     }
 
-    /// R_g and H_g (eq. 1) from the accumulated vertical direction.
+    /// Whether the vanishing points are the vertical now: they have an
+    /// estimate and the floor has not seen the mount change since the
+    /// vanishing points last agreed. Vanishing points that merely stop (a
+    /// stretch of plain wall) keep their far more precise estimate; a knock
+    /// the remaining edges cannot confirm hands over to the floor.
+    fn vp_current(&self) -> bool {
+        if self.acc.direction().is_none() {
+            return false;
+        }
+        match (self.floor_changed_at, self.vp_accepted_at) {
+            (Some(changed), Some(accepted)) => accepted >= changed,
+            (Some(_), None) => false,
+            (None, _) => true,
+        }
+    }
+
+    /// The vertical direction (camera frame, towards the floor): the
+    /// accumulated vanishing points, or the floor's normals where the walls
+    /// have stopped giving vanishing points (docs/design.md §6.1).
+    pub fn vertical(&self) -> Option<Vector3<f64>> {
+        if self.vp_current() {
+            self.acc.direction()
+        } else {
+            self.floor.direction().or(self.acc.direction())
+        }
+    }
+
+    /// The standard error of [`Self::vertical`], degrees, from the
+    /// accumulator it comes from. The floor's normals are not averaged
+    /// down: on the simulator their pair-to-pair spread (0.3-0.6 deg) comes
+    /// with a common bias of the same size (the KLT's tracks of a floor
+    /// seen at a slant), so their error is taken as their spread itself,
+    /// not the spread over the root of their number. The alignment's gate
+    /// (docs/design.md §6.8) then waits for the vanishing points before it
+    /// trusts the rotation to tenths of a degree.
+    pub fn vertical_standard_error_deg(&self) -> Option<f64> {
+        if self.vp_current() {
+            self.acc.standard_error_deg()
+        } else if self.floor.direction().is_some() {
+            self.floor.spread_deg()
+        } else {
+            self.acc.standard_error_deg()
+        }
+    }
+
+    /// R_g and H_g (eq. 1) from the vertical direction.
     pub fn top_down(&self) -> Option<TopDown> {
-        self.acc
-            .direction()
+        self.vertical()
             .and_then(|d| TopDown::from_vertical(&self.intr, &d))
+    }
+
+    /// The floor normals' accumulator.
+    pub fn floor_accumulator(&self) -> &VpAccumulator {
+        &self.floor
     }
 
     /// The accumulator (frames, spread, detected changes).

@@ -28,7 +28,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
@@ -43,22 +43,33 @@ pub struct VpParams {
     pub iterations: usize,
     /// Inlier threshold on the angle between v and a segment's plane, degrees.
     pub inlier_deg: f64,
-    /// Minimum inlier segments for an estimate.
+    /// Minimum inliers for an estimate, in distinct image lines
+    /// ([`Self::same_line_px`]).
     pub min_inliers: usize,
-    /// Minimum inlier segments for an estimate without a prior. The search
+    /// Minimum inlier lines for an estimate without a prior. The search
     /// then spans `max_tilt_deg` instead of `prior_deg` around an axis,
     /// about (45/5)^2 = 81 times more directions, so chance consensus among
     /// non-vertical segments (floor tile joints seen from above) is that
-    /// much likelier and needs more support to be ruled out: on the paper's
-    /// non-cluttered scene, frames where the prior search fails otherwise
-    /// give directions 25-40 degrees off, each backed by 10-12 segments
-    /// (13 already suffices there; 15 leaves a margin while keeping a bump
-    /// detectable in scenes with few vertical edges).
+    /// much likelier. Counted in segments, such frames gave directions
+    /// 25-40 degrees off backed by 10-20 segments; counted in lines, by up
+    /// to 12 lines on a tiled floor. No count rules that out alone: what
+    /// does is that no frame starts the estimate on its own
+    /// ([`VpAccumulator::push`]), and a chance direction does not repeat
+    /// from frame to frame. This minimum only keeps the accumulator's
+    /// held-back frames few.
     pub min_inliers_without_prior: usize,
     /// Least-squares / re-selection rounds after RANSAC.
     pub refine_rounds: usize,
     /// RANSAC seed (deterministic per call).
     pub seed: u64,
+    /// Two segments lie on one image line (one interpretation plane, so one
+    /// piece of evidence) when each one's endpoints are within this distance
+    /// of the other's line, level-0 pixels. Support and the inlier minimums
+    /// count lines, not segments: a long edge the detector breaks into
+    /// pieces (a tile joint, a skirting board) otherwise backs any point on
+    /// it with every piece, and two such edges make a chance consensus at
+    /// their crossing that looks like a vanishing point of 15-20 segments.
+    pub same_line_px: f32,
     /// Without a prior, hypotheses farther than this from the camera's y axis
     /// are rejected, degrees: a camera on a ground robot is roughly upright,
     /// and this keeps the vanishing point of floor lines (on the horizon,
@@ -109,10 +120,11 @@ impl Default for VpParams {
         Self {
             iterations: 300,
             inlier_deg: 0.5,
-            min_inliers: 10,
-            min_inliers_without_prior: 15,
+            min_inliers: 6,
+            min_inliers_without_prior: 10,
             refine_rounds: 3,
             seed: 0x5eed_0001,
+            same_line_px: 2.0,
             max_tilt_deg: 45.0,
             prior_deg: 5.0,
             gate_deg: 1.0,
@@ -142,7 +154,7 @@ pub enum VpError {
         needed: usize,
     },
     /// No hypothesis reached the minimum number of inliers.
-    #[error("no vertical direction is supported by {needed} segments (best {best})")]
+    #[error("no vertical direction is supported by {needed} distinct lines (best {best})")]
     NoConsensus {
         /// Best inlier count.
         best: usize,
@@ -209,6 +221,51 @@ fn towards_floor(v: Vector3<f64>) -> Vector3<f64> {
     }
 }
 
+/// Groups segments into image lines: the index of each segment's line and
+/// the number of lines. Greedy from the longest segment, which stands for its
+/// line; a shorter one joins it when both of its endpoints lie within `tol_px`
+/// of that segment's infinite line (see [`VpParams::same_line_px`]).
+pub fn line_ids(segs: &[LineSegment], tol_px: f32) -> (Vec<usize>, usize) {
+    let mut order: Vec<usize> = (0..segs.len()).collect();
+    order.sort_by(|&a, &b| segs[b].length().total_cmp(&segs[a].length()));
+    let mut ids = vec![usize::MAX; segs.len()];
+    // (unit direction, a point) of each line's longest segment.
+    let mut reps: Vec<(Vector2<f32>, Point2<f32>)> = Vec::new();
+    for &i in &order {
+        let s = &segs[i];
+        let on = |(d, p): &(Vector2<f32>, Point2<f32>)| {
+            let dist = |q: Point2<f32>| {
+                let r = q - p;
+                (r.x * d.y - r.y * d.x).abs()
+            };
+            dist(s.a) <= tol_px && dist(s.b) <= tol_px
+        };
+        match reps.iter().position(on) {
+            Some(k) => ids[i] = k,
+            None => {
+                let d = s.b - s.a;
+                let n = d.norm();
+                ids[i] = reps.len();
+                reps.push((if n > 0.0 { d / n } else { d }, s.a));
+            }
+        }
+    }
+    (ids, reps.len())
+}
+
+/// The distinct lines among `inliers` (indices into segments whose line
+/// indices are `ids`).
+fn distinct_lines(inliers: &[usize], ids: &[usize], seen: &mut [bool]) -> usize {
+    seen.iter_mut().for_each(|x| *x = false);
+    let mut n = 0;
+    for &i in inliers {
+        if !std::mem::replace(&mut seen[ids[i]], true) {
+            n += 1;
+        }
+    }
+    n
+}
+
 /// Estimates the vertical direction from (mostly) vertical segments.
 /// `prior` (e.g. the accumulated direction) restricts the hypotheses to
 /// `params.prior_deg` around it; without one they must lie within
@@ -246,14 +303,19 @@ pub fn estimate_vertical_vp(
         })
         .collect();
     let lens: Vec<f64> = segs.iter().map(|s| s.length() as f64).collect();
+    let (ids, lines) = line_ids(segs, params.same_line_px);
+    let mut seen = vec![false; lines];
     let sin_thr = params.inlier_deg.to_radians().sin();
-    let score = |v: &Vector3<f64>| -> f64 {
-        normals
-            .iter()
-            .zip(&lens)
-            .filter(|(n, _)| n.dot(v).abs() < sin_thr)
-            .map(|(_, l)| *l)
-            .sum()
+    // Each line counts once, with its longest inlier piece.
+    let mut per_line = vec![0.0f64; lines];
+    let mut score = |v: &Vector3<f64>| -> f64 {
+        per_line.iter_mut().for_each(|x| *x = 0.0);
+        for ((n, l), &id) in normals.iter().zip(&lens).zip(&ids) {
+            if n.dot(v).abs() < sin_thr && *l > per_line[id] {
+                per_line[id] = *l;
+            }
+        }
+        per_line.iter().sum()
     };
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     let mut best: Option<(f64, Vector3<f64>)> = None;
@@ -285,9 +347,10 @@ pub fn estimate_vertical_vp(
         let inliers: Vec<usize> = (0..n)
             .filter(|&i| normals[i].dot(&v).abs() < sin_thr)
             .collect();
-        if inliers.len() < needed {
+        let distinct = distinct_lines(&inliers, &ids, &mut seen);
+        if distinct < needed {
             return Err(VpError::NoConsensus {
-                best: inliers.len(),
+                best: distinct,
                 needed,
             });
         }
@@ -304,13 +367,14 @@ pub fn estimate_vertical_vp(
     let inliers: Vec<usize> = (0..n)
         .filter(|&i| normals[i].dot(&v).abs() < sin_thr)
         .collect();
-    if inliers.len() < needed || !admissible(&v) {
+    let distinct = distinct_lines(&inliers, &ids, &mut seen);
+    if distinct < needed || !admissible(&v) {
         return Err(VpError::NoConsensus {
-            best: inliers.len(),
+            best: distinct,
             needed,
         });
     }
-    let support = inliers.iter().map(|&i| lens[i]).sum();
+    let support = score(&v);
     let rms = (inliers
         .iter()
         .map(|&i| normals[i].dot(&v).asin().powi(2))
@@ -698,7 +762,8 @@ pub fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
 pub enum VpUpdate {
     /// The frame agreed and was averaged in (or started the estimate).
     Accepted,
-    /// The frame disagreed and is held as a possible change.
+    /// The frame disagreed (or no estimate exists yet) and is held as a
+    /// possible start or change.
     Rejected,
     /// Enough consecutive frames disagreed consistently: the camera moved on
     /// its mount; the estimate restarted from those frames.
@@ -744,41 +809,73 @@ impl VpAccumulator {
     }
 
     /// Adds one frame's estimate.
+    ///
+    /// No single frame is trusted: the estimate starts (and, after a knock,
+    /// restarts) only once `change_frames` of the last `2 change_frames`
+    /// held-back frames agree within `gate_deg`. A chance consensus in one
+    /// frame (a slanted object, crossing floor joints) points somewhere
+    /// else in the next, whereas the mount's vertical is the same in every
+    /// frame; so a wrong first frame can no longer hold the estimate (and
+    /// the prior window of every later frame) for the rest of the run.
     pub fn push(&mut self, e: &VerticalEstimate) -> VpUpdate {
         let w = e.support.max(1e-9);
         let v = towards_floor(e.direction.normalize());
-        let Some(cur) = self.estimate else {
-            self.samples.push_back((v, w));
-            self.estimate = Some(v);
-            return VpUpdate::Accepted;
-        };
-        if angle_deg(&cur, &v) <= self.params.gate_deg {
-            self.pending.clear();
-            self.samples.push_back((v, w));
-            while self.samples.len() > self.params.window.max(1) {
-                self.samples.pop_front();
+        let k = self.params.change_frames.max(1);
+        if let Some(cur) = self.estimate {
+            if angle_deg(&cur, &v) <= self.params.gate_deg {
+                self.pending.clear();
+                self.samples.push_back((v, w));
+                while self.samples.len() > self.params.window.max(1) {
+                    self.samples.pop_front();
+                }
+                self.estimate = Self::mean(self.samples.iter().copied());
+                return VpUpdate::Accepted;
             }
-            self.estimate = Self::mean(self.samples.iter().copied());
-            return VpUpdate::Accepted;
         }
         self.pending.push((v, w));
-        if self.pending.len() >= self.params.change_frames.max(1) {
-            let pm = Self::mean(self.pending.iter().copied()).unwrap_or(v);
-            if self
-                .pending
-                .iter()
-                .all(|(p, _)| angle_deg(p, &pm) <= self.params.gate_deg)
-            {
-                self.samples = self.pending.drain(..).collect();
-                self.estimate = Some(pm);
-                self.changes += 1;
-                return VpUpdate::Changed;
-            }
-            // Not consistent among themselves: keep only the latest ones.
-            let drop = self.pending.len() + 1 - self.params.change_frames.max(1);
-            self.pending.drain(..drop);
+        if self.pending.len() > 2 * k {
+            self.pending.remove(0);
         }
-        VpUpdate::Rejected
+        let Some(members) = self.consensus(k) else {
+            return VpUpdate::Rejected;
+        };
+        let agreed: VecDeque<_> = members.iter().map(|&i| self.pending[i]).collect();
+        let started = self.estimate.is_none();
+        self.estimate = Self::mean(agreed.iter().copied());
+        self.samples = agreed;
+        self.pending.clear();
+        if started {
+            VpUpdate::Accepted
+        } else {
+            self.changes += 1;
+            VpUpdate::Changed
+        }
+    }
+
+    /// The largest set of at least `k` held-back frames that agree within
+    /// the gate with their own mean (indices into `pending`), the newest
+    /// frame among them.
+    fn consensus(&self, k: usize) -> Option<Vec<usize>> {
+        let gate = self.params.gate_deg;
+        let newest = self.pending.len().checked_sub(1)?;
+        let mut best: Option<Vec<usize>> = None;
+        for (c, _) in self.pending.iter() {
+            let near: Vec<usize> = (0..self.pending.len())
+                .filter(|&j| angle_deg(&self.pending[j].0, c) <= gate)
+                .collect();
+            if near.len() < k || !near.contains(&newest) {
+                continue;
+            }
+            let m = Self::mean(near.iter().map(|&j| self.pending[j]))?;
+            let members: Vec<usize> = near
+                .into_iter()
+                .filter(|&j| angle_deg(&self.pending[j].0, &m) <= gate)
+                .collect();
+            if members.len() >= k && best.as_ref().is_none_or(|b| members.len() > b.len()) {
+                best = Some(members);
+            }
+        }
+        best
     }
 
     /// The current vertical direction (camera frame, towards the floor).
@@ -849,11 +946,15 @@ mod tests {
             let r = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), deg.to_radians());
             r * v
         };
+        // No frame alone starts the estimate: the third agreeing one does.
         for k in 0..10 {
-            assert_eq!(
-                acc.push(&est(tilt(a, 0.1 * ((k % 3) as f64 - 1.0)))),
+            let want = if k < 2 {
+                VpUpdate::Rejected
+            } else {
                 VpUpdate::Accepted
-            );
+            };
+            assert_eq!(acc.push(&est(tilt(a, 0.1 * ((k % 3) as f64 - 1.0)))), want);
+            assert_eq!(acc.direction().is_some(), k >= 2);
         }
         assert!(angle_deg(&acc.direction().expect("set"), &a) < 0.05);
         // One wild frame: ignored.

@@ -43,8 +43,8 @@ pub struct SweepOptions {
     pub out: Option<PathBuf>,
     /// One line per finished draw on stderr.
     pub progress: bool,
-    /// How to read the status' reported uncertainty; `None` while
-    /// [`AlignmentStatus`] reports none (the sigma row then says n/a).
+    /// How to read the status' reported uncertainty; `None`: its
+    /// `sigma3` ([`run::reported_sigma3`]).
     pub uncertainty: Option<UncertaintyFn>,
 }
 

@@ -117,6 +117,14 @@ pub fn run_engine(
     errors
 }
 
+/// The 3-sigma bounds the status reports (rotation deg, position m,
+/// height m), the default [`SweepOptions::uncertainty`].
+pub fn reported_sigma3(st: &AlignmentStatus) -> Option<[f64; 3]> {
+    st.sigma3
+        .as_ref()
+        .map(|u| [u.rotation.to_degrees(), u.position, u.height])
+}
+
 /// Simulates and scores one draw.
 pub fn run_draw(draw: &Draw, opts: &SweepOptions) -> Result<DrawResult, SimError> {
     let start = Instant::now();
@@ -135,7 +143,9 @@ pub fn run_draw(draw: &Draw, opts: &SweepOptions) -> Result<DrawResult, SimError
             usable: st.usable,
             handedness_right: st.best.as_ref().map(|b| b.mirrored == mirrored),
             error: st.best.as_ref().map(|b| alignment_error(b, &truth)),
-            sigma3: opts.uncertainty.and_then(|f| f(st)),
+            sigma3: opts
+                .uncertainty
+                .map_or_else(|| reported_sigma3(st), |f| f(st)),
             tracks: step.tracks,
         });
     });
