@@ -21,19 +21,19 @@
 //! SIGINT/SIGTERM (iceoryx2's termination handling, through the WaitSet)
 //! end the receiver; the writer drains its queue and finishes the file.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::CallbackProgression;
 use iceoryx2::waitset::WaitSetRunResult;
 use layoutd_ipc::transport::{Ipc, IpcOptions, SignalHandlingMode};
 use layoutd_ipc::{monotonic_now_ns, Topic, SCHEMA_VERSION};
 use layoutd_record::foxglove::{FoxgloveEncoder, FoxgloveOptions, Intrinsics};
+use layoutd_record::live::{FrameHold, Subscriptions};
 use layoutd_record::{meta, Message, SessionWriter, WriterOptions};
 
 use super::{diagnose, GlobalArgs, Target};
@@ -347,45 +347,9 @@ fn receive_loop(
         .signal_handling(SignalHandlingMode::HandleTerminationRequests);
     let ipc =
         Ipc::open_with(&target.root, &options).map_err(|e| diagnose::open_error(target, e))?;
-    let want = |t: Topic| topics.contains(&t);
-    let scans = want(Topic::Scan)
-        .then(|| ipc.scan_subscriber())
-        .transpose()?;
-    let frame_sub = (want(Topic::Frame) && frames != FramesMode::None)
-        .then(|| ipc.frame_subscriber())
-        .transpose()?;
-    let poses = want(Topic::Pose)
-        .then(|| ipc.pose_subscriber())
-        .transpose()?;
-    let layouts = want(Topic::Layout)
-        .then(|| ipc.layout_subscriber())
-        .transpose()?;
-    let statuses = want(Topic::Alignment)
-        .then(|| ipc.alignment_subscriber())
-        .transpose()?;
-    let labels = want(Topic::Labels)
-        .then(|| ipc.labels_subscriber())
-        .transpose()?;
+    let subs = Subscriptions::open(&ipc, topics, frames != FramesMode::None)?;
     let waitset = ipc.waitset()?;
-    let mut listeners: Vec<&Listener<layoutd_ipc::transport::IpcService>> = Vec::new();
-    if let Some(s) = &scans {
-        listeners.push(s.listener());
-    }
-    if let Some(s) = &frame_sub {
-        listeners.push(s.listener());
-    }
-    if let Some(s) = &poses {
-        listeners.push(s.listener());
-    }
-    if let Some(s) = &layouts {
-        listeners.push(s.listener());
-    }
-    if let Some(s) = &statuses {
-        listeners.push(s.listener());
-    }
-    if let Some(s) = &labels {
-        listeners.push(s.listener());
-    }
+    let listeners = subs.listeners();
     let mut guards = Vec::new();
     for l in &listeners {
         guards.push(
@@ -423,73 +387,20 @@ fn receive_loop(
             Err(TrySendError::Disconnected(_)) => false,
         }
     };
-    macro_rules! drain {
-        () => {{
-            let mut alive = true;
-            if let Some(s) = &scans {
-                s.take_announcements()?;
-                while let Some(x) = s.receive()? {
-                    let header = *x.user_header();
-                    let n = (header.sample_count as usize).min(x.payload().len());
-                    let samples = x.payload()[..n].to_vec();
-                    drop(x);
-                    *counts.gaps.entry("scan").or_insert(0) += gaps.see("scan", header.sequence);
-                    alive &= send(&mut counts, Message::Scan { header, samples });
-                }
+    let mut drain = |counts: &mut Counts| -> anyhow::Result<bool> {
+        Ok(subs.drain(|message| {
+            let seen = match &message {
+                Message::Scan { header, .. } => Some(("scan", header.sequence)),
+                Message::Frame { header, .. } => Some(("frame", header.sequence)),
+                Message::Pose(p) => Some(("pose", p.keyframe_id)),
+                _ => None,
+            };
+            if let Some((topic, n)) = seen {
+                *counts.gaps.entry(topic).or_insert(0) += gaps.see(topic, n);
             }
-            if let Some(s) = &frame_sub {
-                s.take_announcements()?;
-                while let Some(x) = s.receive()? {
-                    let header = *x.user_header();
-                    let n = usize::try_from(header.payload_len)
-                        .unwrap_or(usize::MAX)
-                        .min(x.payload().len());
-                    let pixels = x.payload()[..n].to_vec();
-                    drop(x);
-                    let mut header = header;
-                    header.payload_len = n as u64;
-                    *counts.gaps.entry("frame").or_insert(0) += gaps.see("frame", header.sequence);
-                    alive &= send(&mut counts, Message::Frame { header, pixels });
-                }
-            }
-            if let Some(s) = &poses {
-                s.take_announcements()?;
-                while let Some(x) = s.receive()? {
-                    let p = *x.payload();
-                    drop(x);
-                    *counts.gaps.entry("pose").or_insert(0) += gaps.see("pose", p.keyframe_id);
-                    alive &= send(&mut counts, Message::Pose(p));
-                }
-            }
-            if let Some(s) = &layouts {
-                s.take_announcements()?;
-                while let Some(x) = s.receive()? {
-                    let l = Box::new(*x.payload());
-                    drop(x);
-                    alive &= send(&mut counts, Message::Layout(l));
-                }
-            }
-            if let Some(s) = &statuses {
-                s.take_announcements()?;
-                while let Some(x) = s.receive()? {
-                    let st = *x.payload();
-                    drop(x);
-                    alive &= send(&mut counts, Message::Alignment(st));
-                }
-            }
-            if let Some(s) = &labels {
-                s.take_announcements()?;
-                while let Some(x) = s.receive()? {
-                    let header = *x.user_header();
-                    let n = (header.width as usize * header.height as usize).min(x.payload().len());
-                    let pixels = x.payload()[..n].to_vec();
-                    drop(x);
-                    alive &= send(&mut counts, Message::Labels { header, pixels });
-                }
-            }
-            alive
-        }};
-    }
+            send(counts, message)
+        })?)
+    };
     loop {
         let timeout = match duration {
             Some(d) => {
@@ -510,19 +421,16 @@ fn receive_loop(
         ) {
             break;
         }
-        if !drain!() {
+        if !drain(&mut counts)? {
             // The writer stopped (an error it reports when joined).
             break;
         }
     }
     // What arrived before the signal is in the file too.
-    let _ = drain!();
+    let _ = drain(&mut counts)?;
     drop(guards);
     Ok(counts)
 }
-/// Frames held in `--frames keyframes` until a pose picks one.
-const HELD_FRAMES: usize = 8;
-
 type WriteResult = anyhow::Result<(Vec<PathBuf>, BTreeMap<String, u64>)>;
 
 fn write_loop(
@@ -534,7 +442,7 @@ fn write_loop(
 ) -> WriteResult {
     let mut offset = own_offset;
     let mut daemon_offset_seen = false;
-    let mut held: VecDeque<(Incoming, bool)> = VecDeque::new();
+    let mut held: FrameHold<Incoming> = FrameHold::default();
     let mut encode_errors = 0u64;
     let unix = |stamp: u64, offset: i64| stamp.saturating_add_signed(offset);
     let mut write_one =
@@ -590,21 +498,11 @@ fn write_loop(
         }
         match (&inc.message, frames) {
             (Message::Frame { .. }, FramesMode::Keyframes) => {
-                held.push_back((inc, false));
-                while held.len() > HELD_FRAMES {
-                    held.pop_front();
-                }
+                held.push(inc.message.stamp_ns(), inc);
             }
             (Message::Pose(p), FramesMode::Keyframes) => {
-                let stamp = p.stamp_ns;
-                let nearest = held
-                    .iter_mut()
-                    .min_by_key(|(f, _)| f.message.stamp_ns().abs_diff(stamp));
-                if let Some((f, written)) = nearest {
-                    if !*written {
-                        *written = true;
-                        write_one(&mut w, f, offset)?;
-                    }
+                if let Some(f) = held.pick(p.stamp_ns) {
+                    write_one(&mut w, f, offset)?;
                 }
                 write_one(&mut w, &inc, offset)?;
             }

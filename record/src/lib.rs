@@ -13,6 +13,8 @@
 //! - [`reader`]: reads a recording front to back, also one cut by a SIGKILL or
 //!   a full disk (everything up to the last complete chunk), and
 //!   [`reader::repair`] rewrites such a file as a complete one.
+//! - [`live`]: the subscriptions a recorder or a live view holds on
+//!   layoutd's services, and the hold of frames a keyframe's pose picks from.
 //! - [`foxglove`] (feature `foxglove`, on by default): the one encoding of
 //!   layoutd's messages into Foxglove's published schemas, shared by the
 //!   recorder and a live view.
@@ -29,6 +31,7 @@
 
 #[cfg(feature = "foxglove")]
 pub mod foxglove;
+pub mod live;
 pub mod order;
 pub mod raw;
 pub mod reader;
