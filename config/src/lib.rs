@@ -69,6 +69,7 @@ pub use sections::replay::{OnMalformed, Pacing, ReplayConfig, MAX_REPLAY_SPEED};
 pub use sections::rplidar::{
     LidarModel, RplidarConfig, RplidarTimeouts, ScanMode, ALLOWED_BAUDS, MAX_SCAN_MODE_NAME_LEN,
 };
+pub use sections::viz::{VizConfig, VizFrames, MAX_VIZ_IMAGE_WIDTH};
 
 /// Where the processes look for their config by default.
 pub const DEFAULT_CONFIG_PATH: &str = "/etc/layoutd/layoutd.toml";
@@ -142,6 +143,8 @@ pub struct Config {
     pub daemon: DaemonConfig,
     /// `layoutd-bridge`.
     pub bridge: BridgeConfig,
+    /// `layoutd-viz`.
+    pub viz: VizConfig,
 }
 
 impl Config {
@@ -178,6 +181,7 @@ impl Config {
         self.replay.check(&mut c.table("replay"));
         self.daemon.check(&mut c.table("daemon"));
         self.bridge.check(&mut c.table("bridge"));
+        self.viz.check(&mut c.table("viz"));
         out
     }
 

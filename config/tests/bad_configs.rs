@@ -201,6 +201,14 @@ const CASES: &[Case] = &[
         column: 1,
         says: &["must be one of \"auto\", \"upright\", \"mirrored\""],
     },
+    Case {
+        file: "viz_bind_with_port.toml",
+        kind: |k| *k == ErrorKind::InvalidValue,
+        key: Some("viz.bind"),
+        line: 3,
+        column: 1,
+        says: &["viz.bind = \"localhost:8765\": must be an IP address without a port"],
+    },
 ];
 
 #[test]

@@ -6,3 +6,4 @@ pub mod common;
 pub mod daemon;
 pub mod replay;
 pub mod rplidar;
+pub mod viz;
