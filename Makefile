@@ -70,7 +70,9 @@ client:
 	$(CARGO) build --release -p layoutd-client
 
 # Installs binaries, units, config and snippets on a robot (as root), and
-# the client library with its headers and pkg-config file.
+# the client library with its headers and pkg-config file. The live view
+# (layoutd-viz) is built on its own: built with the other binaries, Cargo
+# would unify its foxglove websocket feature (tokio) into their dependencies.
 PREFIX ?= /usr
 LIBDIR ?= $(PREFIX)/lib
 INCLUDEDIR ?= $(PREFIX)/include
@@ -78,7 +80,9 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"$$/\1/p' Cargo.toml | head -n1)
 install: install-client
 	$(CARGO) build --release -p layoutd -p layoutctl -p layoutd-drivers -p layoutd-rplidar-emulator --bins
 	install -Dm755 target/release/layoutd target/release/layoutctl target/release/rplidar-driver target/release/camera-driver target/release/replay-driver target/release/rplidar-emulator -t $(DESTDIR)$(PREFIX)/bin
-	install -Dm644 systemd/layoutd.target systemd/layoutd.service systemd/layoutd-rplidar.service systemd/layoutd-camera.service -t $(DESTDIR)/lib/systemd/system
+	$(CARGO) build --release -p layoutd-viz --bin layoutd-viz
+	install -Dm755 target/release/layoutd-viz -t $(DESTDIR)$(PREFIX)/bin
+	install -Dm644 systemd/layoutd.target systemd/layoutd.service systemd/layoutd-rplidar.service systemd/layoutd-camera.service systemd/layoutd-viz.service -t $(DESTDIR)/lib/systemd/system
 	install -Dm644 systemd/layoutd.sysusers.conf $(DESTDIR)/usr/lib/sysusers.d/layoutd.conf
 	install -Dm644 systemd/layoutd.tmpfiles.conf $(DESTDIR)/usr/lib/tmpfiles.d/layoutd.conf
 	install -Dm644 config/layoutd.toml $(DESTDIR)/etc/layoutd/layoutd.toml

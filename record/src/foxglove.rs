@@ -183,6 +183,25 @@ fn encode<T: Encode>(topic: &'static str, m: &T) -> Result<Encoded, EncodeError>
     })
 }
 
+/// Every Foxglove channel of this encoding as (topic, schema, message
+/// encoding), so that a live server can advertise them all before the
+/// first message arrives.
+pub fn channels() -> Vec<(&'static str, SchemaDef, &'static str)> {
+    vec![
+        (TOPIC_POINTS, schema_of::<PointCloud>(), "protobuf"),
+        (TOPIC_IMAGE, schema_of::<CompressedImage>(), "protobuf"),
+        (
+            TOPIC_CALIBRATION,
+            schema_of::<CameraCalibration>(),
+            "protobuf",
+        ),
+        (TOPIC_TF, schema_of::<FrameTransforms>(), "protobuf"),
+        (TOPIC_SCENE, schema_of::<SceneUpdate>(), "protobuf"),
+        (TOPIC_LABELS, schema_of::<RawImage>(), "protobuf"),
+        (TOPIC_STATUS, status_schema(), "json"),
+    ]
+}
+
 /// Unix ns as a Foxglove timestamp.
 pub fn timestamp(unix_ns: u64) -> Timestamp {
     let sec = (unix_ns / 1_000_000_000).min(u64::from(u32::MAX)) as u32;

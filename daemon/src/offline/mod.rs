@@ -13,7 +13,7 @@ mod run;
 pub use eval::{evaluate, EvalReport};
 pub use outputs::{write_floorplan, write_floorplan_svg};
 pub use recording::{
-    is_recording, keyframe_row, recording_info, run_recording, RecordingInfo, RecordingRunOptions,
-    RecordingSummary, KEYFRAMES_CSV_HEADER,
+    gray, is_recording, keyframe_row, recording_info, run_recording, Gray, RecordingInfo,
+    RecordingRunOptions, RecordingSummary, KEYFRAMES_CSV_HEADER,
 };
 pub use run::{run_dataset, RunOptions, RunSummary};

@@ -116,14 +116,20 @@ pub struct RecordingSummary {
 }
 
 /// A gray frame the engine can take (GREY, or YUYV's luma, as the daemon).
-struct Gray {
-    stamp: u64,
-    width: u32,
-    height: u32,
-    pixels: Vec<u8>,
+pub struct Gray {
+    /// The frame's stamp, ns.
+    pub stamp: u64,
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// `width * height` luma bytes.
+    pub pixels: Vec<u8>,
 }
 
-fn gray(message: &Message) -> Option<Gray> {
+/// The frame of `message` as the engine sees it (None: not a frame, or
+/// not GREY/YUYV, or a payload shorter than its header says).
+pub fn gray(message: &Message) -> Option<Gray> {
     let Message::Frame { header: h, pixels } = message else {
         return None;
     };
