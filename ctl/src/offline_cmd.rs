@@ -24,7 +24,7 @@ pub struct RunArgs {
     /// Skip segmentation/*.png.
     #[arg(long)]
     pub no_segmentation: bool,
-    /// Skip overlays/.
+    /// Skip overlays/ and the calibration checks (calibration/).
     #[arg(long)]
     pub no_overlays: bool,
     /// No progress bar.

@@ -12,7 +12,9 @@
 //! searching or re-aligning after a bump was taken with the camera where
 //! the next winner found it). A single-epoch run is rendered with the final
 //! alignment throughout. The per-keyframe history of the online state is
-//! kept in alignment.json.
+//! kept in alignment.json. With the overlays, each keyframe also gets its
+//! calibration check, `calibration/<stem>.png` ([`super::calibration_check`]),
+//! drawn with the same alignment as its overlay.
 
 use super::history::HistoryEntry;
 use super::outputs;
@@ -34,7 +36,8 @@ pub struct RunOptions {
     pub params: EngineParams,
     /// Write segmentation PNGs.
     pub segmentation: bool,
-    /// Write overlay pictures.
+    /// Write overlay pictures (and the calibration check beside them,
+    /// `calibration/<stem>.png`, see [`super::calibration_check`]).
     pub overlays: bool,
     /// Print a progress bar on stderr.
     pub progress: bool,
@@ -60,6 +63,9 @@ pub(super) struct KeyframeRecord {
     pub epoch: u64,
     /// What the alignment was at this keyframe.
     pub aligned: Aligned,
+    /// Its LiDAR points (LiDAR frame, as the engine filtered them), for the
+    /// calibration check.
+    pub points: Vec<nalgebra::Point2<f64>>,
 }
 
 /// The alignment at a keyframe, for choosing what to render it with.
@@ -249,6 +255,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
             map_pose: outk.map_pose,
             epoch: st.epoch,
             aligned,
+            points: tracked.points.clone(),
         });
     }
     drop(progress);
@@ -302,6 +309,30 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
                             w as u32,
                             h as u32,
                         )?;
+                        // The calibration check, with the same alignment.
+                        let walls: Vec<_> = plan
+                            .walls
+                            .iter()
+                            .map(|w| (w.segment.a, w.segment.b))
+                            .collect();
+                        let check = super::calibration_check::picture(
+                            img.image.as_raw(),
+                            w as u32,
+                            h as u32,
+                            &params.intrinsics,
+                            &t,
+                            &unmirror_se2(&r.map_pose, b.mirrored),
+                            b.mirrored,
+                            &r.points,
+                            &walls,
+                        );
+                        let dir = out.join("calibration");
+                        std::fs::create_dir_all(&dir)
+                            .with_context(|| format!("creating {}", dir.display()))?;
+                        let path = dir.join(format!("{}.png", r.stem));
+                        check
+                            .save(&path)
+                            .with_context(|| format!("writing {}", path.display()))?;
                     }
                 }
             }
@@ -338,6 +369,7 @@ mod tests {
             map_pose: Se2::identity(),
             epoch,
             aligned,
+            points: Vec::new(),
         }
     }
 
