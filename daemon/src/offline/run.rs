@@ -362,6 +362,43 @@ mod tests {
         }
     }
 
+    /// The simulator's room as a dataset folder, run with overlays: every
+    /// overlay has its calibration check beside it, at the image's size,
+    /// with the points and the boundary drawn in colour on the gray image.
+    #[test]
+    fn a_dataset_run_writes_a_calibration_check_beside_each_overlay() {
+        let dir = std::env::temp_dir().join(format!("layoutd-run-check-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut scenario = layoutd_sim::Scenario::builtin("room").expect("room");
+        scenario.spec.trajectory.max_keyframes = Some(16);
+        layoutd_sim::write_dataset(&scenario, &dir.join("data")).expect("dataset");
+        let opts = RunOptions {
+            params: crate::daemon::convert::engine_params(&layoutd_config::Config::default(), None),
+            segmentation: false,
+            overlays: true,
+            progress: false,
+        };
+        let out = dir.join("out");
+        run_dataset(&dir.join("data"), &out, &opts).expect("run");
+        let overlays: Vec<String> = std::fs::read_dir(out.join("overlays"))
+            .expect("overlays/")
+            .map(|e| e.expect("entry").path())
+            .filter_map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()))
+            .collect();
+        assert!(!overlays.is_empty(), "no overlay written");
+        let (w, h) = (opts.params.intrinsics.width, opts.params.intrinsics.height);
+        for stem in &overlays {
+            let path = out.join("calibration").join(format!("{stem}.png"));
+            let img = image::open(&path)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+                .to_rgb8();
+            assert_eq!(img.dimensions(), (w, h), "{stem}");
+            let coloured = img.pixels().filter(|p| p.0[0] != p.0[1] || p.0[1] != p.0[2]).count();
+            assert!(coloured > 100, "{stem}: only {coloured} coloured pixels");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     fn rec(epoch: u64, aligned: Aligned) -> KeyframeRecord {
         KeyframeRecord {
             scan: 0,
