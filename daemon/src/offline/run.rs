@@ -12,12 +12,14 @@
 //! searching or re-aligning after a bump was taken with the camera where
 //! the next winner found it). A single-epoch run is rendered with the final
 //! alignment throughout. The per-keyframe history of the online state is
-//! kept in alignment.json. With the overlays, each keyframe also gets its
-//! calibration check, `calibration/<stem>.png` ([`super::calibration_check`]),
-//! drawn with the same alignment as its overlay.
+//! kept in alignment.json. With the overlays, every
+//! [`CALIBRATION_CHECK_EVERY`]-th keyframe also gets its calibration check,
+//! `calibration/<stem>.png` ([`super::calibration_check`], as a run over a
+//! recording writes them), drawn with the same alignment as its overlay.
 
 use super::history::HistoryEntry;
 use super::outputs;
+use super::recording::CALIBRATION_CHECK_EVERY;
 use anyhow::{bail, Context, Result};
 use layoutd_dataset::{load_keyframe, Dataset};
 use layoutd_fusion::align::extrinsic::unmirror_se2;
@@ -36,7 +38,8 @@ pub struct RunOptions {
     pub params: EngineParams,
     /// Write segmentation PNGs.
     pub segmentation: bool,
-    /// Write overlay pictures (and the calibration check beside them,
+    /// Write overlay pictures (and beside every
+    /// [`CALIBRATION_CHECK_EVERY`]-th the calibration check,
     /// `calibration/<stem>.png`, see [`super::calibration_check`]).
     pub overlays: bool,
     /// Print a progress bar on stderr.
@@ -287,7 +290,7 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
     if best.is_some() {
         if opts.segmentation || opts.overlays {
             let progress = outputs::Progress::new(opts.progress, records.len(), "pictures");
-            for r in &records {
+            for (i, r) in records.iter().enumerate() {
                 progress.inc();
                 let Some(b) = alignment_for(r, &mounts, best.as_ref()) else {
                     continue;
@@ -309,6 +312,9 @@ pub fn run_dataset(dataset: &Path, out: &Path, opts: &RunOptions) -> Result<RunS
                             w as u32,
                             h as u32,
                         )?;
+                        if !(i as u64).is_multiple_of(CALIBRATION_CHECK_EVERY) {
+                            continue;
+                        }
                         // The calibration check, with the same alignment.
                         let walls: Vec<_> = plan
                             .walls
@@ -363,8 +369,9 @@ mod tests {
     }
 
     /// The simulator's room as a dataset folder, run with overlays: every
-    /// overlay has its calibration check beside it, at the image's size,
-    /// with the points and the boundary drawn in colour on the gray image.
+    /// tenth keyframe's overlay has its calibration check beside it, at the
+    /// image's size, with the points and the boundary drawn in colour on
+    /// the gray image.
     #[test]
     fn a_dataset_run_writes_a_calibration_check_beside_each_overlay() {
         let dir = std::env::temp_dir().join(format!("layoutd-run-check-{}", std::process::id()));
@@ -386,14 +393,27 @@ mod tests {
             .filter_map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()))
             .collect();
         assert!(!overlays.is_empty(), "no overlay written");
+        let checks: Vec<String> = std::fs::read_dir(out.join("calibration"))
+            .expect("calibration/")
+            .map(|e| e.expect("entry").path())
+            .filter_map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()))
+            .collect();
+        // Keyframes 0 and 10 of the 16 (stems undist1, undist11).
+        let mut sorted = checks.clone();
+        sorted.sort();
+        assert_eq!(sorted, ["undist1", "undist11"], "{overlays:?}");
         let (w, h) = (opts.params.intrinsics.width, opts.params.intrinsics.height);
-        for stem in &overlays {
+        for stem in &checks {
+            assert!(overlays.contains(stem), "{stem}: no overlay beside it");
             let path = out.join("calibration").join(format!("{stem}.png"));
             let img = image::open(&path)
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
                 .to_rgb8();
             assert_eq!(img.dimensions(), (w, h), "{stem}");
-            let coloured = img.pixels().filter(|p| p.0[0] != p.0[1] || p.0[1] != p.0[2]).count();
+            let coloured = img
+                .pixels()
+                .filter(|p| p.0[0] != p.0[1] || p.0[1] != p.0[2])
+                .count();
             assert!(coloured > 100, "{stem}: only {coloured} coloured pixels");
         }
         let _ = std::fs::remove_dir_all(&dir);
