@@ -22,7 +22,26 @@
 //! shared machine shows; each phase's median / p99 / max, the scans that
 //! gave no pose and the daemon's dropped keyframes and skipped layouts are
 //! printed, with the load average before and after.
+//!
+//! `cargo bench -p layoutd --bench latency -- attached`: the pose path with
+//! the recorder and the live view attached (issue 18's cost). Phases of
+//! [`ATTACHED_PHASE_KEYFRAMES`] keyframes alternate without and with
+//! `layoutctl record` (every topic, `--frames keyframes`, JPEG 640 px) and
+//! `layoutd-viz` (nice 5, as its unit; `[viz]` defaults: keyframe JPEGs of
+//! 640 px and the calibration check) with a Foxglove client subscribed to
+//! every channel (the Python client of viz/tests, decoding everything), twice
+//! each, so that the two phases without show the noise. Needs
+//! `target/release/layoutd-viz` (`cargo build --release -p layoutd-viz`;
+//! or `LAYOUTD_VIZ_BIN`) and the client's venv that `cargo test -p
+//! layoutd-viz` makes (or python3 with websockets and protobuf:
+//! `LAYOUTD_VIZ_PYTHON`). The daemon runs at the default policy. Prints
+//! each phase's median / p99 / max, the recording's size and the
+//! recorder's CPU time per keyframe.
 
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, Stdio};
+use std::sync::mpsc::{self, Receiver};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -53,6 +72,140 @@ const DRIVER_FIFO_PRIORITY: i32 = 11;
 const STEP_NS: u64 = 200_000_000;
 /// Wall-clock spacing of the keyframes the bench publishes.
 const KEYFRAME_INTERVAL: Duration = Duration::from_millis(100);
+/// Keyframes per phase of the attached bench.
+const ATTACHED_PHASE_KEYFRAMES: usize = 150;
+/// How long the attached bench waits for a child's line.
+const CHILD_LIMIT: Duration = Duration::from_secs(60);
+
+/// The lines of a child's pipe, for waiting on (drained on a thread).
+fn pipe_lines(pipe: impl std::io::Read + Send + 'static) -> Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(pipe).lines() {
+            let Ok(line) = line else { break };
+            let _ = tx.send(line);
+        }
+    });
+    rx
+}
+
+fn wait_for(rx: &Receiver<String>, needle: &str, what: &str) -> String {
+    let t0 = Instant::now();
+    loop {
+        let left = CHILD_LIMIT.saturating_sub(t0.elapsed());
+        match rx.recv_timeout(left) {
+            Ok(l) if l.contains(needle) => return l,
+            Ok(_) => {}
+            Err(e) => panic!("{what}: no line with {needle:?} within {CHILD_LIMIT:?}: {e}"),
+        }
+    }
+}
+
+/// The user + system CPU time of the children waited for so far
+/// (`getrusage(RUSAGE_CHILDREN)`): before and after one child's wait, its own.
+fn children_cpu() -> Duration {
+    // SAFETY: getrusage on this process' children; `u` is valid.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut u) };
+    let tv = |t: libc::timeval| Duration::new(t.tv_sec as u64, t.tv_usec as u32 * 1000);
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+/// The recorder, the live view and a Foxglove client, attached to the
+/// daemon for a phase of the attached bench.
+struct Attached {
+    recorder: std::process::Child,
+    viz: std::process::Child,
+    client: std::process::Child,
+    recording: PathBuf,
+}
+
+impl Attached {
+    fn start(config: &Path, dir: &Path, phase: usize) -> Attached {
+        let exe = std::env::current_exe().expect("bench exe");
+        let viz_bin = std::env::var_os("LAYOUTD_VIZ_BIN")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| {
+                exe.parent()
+                    .and_then(Path::parent)
+                    .expect("target dir")
+                    .join("layoutd-viz")
+            });
+        assert!(
+            viz_bin.exists(),
+            "{}: build it first (cargo build --release -p layoutd-viz) or set LAYOUTD_VIZ_BIN",
+            viz_bin.display()
+        );
+        let python = std::env::var_os("LAYOUTD_VIZ_PYTHON")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| {
+                Path::new(env!("CARGO_TARGET_TMPDIR")).join("viz-ws-client-venv/bin/python")
+            });
+        let recording = dir.join(format!("attached-{phase}.mcap"));
+        let mut recorder = Command::new(&exe)
+            .arg("--layoutctl")
+            .arg("--config")
+            .arg(config)
+            .args(["record", "--out"])
+            .arg(&recording)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn layoutctl record");
+        let rec_err = pipe_lines(recorder.stderr.take().expect("stderr"));
+        wait_for(&rec_err, "recording", "layoutctl record");
+        let mut viz = Command::new("nice")
+            .args(["-n", "5"])
+            .arg(&viz_bin)
+            .arg("--config")
+            .arg(config)
+            .args(["--port", "0"])
+            .env("RUST_LOG", "info")
+            .env_remove("NOTIFY_SOCKET")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn layoutd-viz");
+        let viz_err = pipe_lines(viz.stderr.take().expect("stderr"));
+        let ready = wait_for(&viz_err, "ready ws://", "layoutd-viz");
+        let url = ready
+            .split_whitespace()
+            .find(|w| w.starts_with("ws://"))
+            .expect("url")
+            .to_string();
+        let mut client = Command::new(&python)
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../viz/tests/python/ws_client.py"))
+            .arg(&url)
+            .arg("--drain")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{}: {e} (see the bench's doc)", python.display()));
+        let out = pipe_lines(client.stdout.take().expect("stdout"));
+        wait_for(&out, "ready", "the Foxglove client");
+        Attached {
+            recorder,
+            viz,
+            client,
+            recording,
+        }
+    }
+
+    /// Stops all three; returns the recording's size and the recorder's CPU time.
+    fn stop(mut self) -> (u64, Duration) {
+        let _ = self.client.kill();
+        let _ = self.client.wait();
+        // SAFETY: kill(2) on our own children.
+        unsafe { libc::kill(self.viz.id() as i32, libc::SIGTERM) };
+        let _ = self.viz.wait();
+        let before = children_cpu();
+        unsafe { libc::kill(self.recorder.id() as i32, libc::SIGTERM) };
+        let _ = self.recorder.wait();
+        let cpu = children_cpu().saturating_sub(before);
+        let size = std::fs::metadata(&self.recording).map_or(0, |m| m.len());
+        (size, cpu)
+    }
+}
 
 struct Keyframe {
     samples: Vec<LidarSample>,
@@ -142,13 +295,24 @@ fn summary(l: &mut [Duration]) -> Option<(f64, f64, f64)> {
     Some((q(0.5), q(0.99), q(1.0)))
 }
 
-fn main() {
+fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("--layoutctl") {
+        return layoutctl::main_from(
+            std::iter::once("layoutctl".to_string()).chain(args[2..].iter().cloned()),
+        );
+    }
+    bench(&args);
+    ExitCode::SUCCESS
+}
+
+fn bench(args: &[String]) {
     if args.iter().any(|a| a == "--busy-loop") {
         busy_loop();
         return;
     }
     let load = args.iter().skip(1).any(|a| a == "load");
+    let attached = args.iter().skip(1).any(|a| a == "attached");
     let sim = Simulator::new(Scenario::builtin("room").expect("room")).expect("sim");
     let k = sim.intrinsics();
     let (w, h) = (k.width, k.height);
@@ -302,6 +466,50 @@ fn main() {
     // Warm up: the daemon's first keyframes, subscriptions connected.
     for _ in 0..6 {
         let _ = one();
+    }
+    if attached {
+        println!("attached bench: load average before: {}", loadavg());
+        for phase in 0..4 {
+            let with = phase % 2 == 1;
+            let extra = with.then(|| Attached::start(&env.config_path(), &env.dir, phase));
+            let mut l = Vec::with_capacity(ATTACHED_PHASE_KEYFRAMES);
+            let mut no_pose = 0;
+            let t_phase = Instant::now();
+            for _ in 0..ATTACHED_PHASE_KEYFRAMES {
+                match one() {
+                    Some(d) => l.push(d),
+                    None => no_pose += 1,
+                }
+            }
+            let secs = t_phase.elapsed().as_secs_f64();
+            let name = if with {
+                "recorder + viewer + client"
+            } else {
+                "nothing attached"
+            };
+            let n = l.len();
+            let figures = summary(&mut l);
+            let cost = extra.map(Attached::stop);
+            match figures {
+                Some((med, p99, max)) => println!(
+                    "phase {}: {name:<26} median {med:.1} ms, p99 {p99:.1} ms, max {max:.1} ms \
+                     over {n} keyframes, {no_pose} without a pose",
+                    phase + 1
+                ),
+                None => println!("phase {}: {name}: no poses", phase + 1),
+            }
+            if let Some((bytes, cpu)) = cost {
+                println!(
+                    "  recording: {:.1} MB ({:.1} MB per minute at {w}x{h} keyframes, JPEG 640 px), \
+                     recorder CPU {:.1} ms per keyframe",
+                    bytes as f64 / 1e6,
+                    bytes as f64 / 1e6 / secs * 60.0,
+                    cpu.as_secs_f64() * 1e3 / ATTACHED_PHASE_KEYFRAMES as f64
+                );
+            }
+        }
+        println!("load average after: {}", loadavg());
+        return;
     }
     if load {
         let status = ipc.alignment_subscriber().expect("status sub");

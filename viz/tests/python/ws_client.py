@@ -6,6 +6,11 @@ carries, and the JPEG images with Pillow. Nothing of layoutd's or the
 Foxglove SDK's code is used.
 
     ws_client.py URL --out SUMMARY.json [--deadline S]
+    ws_client.py URL --drain
+
+With --drain (the daemon's latency bench, a viewer attached): subscribes to
+every channel, prints "ready" and reads and decodes everything until the
+server closes the connection or the process is killed.
 
 The Foxglove SDK's server negotiates the protocol under the name
 `foxglove.sdk.v1` (the same messages as the older name
@@ -86,6 +91,30 @@ def image_summary(m):
         "mode": img.mode,
         "timestamp_ns": stamp_ns(m.timestamp),
     }
+
+
+async def drain(url):
+    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None) as ws:
+        channels = {}
+        while not channels:
+            msg = json.loads(await ws.recv())
+            if msg["op"] == "advertise":
+                for ch in msg["channels"]:
+                    channels[ch["id"]] = ch
+        classes = {}
+        subs = []
+        for sub_id, (cid, ch) in enumerate(sorted(channels.items()), start=1):
+            if ch["encoding"] == "protobuf":
+                classes[sub_id] = message_class(ch["schemaName"], ch["schema"])
+            subs.append({"id": sub_id, "channelId": cid})
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        print("ready", flush=True)
+        async for raw in ws:
+            if isinstance(raw, bytes) and raw[0] == OP_MESSAGE_DATA:
+                (sub_id,) = struct.unpack_from("<I", raw, 1)
+                cls = classes.get(sub_id)
+                if cls is not None:
+                    cls.FromString(raw[13:])  # a viewer decodes what it shows
 
 
 async def run(url, out, deadline_s):
@@ -216,10 +245,16 @@ async def run(url, out, deadline_s):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("url")
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--out")
+    ap.add_argument("--drain", action="store_true")
     ap.add_argument("--deadline", type=float, default=240.0)
     a = ap.parse_args()
-    asyncio.run(run(a.url, a.out, a.deadline))
+    if a.drain:
+        asyncio.run(drain(a.url))
+    elif a.out:
+        asyncio.run(run(a.url, a.out, a.deadline))
+    else:
+        ap.error("--out or --drain")
     return 0
 
 
