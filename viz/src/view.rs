@@ -167,7 +167,7 @@ impl View {
     }
 
     /// Encodes `msg` onto the channels (what the recorder would write for
-    /// it); `received_ns` stands in for a missing stamp.
+    /// it), stamped `log_time` (Unix ns).
     fn encode_and_send(&mut self, msg: &Message, log_time: u64) {
         match self.encoder.encode(msg, log_time) {
             Ok(out) => {
