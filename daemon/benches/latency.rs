@@ -34,9 +34,10 @@
 //! `target/release/layoutd-viz` (`cargo build --release -p layoutd-viz`;
 //! or `LAYOUTD_VIZ_BIN`) and the client's venv that `cargo test -p
 //! layoutd-viz` makes (or python3 with websockets and protobuf:
-//! `LAYOUTD_VIZ_PYTHON`). The daemon runs at the default policy. Prints
-//! each phase's median / p99 / max, the recording's size and the
-//! recorder's CPU time per keyframe.
+//! `LAYOUTD_VIZ_PYTHON`). The daemon runs with its unit's scheduling as in
+//! `load` (`LAYOUTD_BENCH_SCHED=none`: the default policy). Prints each
+//! phase's median / p99 / max, the recording's size and the recorder's CPU
+//! time per keyframe.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -364,7 +365,7 @@ fn bench(args: &[String]) {
     let _daemon = Daemon(env.layoutd(1));
     let root = env.root.clone();
     let sched = std::env::var("LAYOUTD_BENCH_SCHED").unwrap_or_else(|_| "fifo".into());
-    if load && sched != "none" {
+    if (load || attached) && sched != "none" {
         // The unit's policy on every thread of the daemon (those it starts
         // later inherit it), as systemd's CPUSchedulingPolicy= would.
         let pid = _daemon.0.pid().to_string();
@@ -468,7 +469,15 @@ fn bench(args: &[String]) {
         let _ = one();
     }
     if attached {
-        println!("attached bench: load average before: {}", loadavg());
+        println!(
+            "attached bench: layoutd at {}; load average before: {}",
+            if sched == "none" {
+                "the default policy".to_string()
+            } else {
+                format!("SCHED_FIFO {UNIT_FIFO_PRIORITY} (chrt)")
+            },
+            loadavg()
+        );
         for phase in 0..4 {
             let with = phase % 2 == 1;
             let extra = with.then(|| Attached::start(&env.config_path(), &env.dir, phase));
