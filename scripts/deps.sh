@@ -59,7 +59,11 @@ libclang_usable() {
 	local lib real dir
 	while IFS= read -r lib; do
 		real=$(readlink -f "$lib")
-		if command -v nm >/dev/null 2>&1 && ! nm -D "$real" 2>/dev/null | grep -Eq ' T clang_createIndex(@|$)'; then
+		# Not `nm | grep -q`: grep stops at the first match, nm then dies of
+		# SIGPIPE and pipefail makes a usable library look unusable (seen
+		# under load).
+		if command -v nm >/dev/null 2>&1 &&
+			! nm -D "$real" 2>/dev/null | grep -Ec ' T clang_createIndex(@|$)' >/dev/null; then
 			continue
 		fi
 		dir=$(dirname "$real")
