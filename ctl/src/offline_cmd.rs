@@ -225,6 +225,35 @@ pub fn eval(a: &EvalArgs) -> Result<ExitCode> {
     if let Some(h) = r.handedness_correct {
         println!("handedness correct                       {h}");
     }
+    if let Some(c) = &r.self_check {
+        println!("self-check (no ground truth needed)");
+        println!(
+            "  walls                                  {} ({:.1} m)",
+            c.walls, c.wall_length_m
+        );
+        println!(
+            "  span along / across the principal axis {:.2} m / {:.2} m",
+            c.span_along_m, c.span_across_m
+        );
+        println!(
+            "  walls off their axis (RMS)             {:.2} deg ({:.1} % of the length on neither axis)",
+            c.off_axis_rms_deg,
+            100.0 * c.off_axis_share
+        );
+        println!("  wall lines of 5 m or more              {}", c.lines.len());
+        println!(
+            "  largest bow of a wall line             {}",
+            metres(c.max_bow_m)
+        );
+        println!(
+            "  largest spread of a corridor's width   {}",
+            metres(c.max_width_spread_m)
+        );
+        println!(
+            "  path length                            {}",
+            metres(c.path_length_m)
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -24,7 +24,7 @@
 //! printed, with the load average before and after.
 //!
 //! `cargo bench -p layoutd --bench latency -- attached`: the pose path with
-//! the recorder and the live view attached (issue 18's cost). Phases of
+//! the recorder and the live view attached (their cost, docs/results.md §14.1). Phases of
 //! [`ATTACHED_PHASE_KEYFRAMES`] keyframes alternate without and with
 //! `layoutctl record` (every topic, `--frames keyframes`, JPEG 640 px) and
 //! `layoutd-viz` (nice 5, as its unit; `[viz]` defaults: keyframe JPEGs of

@@ -72,6 +72,10 @@ const RESTORE_UNTIL: usize = 40;
 /// usable 14 keyframes after the restart, and so is the daemon after its
 /// SIGKILL).
 const CONFIRM_WITHIN: usize = 20;
+/// The first keyframe whose pair can reach the aligner after a start: the
+/// vertical starts when `change_frames` (3) frames agree (docs/design.md
+/// §6.1), at keyframe 2, and the pair (1, 2) is the first with it.
+const FIRST_PAIR_WITH_VERTICAL: u64 = 2;
 /// How long a replay may take before the test calls it hung (a deadline
 /// against a hang, not a speed check): the restart's 24 keyframes took more
 /// than 90 s on the shared 2-core VM (21 of 24 had arrived at 90 s).
@@ -467,15 +471,17 @@ fn sigkill_then_restore() {
     );
 
     // The saved epoch on every status: no other hypothesis won (a new best
-    // bumps the epoch), and no search added rivals: from keyframe 1 (the
-    // first pair) the restored hypothesis is the only one.
+    // bumps the epoch), and no search added rivals: from keyframe 2 the
+    // restored hypothesis is the only one. (Keyframe 2: the vertical, which
+    // a pair needs, starts only when three frames agree, docs/design.md
+    // §6.1; the first pair that has it is (1, 2).)
     for s in seen.statuses.values() {
         assert_eq!(
             s.epoch, saved_epoch,
             "epoch kept at keyframe {}",
             s.keyframe_id
         );
-        if s.keyframe_id >= 1 {
+        if s.keyframe_id >= FIRST_PAIR_WITH_VERTICAL {
             assert!(
                 hypothesis(s).is_some(),
                 "the restored hypothesis is published"
@@ -495,7 +501,12 @@ fn sigkill_then_restore() {
     println!("restored alignment confirmed at keyframe {confirmed} after the restart");
     // Up to its confirmation it is the saved mounting (afterwards the
     // tracker refines it like any other).
-    for s in seen.statuses.values().take(confirmed + 1).skip(1) {
+    for s in seen
+        .statuses
+        .values()
+        .take(confirmed + 1)
+        .skip(FIRST_PAIR_WITH_VERTICAL as usize)
+    {
         let h = hypothesis(s).expect("published");
         assert!(
             same_mounting(&h, &saved_h),

@@ -20,6 +20,7 @@ pub mod geometry;
 pub mod lidar;
 pub mod map;
 pub mod pipeline;
+pub mod plan_check;
 pub mod planar;
 pub mod render;
 pub mod vision;

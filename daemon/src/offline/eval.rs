@@ -3,7 +3,7 @@
 //! computed), and, for simulated data, the alignment against the true
 //! extrinsic (`truth.json`).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use layoutd_dataset::parse_floorplan;
 use layoutd_fusion::align::Hypothesis;
 use layoutd_fusion::eval::{
@@ -11,6 +11,7 @@ use layoutd_fusion::eval::{
     truth_region, SegmentationScore,
 };
 use layoutd_fusion::geometry::Segment2;
+use layoutd_fusion::plan_check::{check_plan, PlanCheck, PlanCheckParams};
 use nalgebra::{Point2, Rotation3, Vector2, Vector3};
 use serde::Serialize;
 use serde_json::Value;
@@ -60,6 +61,8 @@ pub struct EvalReport {
     pub extrinsic_within_tolerance_ratio: Option<f64>,
     /// Simulated data: (rotation deg, position m, height m) at keyframe 10.
     pub extrinsic_at_keyframe_10: Option<[f64; 3]>,
+    /// The plan's self-check, for any dataset (docs/design.md §9.5).
+    pub self_check: Option<PlanCheck>,
 }
 
 /// The extrinsic tolerances (docs/design.md §9.3): rotation (deg), position (m), height (m).
@@ -245,6 +248,11 @@ pub fn evaluate(dataset: &Path, out: &Path) -> Result<EvalReport> {
                 .collect()
         })
         .unwrap_or_default();
+    report.self_check = Some(check_plan(
+        &walls,
+        &read_path(&out.join("trajectory.csv"))?,
+        &PlanCheckParams::default(),
+    ));
     let mut corners = points(plan.get("corners"));
     let mut region = points(plan.get("region"));
     let mut walls = walls;
@@ -425,16 +433,34 @@ pub fn evaluate(dataset: &Path, out: &Path) -> Result<EvalReport> {
         }
         per_keyframe_extrinsic(&truth, &align, &mut report);
     }
-    if report.registration.is_none()
-        && report.segmentation_frames == 0
-        && report.extrinsic_rotation_deg.is_none()
-    {
-        bail!(
-            "{} has no ground truth to score against (floorPlan.txt, segmentGT/, truth.json)",
-            dataset.display()
-        );
-    }
     Ok(report)
+}
+
+/// The positions of `trajectory.csv` (`scan,x,y,...`), in order; none when
+/// the file is absent. A malformed line is an error naming it.
+fn read_path(path: &Path) -> Result<Vec<Point2<f64>>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let mut f = line.split(',').skip(1);
+        let mut num = |name: &str| -> Result<f64> {
+            let v = f.next().unwrap_or("");
+            v.trim().parse::<f64>().with_context(|| {
+                format!("{}:{}: {name} `{v}` is not a number", path.display(), i + 1)
+            })
+        };
+        let x = num("x")?;
+        let y = num("y")?;
+        out.push(Point2::new(x, y));
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
