@@ -116,11 +116,9 @@ impl Piece {
 /// The self-check of `walls`, with the robot's `path` (poses' positions in
 /// order) for its length.
 pub fn check_plan(walls: &[Segment2], path: &[Point2<f64>], p: &PlanCheckParams) -> PlanCheck {
-    let path_length_m =
-        (path.len() >= 2).then(|| path.windows(2).map(|w| (w[1] - w[0]).norm()).sum());
-    let total: f64 = walls.iter().map(|w| (w.b - w.a).norm()).sum();
-    // The principal axis: the length-weighted mean of 4 theta (walls at 90
-    // degrees to each other vote alike).
+    // The principal axes: the length-weighted mean of 4 theta (walls at 90
+    // degrees to each other vote alike); of the two, the principal one is
+    // the one the walls extend farther along.
     let (s, c) = walls.iter().fold((0.0, 0.0), |(s, c), w| {
         let d = w.b - w.a;
         let th = d.y.atan2(d.x);
@@ -128,6 +126,24 @@ pub fn check_plan(walls: &[Segment2], path: &[Point2<f64>], p: &PlanCheckParams)
         (s + l * (4.0 * th).sin(), c + l * (4.0 * th).cos())
     });
     let axis = 0.25 * s.atan2(c);
+    let first = check_along(walls, path, p, axis);
+    if first.span_across_m > first.span_along_m {
+        check_along(walls, path, p, axis + std::f64::consts::FRAC_PI_2)
+    } else {
+        first
+    }
+}
+
+/// [`check_plan`] with the principal axis given.
+fn check_along(
+    walls: &[Segment2],
+    path: &[Point2<f64>],
+    p: &PlanCheckParams,
+    axis: f64,
+) -> PlanCheck {
+    let path_length_m =
+        (path.len() >= 2).then(|| path.windows(2).map(|w| (w[1] - w[0]).norm()).sum());
+    let total: f64 = walls.iter().map(|w| (w.b - w.a).norm()).sum();
     let (ca, sa) = (axis.cos(), axis.sin());
     let to_frame = |q: &Point2<f64>| Vector2::new(ca * q.x + sa * q.y, -sa * q.x + ca * q.y);
     let mut along = (f64::INFINITY, f64::NEG_INFINITY);
@@ -335,6 +351,17 @@ mod tests {
         let path: Vec<_> = (0..=30).map(|x| Point2::new(x as f64, 0.0)).collect();
         let c = check_plan(&corridor(0.4, 0.0), &path, &PlanCheckParams::default());
         assert!((c.axis_rad - 0.4).abs() < 1e-6, "{}", c.axis_rad);
+        // Turned by 90 degrees more, the principal axis follows the corridor.
+        let c90 = check_plan(
+            &corridor(0.4 + 1.6, 0.0),
+            &path,
+            &PlanCheckParams::default(),
+        );
+        assert!(
+            (c90.span_along_m - 29.8).abs() < 0.01,
+            "{}",
+            c90.span_along_m
+        );
         assert!((c.span_along_m - 29.8).abs() < 0.01, "{}", c.span_along_m);
         assert_eq!(c.lines.len(), 2, "{:?}", c.lines);
         assert!(c.max_bow_m.is_some_and(|b| b < 1e-6));
