@@ -112,6 +112,26 @@ fn children_cpu() -> Duration {
     tv(u.ru_utime) + tv(u.ru_stime)
 }
 
+/// Starts `cmd` at the default policy (SCHED_OTHER, nice 0), as a unit
+/// without `CPUSchedulingPolicy=` would. The bench thread that spawns it runs
+/// at SCHED_FIFO (the driver's policy), and a child inherits its parent's
+/// policy: without this the recorder, the viewer and its client would run
+/// above the daemon and the bench would measure them preempting it.
+fn normal_policy(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: sched_setscheduler(2) is async-signal-safe, on the child only.
+    unsafe {
+        cmd.pre_exec(|| {
+            let param = libc::sched_param { sched_priority: 0 };
+            if libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) == 0 {
+                Ok(())
+            } else {
+                Err(std::io::Error::last_os_error())
+            }
+        });
+    }
+}
+
 /// The recorder, the live view and a Foxglove client, attached to the
 /// daemon for a phase of the attached bench.
 struct Attached {
@@ -143,7 +163,9 @@ impl Attached {
                 Path::new(env!("CARGO_TARGET_TMPDIR")).join("viz-ws-client-venv/bin/python")
             });
         let recording = dir.join(format!("attached-{phase}.mcap"));
-        let mut recorder = Command::new(&exe)
+        let mut recorder = Command::new(&exe);
+        normal_policy(&mut recorder);
+        let mut recorder = recorder
             .arg("--layoutctl")
             .arg("--config")
             .arg(config)
@@ -155,7 +177,9 @@ impl Attached {
             .expect("spawn layoutctl record");
         let rec_err = pipe_lines(recorder.stderr.take().expect("stderr"));
         wait_for(&rec_err, "recording", "layoutctl record");
-        let mut viz = Command::new("nice")
+        let mut viz = Command::new("nice");
+        normal_policy(&mut viz);
+        let mut viz = viz
             .args(["-n", "5"])
             .arg(&viz_bin)
             .arg("--config")
@@ -174,7 +198,9 @@ impl Attached {
             .find(|w| w.starts_with("ws://"))
             .expect("url")
             .to_string();
-        let mut client = Command::new(&python)
+        let mut client = Command::new(&python);
+        normal_policy(&mut client);
+        let mut client = client
             .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../viz/tests/python/ws_client.py"))
             .arg(&url)
             .arg("--drain")

@@ -27,6 +27,11 @@ const BUILTINS: &[(&str, &str, &str)] = &[
         "lowtexture.toml",
         include_str!("../scenarios/lowtexture.toml"),
     ),
+    (
+        "corridor_doors",
+        "corridor_doors.toml",
+        include_str!("../scenarios/corridor_doors.toml"),
+    ),
     ("bump", "bump.toml", include_str!("../scenarios/bump.toml")),
     (
         "mirrored",
@@ -496,8 +501,8 @@ impl Scenario {
         BUILTINS.iter().map(|b| b.0).collect()
     }
 
-    /// A built-in scenario (`room`, `cluttered`, `corridor`, `lowtexture`,
-    /// `bump`, `mirrored`); their files are `sim/scenarios/NAME.toml`.
+    /// A built-in scenario (`room`, `cluttered`, `corridor`,
+    /// `corridor_doors`, `lowtexture`, `bump`, `mirrored`); their files are `sim/scenarios/NAME.toml`.
     pub fn builtin(name: &str) -> Result<Self, ScenarioError> {
         let (n, _, text) =
             BUILTINS

@@ -88,6 +88,7 @@ fn builtins_build_with_expected_sizes() {
         ("room", 60, 150),
         ("cluttered", 50, 150),
         ("corridor", 200, 300),
+        ("corridor_doors", 200, 300),
         ("lowtexture", 60, 150),
         ("bump", 60, 150),
         ("mirrored", 40, 150),
