@@ -14,6 +14,14 @@
 //!   post-bump truth of `truth.json`: rotation within 0.3 deg, position and
 //!   height printed and held to 3 cm / 2 cm (the tolerances are 2 cm / 1 cm).
 //!
+//!
+//! A second test, `knocks_in_a_new_room`, knocks the camera twice (4 and
+//! 8 degrees) in a room and on a mount no shipped scenario has
+//! (`tests/scenarios/knocks.toml`), with label images on. It asserts that no
+//! pose carries `camera_valid` and no labels come from an alignment more than
+//! 1 deg / 6 cm / 3 cm off its keyframe's truth, from the knock's own keyframe
+//! on, and prints the keyframes from each knock to the first valid pose.
+//!
 //! This binary has its own `main` (`harness = false`) so that it can also be
 //! the replay process: `bump_process --replay ROOT DATASET`. The dataset is
 //! written by `layoutd_sim::dataset::write_simulation` (what `layoutctl sim`
@@ -145,6 +153,17 @@ struct Seen {
 /// exits after layoutd acknowledged its last scan, i.e. after the last
 /// keyframe was published), then drains what is left; a deadline bounds it.
 fn collect(env: &Env, subs: &Subs, replay: &mut Proc, limit: Duration) -> Seen {
+    collect_with(env, subs, replay, limit, || {})
+}
+
+/// [`collect`], calling `also` at every turn (to drain other subscribers).
+fn collect_with(
+    env: &Env,
+    subs: &Subs,
+    replay: &mut Proc,
+    limit: Duration,
+    mut also: impl FnMut(),
+) -> Seen {
     let mut seen = Seen::default();
     let t0 = Instant::now();
     let mut done = false;
@@ -153,6 +172,7 @@ fn collect(env: &Env, subs: &Subs, replay: &mut Proc, limit: Duration) -> Seen {
             .statuses
             .receive_timeout(Duration::from_millis(200))
             .expect("receive status");
+        also();
         while let Some(p) = subs.poses.receive().expect("receive pose") {
             let p = *p.payload();
             assert_eq!(p.schema_version, SCHEMA_VERSION);
@@ -167,6 +187,7 @@ fn collect(env: &Env, subs: &Subs, replay: &mut Proc, limit: Duration) -> Seen {
             }
         }
         if done && !got {
+            also();
             return seen;
         }
         if !done {
@@ -193,6 +214,11 @@ fn collect(env: &Env, subs: &Subs, replay: &mut Proc, limit: Duration) -> Seen {
 /// LiDAR pose is nearest to the published one (they are 10-20 cm apart, the
 /// odometry's error a few cm).
 fn dataset_number(p: &AlignedPose, truth: &[TruthKeyframe]) -> usize {
+    dataset_number_within(p, truth, 0.05)
+}
+
+/// [`dataset_number`] with the largest distance allowed, m.
+fn dataset_number_within(p: &AlignedPose, truth: &[TruthKeyframe], max: f64) -> usize {
     let d = |t: &TruthKeyframe| {
         (t.pose_map[0] - p.lidar_pose[0]).hypot(t.pose_map[1] - p.lidar_pose[1])
     };
@@ -202,7 +228,7 @@ fn dataset_number(p: &AlignedPose, truth: &[TruthKeyframe]) -> usize {
         .min_by(|a, b| d(a.1).total_cmp(&d(b.1)))
         .expect("truth keyframes");
     assert!(
-        d(best) < 0.05,
+        d(best) < max,
         "keyframe {} is {:.3} m from every dataset keyframe",
         p.keyframe_id,
         d(best)
@@ -434,15 +460,189 @@ fn bump_realigns_across_processes() {
     );
 }
 
+/// Bounds beyond which a usable alignment is false-valid (docs/design.md §9.3).
+const FALSE_VALID: [f64; 3] = [1.0, 0.06, 0.03];
+
+/// Knocks the test's new room (`tests/scenarios/knocks.toml`) gives: a 4 and
+/// an 8 degree knock, before these dataset keyframes.
+const KNOCKS: [usize; 2] = [60, 120];
+
+/// Two knocks, 4 and 8 degrees, in a room and on a mount that no shipped
+/// scenario has (`tests/scenarios/knocks.toml`), across processes, with the
+/// label images on: no pose is published with `camera_valid` and no labels
+/// from an alignment more than [`FALSE_VALID`] off the truth of its keyframe
+/// (from the knock's own keyframe on: no grace), and the keyframes from each
+/// knock to the first valid pose of a new epoch are reported.
+fn knocks_in_a_new_room() {
+    let env = Env::new("bump", "knocks");
+    env.write_config(&DaemonConfig {
+        lockstep: true,
+        keyframe_distance_m: 0.1,
+        keyframe_rotation_rad: Some(0.1),
+        // Labels on, and never skipped, so each labels message can be checked.
+        publish_segmentation: true,
+        yield_on_backlog: false,
+        ..DaemonConfig::default()
+    });
+    let scenario = Scenario::from_toml_str(
+        "daemon/tests/scenarios/knocks.toml",
+        include_str!("scenarios/knocks.toml"),
+    )
+    .expect("knocks.toml");
+    let knocks: Vec<Option<usize>> = scenario.spec.bumps.iter().map(|b| b.at_keyframe).collect();
+    assert_eq!(
+        knocks,
+        KNOCKS.map(Some).to_vec(),
+        "knocks.toml knocks the camera before keyframes {KNOCKS:?}"
+    );
+    let data = env.dir.join("knocks");
+    let t0 = Instant::now();
+    let sim = Simulator::new(scenario).expect("simulator");
+    let summary = layoutd_sim::dataset::write_simulation(&sim, &data).expect("dataset written");
+    assert_eq!(summary.epochs, 3);
+    println!(
+        "dataset: {} keyframes, 3 mount epochs, written in {:.1} s",
+        summary.keyframes,
+        t0.elapsed().as_secs_f64()
+    );
+    let truth = read_truth(&data);
+    // The knocks' size: the geodesic angle between the mounts either side.
+    for &k in &KNOCKS {
+        let (a, b) = (&truth[k - 2], &truth[k - 1]);
+        assert_eq!(b.epoch, a.epoch + 1, "a new mount at keyframe {k}");
+        println!(
+            "knock before keyframe {k}: {:.2} deg, {:.1} cm, height {:+.1} cm",
+            (a.t_lidar_cam.rotation.inverse() * b.t_lidar_cam.rotation)
+                .angle()
+                .to_degrees(),
+            (a.t_lidar_cam.translation.vector.xy() - b.t_lidar_cam.translation.vector.xy()).norm()
+                * 100.0,
+            (b.height - a.height) * 100.0
+        );
+    }
+
+    let ipc = env.ipc();
+    let subs = Subs {
+        poses: ipc.pose_subscriber().expect("pose sub"),
+        statuses: ipc.alignment_subscriber().expect("status sub"),
+    };
+    let labels = ipc.labels_subscriber().expect("labels sub");
+    let mut daemon = env.layoutd(1);
+    env.wait_log(1, "layoutd ready", Duration::from_secs(20));
+    let mut replay = env.replay(&data);
+    let mut labelled: BTreeMap<u64, u64> = BTreeMap::new();
+    let seen = collect_with(&env, &subs, &mut replay, Duration::from_secs(600), || {
+        while let Some(l) = labels.receive().expect("receive labels") {
+            let h = l.user_header();
+            labelled.insert(h.keyframe_id, h.epoch);
+        }
+    });
+    let n = seen.poses.len();
+    println!("{n} daemon keyframes, {} label images", labelled.len());
+
+    // Every keyframe: is it valid, and how far off is its alignment?
+    let mut false_valid = Vec::new();
+    let mut rows = Vec::new();
+    for (id, s) in &seen.statuses {
+        let p = &seen.poses[id];
+        let number = dataset_number_within(p, &truth, 0.1);
+        let t = &truth[number - 1];
+        let e = hypothesis(s).map(|h| errors(&h, t));
+        let valid = p.camera_valid == 1;
+        assert_eq!(
+            valid,
+            s.state == AlignmentState::Tracking as u32,
+            "keyframe {number}: camera_valid is the state's"
+        );
+        if valid && !e.is_some_and(|e| within(&e, &FALSE_VALID)) {
+            false_valid.push((number, e));
+        }
+        if let Some(&epoch) = labelled.get(id) {
+            assert!(
+                valid && epoch == s.epoch,
+                "keyframe {number}: labels from epoch {epoch} while {} at epoch {}",
+                state_name(s.state),
+                s.epoch
+            );
+        }
+        println!(
+            "  {number:3} mount {} {:10} epoch {} valid {} error {} | 3 sigma {:.3} deg / {:.2} cm / {:.2} mm",
+            t.epoch,
+            state_name(s.state),
+            s.epoch,
+            p.camera_valid,
+            e.map(|e| format!("{:.3} deg / {:.2} cm / {:.2} mm", e[0], e[1] * 100.0, e[2] * 1000.0))
+                .unwrap_or_else(|| "-".into()),
+            s.sigma3_rotation.to_degrees(),
+            s.sigma3_position * 100.0,
+            s.sigma3_height * 1000.0
+        );
+        rows.push((number, valid, s.epoch, t.epoch, e));
+    }
+    // The first valid keyframe of each mount, and the longest run of valid
+    // keyframes of each mount, as the report.
+    for (m, start) in std::iter::once(1).chain(KNOCKS).enumerate() {
+        let first = rows
+            .iter()
+            .find(|r| r.3 == m as u64 && r.1 && r.0 >= start)
+            .map(|r| r.0);
+        let valid = rows.iter().filter(|r| r.3 == m as u64 && r.1).count();
+        let of = rows.iter().filter(|r| r.3 == m as u64).count();
+        let end = rows
+            .iter()
+            .rev()
+            .find(|r| r.3 == m as u64)
+            .and_then(|r| r.4)
+            .map(|e| {
+                format!(
+                    "{:.3} deg / {:.2} cm / {:.2} mm",
+                    e[0],
+                    e[1] * 100.0,
+                    e[2] * 1000.0
+                )
+            })
+            .unwrap_or_else(|| "-".into());
+        match first {
+            Some(f) => println!(
+                "mount {m} (from keyframe {start}): first valid pose at dataset keyframe {f}, \
+                 {} keyframes after {}; valid on {valid} of its {of} daemon keyframes; \
+                 its last keyframe's hypothesis {end}",
+                f - start + 1,
+                if m == 0 { "the start" } else { "the knock" }
+            ),
+            None => println!(
+                "mount {m} (from keyframe {start}): no valid pose in its {of} daemon keyframes; \
+                 its last keyframe's hypothesis {end}"
+            ),
+        }
+    }
+    assert!(
+        false_valid.is_empty(),
+        "false-valid keyframes (dataset number, error): {false_valid:?}"
+    );
+    assert!(
+        rows.iter().any(|r| r.3 == 0 && r.1),
+        "the first mount is aligned before the first knock"
+    );
+    daemon.signal(libc::SIGTERM);
+    assert!(
+        daemon.wait_exit(Duration::from_secs(2)).success(),
+        "layoutd exits cleanly"
+    );
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("--replay") {
         return support::replay_child(&args[2..], "bump-replay");
     }
     let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
-    let tests: [(&str, fn()); 1] = [(
-        "bump_realigns_across_processes",
-        bump_realigns_across_processes,
-    )];
+    let tests: [(&str, fn()); 2] = [
+        (
+            "bump_realigns_across_processes",
+            bump_realigns_across_processes,
+        ),
+        ("knocks_in_a_new_room", knocks_in_a_new_room),
+    ];
     support::run_tests(&tests, filter.as_deref())
 }

@@ -190,6 +190,11 @@ pub struct AlignmentConfig {
     /// ... and its supporting keyframe pairs turned about at least this many
     /// distinct centres of rotation (not one arc); 1..=16.
     pub min_distinct_turns: u32,
+    /// The paper's refinement (its section II-D): each keyframe's LiDAR
+    /// points, projected as the walls' feet, are also pulled onto the image's
+    /// ground-wall boundary segments (docs/design.md §6.6). Off by default:
+    /// docs/results.md §4 says where it pays.
+    pub refine_with_boundaries: bool,
 }
 
 impl Default for AlignmentConfig {
@@ -205,6 +210,7 @@ impl Default for AlignmentConfig {
             usable_position_3sigma_m: 0.05,
             usable_height_3sigma_m: 0.025,
             min_distinct_turns: 2,
+            refine_with_boundaries: false,
         }
     }
 }

@@ -57,6 +57,7 @@ pub fn engine_params(config: &Config, frame_size: Option<(u32, u32)>) -> EngineP
         ConfigHandedness::Upright => HandednessMode::Upright,
         ConfigHandedness::Mirrored => HandednessMode::Mirrored,
     };
+    p.refine_with_boundaries = d.alignment.refine_with_boundaries;
     p.planar.enabled = d.localization.fuse_camera;
     p.planar.graph.window = d.localization.window_keyframes;
     p.segmentation_size = None;

@@ -41,6 +41,8 @@ pub struct DaemonConfig {
     /// `daemon.yielding.on_backlog`: skip a keyframe's layout and labels
     /// when the next keyframe already waits.
     pub yield_on_backlog: bool,
+    /// `daemon.publish.segmentation`: a label image per keyframe.
+    pub publish_segmentation: bool,
 }
 
 impl Default for DaemonConfig {
@@ -53,6 +55,7 @@ impl Default for DaemonConfig {
             keyframe_rotation_rad: None,
             alignment: "",
             yield_on_backlog: true,
+            publish_segmentation: false,
         }
     }
 }
@@ -102,6 +105,9 @@ impl Env {
         }
         if !c.yield_on_backlog {
             text.push_str("\n[daemon.yielding]\non_backlog = false\n");
+        }
+        if c.publish_segmentation {
+            text.push_str("\n[daemon.publish]\nsegmentation = true\n");
         }
         if !c.alignment.is_empty() {
             text.push_str("\n[daemon.alignment]\n");

@@ -144,6 +144,14 @@ pub struct TrackedHypothesis {
     pub turns: Vec<[f64; 2]>,
 }
 
+/// Angle (rad) between the verticals (third rows) of two `R_g`.
+fn vertical_angle(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    let (a, b) = (a.row(2), b.row(2));
+    (a.dot(&b) / (a.norm() * b.norm()).max(1e-12))
+        .clamp(-1.0, 1.0)
+        .acos()
+}
+
 /// At most this many distinct turns are remembered per hypothesis.
 const MAX_TURNS: usize = 16;
 
@@ -614,21 +622,25 @@ impl Aligner {
         //    a bump; a running geodesic mean beats any single frame's estimate).
         let cap = self.params.r_g_average_window.max(1) as u32;
         for t in &mut self.hyps {
-            let (a, b) = (t.hypothesis.r_g.row(2), input.r_g.row(2));
-            let c = (a.dot(&b) / (a.norm() * b.norm()).max(1e-12)).clamp(-1.0, 1.0);
-            if c.acos() >= self.params.r_g_adopt_angle {
-                continue;
-            }
+            let angle = vertical_angle(&t.hypothesis.r_g, &input.r_g);
             // The hypothesis' own vertical is a running mean: after the
             // vertical's source changes (the floor's normals, then vanishing
             // points again) it still differs from the one measured now,
             // and that difference is error the gate must count until the
-            // mean has caught up, whatever the new source's precision.
-            t.vertical_sd = input.vertical_sd.map(|sd| sd.hypot(c.acos()));
+            // mean has caught up, whatever the new source's precision. A
+            // hypothesis the measured vertical contradicts (beyond the adopt
+            // angle: born from pairs of before the vision declared a knock,
+            // or the stale mount) keeps its vertical but carries the whole
+            // disagreement: its own earlier precision no longer describes it
+            // (docs/design.md §6.8).
+            t.vertical_sd = input.vertical_sd.map(|sd| sd.hypot(angle));
+            if angle >= self.params.r_g_adopt_angle {
+                continue;
+            }
             if t.hypothesis.r_g == input.r_g {
                 continue;
             }
-            t.r_g_sq += c.acos().powi(2);
+            t.r_g_sq += angle.powi(2);
             let target =
                 if (t.hypothesis.r_g.determinant() > 0.0) == (input.r_g.determinant() > 0.0) {
                     let rel = nalgebra::Rotation3::from_matrix_unchecked(
@@ -720,9 +732,16 @@ impl Aligner {
         }
 
         // 3. Generate when nothing explains the pair (or nothing is established).
-        let best_ok = self
-            .best_tracked()
-            .is_some_and(|b| b.failures == 0 && b.support >= self.params.min_tracking_support);
+        // A best the measured vertical contradicts is not established
+        // either: it may be supported by the pairs (the tilt allowance and a
+        // refit of (d, phi, o) let a vertical a few degrees off explain planar
+        // motion) but it can never become usable, so hypotheses are generated
+        // from the pairs under the vertical measured now.
+        let best_ok = self.best_tracked().is_some_and(|b| {
+            b.failures == 0
+                && b.support >= self.params.min_tracking_support
+                && vertical_angle(&b.hypothesis.r_g, &input.r_g) < self.params.r_g_adopt_angle
+        });
         if has_data && (!any_supported || !best_ok) {
             match self.try_generate(&pair, input.vertical_sd) {
                 Ok(Some((t, its))) => {
