@@ -32,7 +32,7 @@ use layoutd_fusion::map::raster::occupancy;
 use layoutd_fusion::map::reloc::{RelocOutcome, RelocParams, Relocaliser};
 use layoutd_fusion::map::SavedMap;
 use layoutd_ipc::LocalizationState;
-use nalgebra::{Isometry3, Matrix3, Point2, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point2, Translation3, UnitQuaternion, Vector2, Vector3};
 
 use super::convert::MapFrame;
 
@@ -367,6 +367,12 @@ impl MapKeeper {
             for k in &self.added {
                 m.push_keyframe(*k);
             }
+            // Localised: what this session saw of the walls, in the map's
+            // frame, grows the map (one map across restarts).
+            if let Some(t) = &self.t_map_session {
+                let seen: Vec<Segment2> = walls.iter().map(|(_, w)| w.transformed(t)).collect();
+                grow_walls(&mut m.walls, &seen);
+            }
             return Some(m);
         }
         if walls.is_empty() {
@@ -422,6 +428,60 @@ impl MapKeeper {
         }
         s.push_str(&format!(", {} attempts", self.attempts));
         s
+    }
+}
+
+/// A session wall within this distance (m) of a map wall's line at both
+/// ends, and this angle (rad), is the same wall seen again.
+const SAME_WALL_DISTANCE: f64 = 0.1;
+const SAME_WALL_ANGLE: f64 = 0.09;
+/// ... when the two overlap along it, or leave a gap of at most this (m).
+const SAME_WALL_GAP: f64 = 0.3;
+
+/// Grows `map` (walls in the map frame, with ids) with `seen` (this
+/// session's walls, mapped into the same frame): a seen wall that lies on a
+/// map wall (within [`SAME_WALL_DISTANCE`] and [`SAME_WALL_ANGLE`], and
+/// overlapping it or within [`SAME_WALL_GAP`] of its end) extends that wall
+/// along its line to cover both; any other is added with a new id. The map's
+/// walls are never moved sideways or shortened: what was mapped stays as
+/// mapped, a restart only adds what the robot saw beyond it.
+pub fn grow_walls(map: &mut Vec<(u32, Segment2)>, seen: &[Segment2]) {
+    let mut next_id = map.iter().map(|(id, _)| *id).max().map_or(1, |m| m + 1);
+    for s in seen {
+        if s.length() <= f64::EPSILON {
+            continue;
+        }
+        let same = map.iter_mut().find(|(_, w)| {
+            let len = w.length();
+            if len <= f64::EPSILON {
+                return false;
+            }
+            let d = w.direction();
+            let n = Vector2::new(-d.y, d.x);
+            let off = |p: &Point2<f64>| (p - w.a).dot(&n).abs();
+            let cos = d.dot(&s.direction()).abs().min(1.0);
+            if cos.acos() > SAME_WALL_ANGLE
+                || off(&s.a) > SAME_WALL_DISTANCE
+                || off(&s.b) > SAME_WALL_DISTANCE
+            {
+                return false;
+            }
+            let (ta, tb) = ((s.a - w.a).dot(&d), (s.b - w.a).dot(&d));
+            ta.max(tb) >= -SAME_WALL_GAP && ta.min(tb) <= len + SAME_WALL_GAP
+        });
+        match same {
+            Some((_, w)) => {
+                let d = w.direction();
+                let len = w.length();
+                let (ta, tb) = ((s.a - w.a).dot(&d), (s.b - w.a).dot(&d));
+                let (lo, hi) = (ta.min(tb).min(0.0), ta.max(tb).max(len));
+                *w = Segment2::new(w.a + d * lo, w.a + d * hi);
+            }
+            None => {
+                map.push((next_id, *s));
+                next_id += 1;
+            }
+        }
     }
 }
 
@@ -678,6 +738,57 @@ mod tests {
             .expect("session map");
         assert_eq!(m.map_id, k.frame().map_id);
         assert_eq!(m.keyframes.len(), 4);
+    }
+
+    /// A restart that sees more than the map had: a wall seen further
+    /// along is extended, a new wall is added with a new id, the walls seen
+    /// again are left where they were mapped.
+    #[test]
+    fn a_restored_map_grows_with_what_the_session_saw() {
+        let mut saved = SavedMap::new(0x5eed);
+        saved.walls = room();
+        let before = saved.walls.clone();
+        let mut k = MapKeeper::new(Some(saved));
+        let start = Se2::new(1.5, 1.2, 0.3);
+        let e = k.observe(Se2::identity(), &scan(&room(), &start), true);
+        assert!(matches!(e, Some(MapEvent::Localized { .. })), "{e:?}");
+        // The session's walls (its own frame): wall 1 (y = 0, x 0..7) seen
+        // again 1 cm off, and on to x = 9 (the map ended at 7); a new wall
+        // at x = 9; the session frame is `start` in the map.
+        let inv = start.inverse();
+        let session = |a: (f64, f64), b: (f64, f64)| {
+            Segment2::new(Point2::new(a.0, a.1), Point2::new(b.0, b.1)).transformed(&inv)
+        };
+        let walls = vec![
+            (1, session((2.0, 0.01), (9.0, 0.01))),
+            (2, session((9.0, 0.0), (9.0, 3.0))),
+            (3, session((7.0, 0.5), (7.0, 2.5))),
+        ];
+        let m = k.persisted(&walls, None, None).expect("the restored map");
+        assert_eq!(m.map_id, 0x5eed);
+        assert_eq!(m.walls.len(), before.len() + 1, "{:?}", m.walls);
+        let w1 = m.walls.iter().find(|(id, _)| *id == 1).expect("wall 1").1;
+        assert!((w1.a - Point2::new(0.0, 0.0)).norm() < 1e-9, "{w1:?}");
+        assert!((w1.b.x - 9.0).abs() < 0.02 && w1.b.y.abs() < 1e-9, "{w1:?}");
+        let w2 = before.iter().find(|(id, _)| *id == 2).expect("wall 2").1;
+        assert_eq!(
+            m.walls.iter().find(|(id, _)| *id == 2).map(|w| w.1),
+            Some(w2)
+        );
+        let new = m
+            .walls
+            .iter()
+            .find(|(id, _)| *id == 7)
+            .expect("the new wall, id 7")
+            .1;
+        assert!((new.a - Point2::new(9.0, 0.0)).norm() < 0.02, "{new:?}");
+        assert!(m.validate().is_ok());
+        // Not localised (a fresh keeper): the restored map is kept as it was.
+        let mut saved = SavedMap::new(0x5eed);
+        saved.walls = room();
+        let k = MapKeeper::new(Some(saved));
+        let m = k.persisted(&walls, None, None).expect("the restored map");
+        assert_eq!(m.walls, before);
     }
 
     #[test]
