@@ -12,6 +12,16 @@
 //! `string_capacity`, `nested_type_name`, no default values and no constants.
 //! The hash goes on the wire as `RIHS01_<64 hex digits>`, in rmw_zenoh's key
 //! expressions and liveliness tokens (`keys.rs`).
+//!
+//! Services (`bridge/msg/<package>/<Type>.srv`, request and response halves
+//! split by a `---` line) are described as rosidl describes them (REP-2011,
+//! "Services and Actions"): `pkg/srv/Type` has three nested fields,
+//! `request_message` (`pkg/srv/Type_Request`), `response_message`
+//! (`pkg/srv/Type_Response`) and `event_message` (`pkg/srv/Type_Event`:
+//! `service_msgs/msg/ServiceEventInfo info`, `Type_Request[<=1] request`,
+//! `Type_Response[<=1] response`); a half without fields gets rosidl's
+//! placeholder `uint8 structure_needs_at_least_one_member`. The service's
+//! hash is the one rmw_zenoh puts in a service's key and `SS` token.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -60,7 +70,17 @@ const DEFINITIONS: &[(&str, &str)] = &[
     msg!("visualization_msgs", "MarkerArray"),
     msg!("visualization_msgs", "MeshFile"),
     msg!("visualization_msgs", "UVCoordinate"),
+    msg!("service_msgs", "ServiceEventInfo"),
 ];
+
+/// Every compiled-in service definition: (`package/srv/Type`, the `.srv` text).
+const SERVICES: &[(&str, &str)] = &[(
+    "std_srvs/srv/Trigger",
+    include_str!("../msg/std_srvs/Trigger.srv"),
+)];
+
+/// The field rosidl gives a structure that has none (an empty request).
+const PLACEHOLDER_FIELD: &str = "structure_needs_at_least_one_member";
 
 /// What went wrong reading a definition or describing a type.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -151,10 +171,163 @@ fn definition(type_name: &str) -> Result<&'static str, IdlError> {
         .ok_or_else(|| IdlError::Unknown(type_name.to_string()))
 }
 
+fn service_definition(service: &str) -> Option<&'static str> {
+    SERVICES
+        .iter()
+        .find(|(n, _)| *n == service)
+        .map(|(_, text)| *text)
+}
+
+/// A field of nested type `type_name`, with a collection `offset` (0 for
+/// none) and `capacity`.
+fn nested_field(name: &str, type_name: &str, offset: u8, capacity: u64) -> Field {
+    Field {
+        name: name.to_string(),
+        field_type: FieldType {
+            type_id: NESTED_TYPE + offset,
+            capacity,
+            string_capacity: 0,
+            nested_type_name: type_name.to_string(),
+        },
+    }
+}
+
+/// The description of one type (no referenced ones): a message from its
+/// `.msg`, a service, or a service's `_Request`, `_Response` or `_Event`.
+fn description_of(type_name: &str) -> Result<TypeDescription, IdlError> {
+    if !type_name.contains("/srv/") {
+        return parse(type_name, definition(type_name)?);
+    }
+    let unknown = || IdlError::Unknown(type_name.to_string());
+    if let Some(text) = service_definition(type_name) {
+        // Checks that both halves parse before describing the service.
+        let _ = split_service(type_name, text)?;
+        return Ok(TypeDescription {
+            type_name: type_name.to_string(),
+            fields: vec![
+                nested_field("request_message", &format!("{type_name}_Request"), 0, 0),
+                nested_field("response_message", &format!("{type_name}_Response"), 0, 0),
+                nested_field("event_message", &format!("{type_name}_Event"), 0, 0),
+            ],
+        });
+    }
+    let (service, part) = type_name.rsplit_once('_').ok_or_else(unknown)?;
+    let text = service_definition(service).ok_or_else(unknown)?;
+    let (request, response) = split_service(service, text)?;
+    match part {
+        "Request" => Ok(request),
+        "Response" => Ok(response),
+        "Event" => Ok(TypeDescription {
+            type_name: type_name.to_string(),
+            fields: vec![
+                nested_field("info", "service_msgs/msg/ServiceEventInfo", 0, 0),
+                nested_field(
+                    "request",
+                    &format!("{service}_Request"),
+                    BOUNDED_SEQUENCE_OFFSET,
+                    1,
+                ),
+                nested_field(
+                    "response",
+                    &format!("{service}_Response"),
+                    BOUNDED_SEQUENCE_OFFSET,
+                    1,
+                ),
+            ],
+        }),
+        _ => Err(unknown()),
+    }
+}
+
+/// A `.srv` text's request and response halves, as `pkg/srv/Type_Request`
+/// and `pkg/srv/Type_Response` (nested names without a package resolve to
+/// the service's package, as rosidl reads them).
+fn split_service(
+    service: &str,
+    text: &str,
+) -> Result<(TypeDescription, TypeDescription), IdlError> {
+    let mut halves = Vec::new();
+    let mut current = String::new();
+    let mut first_line = 1;
+    let mut starts = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim() == "---" {
+            halves.push(std::mem::take(&mut current));
+            starts.push(first_line);
+            first_line = i + 2;
+        } else {
+            current.push_str(line);
+            current.push('\n');
+        }
+    }
+    halves.push(current);
+    starts.push(first_line);
+    if halves.len() != 2 {
+        return Err(IdlError::Syntax {
+            type_name: service.to_string(),
+            line: 1,
+            text: String::new(),
+            message: format!(
+                "a .srv has exactly one `---` line between request and response, found {}",
+                halves.len() - 1
+            ),
+        });
+    }
+    let package = service.split('/').next().unwrap_or_default();
+    let mut out = Vec::new();
+    for ((half, start), suffix) in halves.iter().zip(&starts).zip(["Request", "Response"]) {
+        let name = format!("{service}_{suffix}");
+        let mut d = parse_in(&name, package, half).map_err(|e| match e {
+            // Line numbers of the whole .srv file, not of the half.
+            IdlError::Syntax {
+                line,
+                text,
+                message,
+                ..
+            } => IdlError::Syntax {
+                type_name: service.to_string(),
+                line: line + start - 1,
+                text,
+                message,
+            },
+            other => other,
+        })?;
+        if d.fields.is_empty() {
+            d.fields.push(placeholder());
+        }
+        out.push(d);
+    }
+    let response = out.pop().ok_or_else(|| IdlError::Unknown(service.to_string()))?;
+    let request = out.pop().ok_or_else(|| IdlError::Unknown(service.to_string()))?;
+    Ok((request, response))
+}
+
 /// Parses one `.msg` definition's fields. `package` resolves names without
 /// one (`Header` is `std_msgs/Header`, as rosidl reads it).
 pub fn parse(type_name: &str, text: &str) -> Result<TypeDescription, IdlError> {
     let package = type_name.split('/').next().unwrap_or_default();
+    let mut d = parse_in(type_name, package, text)?;
+    if d.fields.is_empty() {
+        d.fields.push(placeholder());
+    }
+    Ok(d)
+}
+
+/// rosidl's field of an empty structure (`std_msgs/msg/Empty`, an empty
+/// service request).
+fn placeholder() -> Field {
+    Field {
+        name: PLACEHOLDER_FIELD.to_string(),
+        field_type: FieldType {
+            type_id: primitive_id("uint8").unwrap_or(3),
+            capacity: 0,
+            string_capacity: 0,
+            nested_type_name: String::new(),
+        },
+    }
+}
+
+fn parse_in(type_name: &str, package: &str, text: &str) -> Result<TypeDescription, IdlError> {
     let mut fields = Vec::new();
     for (i, raw) in text.lines().enumerate() {
         let line = raw.split('#').next().unwrap_or_default().trim();
@@ -171,8 +344,9 @@ pub fn parse(type_name: &str, text: &str) -> Result<TypeDescription, IdlError> {
         let (Some(ty), Some(name)) = (parts.next(), parts.next()) else {
             return Err(syntax("expected `TYPE NAME`"));
         };
-        if name.contains('=') {
-            continue; // a constant: not part of the description
+        // A constant (`uint8 A=1`, `uint8 A = 1`): not part of the description.
+        if name.contains('=') || parts.next().is_some_and(|rest| rest.starts_with('=')) {
+            continue;
         }
         fields.push(Field {
             name: name.to_string(),
@@ -233,14 +407,14 @@ fn field_type(ty: &str, package: &str) -> Result<FieldType, String> {
 /// The description of `type_name` and of every type it refers to, sorted by
 /// name (REP-2011's `referenced_type_descriptions`).
 pub fn describe(type_name: &str) -> Result<(TypeDescription, Vec<TypeDescription>), IdlError> {
-    let main = parse(type_name, definition(type_name)?)?;
+    let main = description_of(type_name)?;
     let mut referenced = BTreeMap::new();
     let mut todo: Vec<String> = nested_names(&main);
     while let Some(name) = todo.pop() {
         if referenced.contains_key(&name) {
             continue;
         }
-        let d = parse(&name, definition(&name)?)?;
+        let d = description_of(&name)?;
         todo.extend(nested_names(&d));
         referenced.insert(name, d);
     }
@@ -333,9 +507,12 @@ pub fn dds_type_name(type_name: &str) -> String {
     format!("{scope}::dds_::{name}_")
 }
 
-/// Every compiled-in type name.
+/// Every compiled-in type name (messages, then services).
 pub fn known_types() -> impl Iterator<Item = &'static str> {
-    DEFINITIONS.iter().map(|(n, _)| *n)
+    DEFINITIONS
+        .iter()
+        .chain(SERVICES.iter())
+        .map(|(n, _)| *n)
 }
 
 #[cfg(test)]
@@ -380,6 +557,49 @@ mod tests {
              [{\"name\": \"sec\", \"type\": {\"type_id\": 6, \"capacity\": 0, \"string_capacity\": 0, \
              \"nested_type_name\": \"\"}}, {\"name\": \"nanosec\", \"type\": {\"type_id\": 7, \"capacity\": 0, \
              \"string_capacity\": 0, \"nested_type_name\": \"\"}}]}]}"
+        );
+    }
+
+    #[test]
+    fn constants_with_or_without_spaces_are_left_out() {
+        let d = parse("x/msg/Y", "uint8 A=1\nuint8 B = 2\nuint8 c\n").unwrap();
+        let names: Vec<&str> = d.fields.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["c"]);
+    }
+
+    #[test]
+    fn a_service_is_described_as_rosidl_describes_it() {
+        let (main, referenced) = describe("std_srvs/srv/Trigger").unwrap();
+        let names: Vec<&str> = main.fields.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["request_message", "response_message", "event_message"]);
+        let refs: Vec<&str> = referenced.iter().map(|d| d.type_name.as_str()).collect();
+        assert_eq!(
+            refs,
+            [
+                "builtin_interfaces/msg/Time",
+                "service_msgs/msg/ServiceEventInfo",
+                "std_srvs/srv/Trigger_Event",
+                "std_srvs/srv/Trigger_Request",
+                "std_srvs/srv/Trigger_Response"
+            ]
+        );
+        // The empty request gets rosidl's placeholder byte.
+        assert_eq!(referenced[3].fields[0].name, PLACEHOLDER_FIELD);
+        assert_eq!(referenced[3].fields[0].field_type.type_id, 3);
+        // The event holds at most one request and one response.
+        let event = &referenced[2].fields;
+        assert_eq!((event[1].field_type.type_id, event[1].field_type.capacity), (97, 1));
+        assert_eq!(dds_type_name("std_srvs/srv/Trigger"), "std_srvs::srv::dds_::Trigger_");
+    }
+
+    #[test]
+    fn a_srv_without_its_separator_is_refused() {
+        let err = split_service("x/srv/Y", "int32 a\n").unwrap_err();
+        assert!(err.to_string().contains("exactly one `---`"), "{err}");
+        let err = split_service("x/srv/Y", "int32 a\n---\nfloat64\n").unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "x/srv/Y.msg line 3: expected `TYPE NAME`: \"float64\""
         );
     }
 

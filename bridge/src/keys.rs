@@ -121,6 +121,10 @@ impl Qos {
         depth: 10,
     };
 
+    /// A service's QoS (`rmw_qos_profile_services_default`): reliable,
+    /// volatile, keep last 10.
+    pub const SERVICES: Qos = Qos::DEFAULT;
+
     /// `/tf_static`'s QoS (tf2's `StaticBroadcasterQoS`): transient local, keep last 1.
     pub const STATIC: Qos = Qos {
         reliability: Reliability::Reliable,
@@ -231,15 +235,47 @@ impl NodeInfo {
         type_hash: &str,
         qos: &Qos,
     ) -> String {
+        self.entity_token("MP", entity_id, fq_topic, dds_type, type_hash, qos)
+    }
+
+    /// The `SS` liveliness token of service server `entity_id` on
+    /// `fq_service` (`dds_type` is the service's, `pkg::srv::dds_::Type_`,
+    /// and `type_hash` the service type's hash; `qos` the services' default).
+    pub fn service_token(
+        &self,
+        entity_id: u32,
+        fq_service: &str,
+        dds_type: &str,
+        type_hash: &str,
+        qos: &Qos,
+    ) -> String {
+        self.entity_token("SS", entity_id, fq_service, dds_type, type_hash, qos)
+    }
+
+    /// The fully qualified name of the node's private name `~/name`:
+    /// `/<namespace>/<node>/name`.
+    pub fn private_name(&self, name: &str) -> String {
+        qualify(&self.namespace, &format!("{}/{name}", self.name))
+    }
+
+    fn entity_token(
+        &self,
+        kind: &str,
+        entity_id: u32,
+        fq_name: &str,
+        dds_type: &str,
+        type_hash: &str,
+        qos: &Qos,
+    ) -> String {
         format!(
-            "{ADMIN_SPACE}/{}/{}/{}/{entity_id}/MP/{}/{}/{}/{}/{dds_type}/{type_hash}/{}",
+            "{ADMIN_SPACE}/{}/{}/{}/{entity_id}/{kind}/{}/{}/{}/{}/{dds_type}/{type_hash}/{}",
             self.domain_id,
             self.session_id,
             self.node_id,
             mangled_or_percent(&self.enclave),
             mangled_or_percent(&self.namespace),
             mangle(&self.name),
-            mangle(fq_topic),
+            mangle(fq_name),
             qos.to_keyexpr(),
         )
     }
@@ -257,8 +293,12 @@ pub fn gid(token: &str) -> [u8; 16] {
 }
 
 /// The attachment rmw_zenoh sends with every sample ("Publishers" in its
-/// design document): sequence number (i64 LE), source timestamp (Unix ns,
-/// i64 LE), the GID's length (one byte, 16) and the GID.
+/// design document), with every service request and with every reply
+/// ("Service Clients" / "Service Servers"): sequence number (i64 LE), source
+/// timestamp (Unix ns, i64 LE), the GID's length (one byte, 16) and the GID,
+/// the layout of zenoh's serializer for (i64, i64, [u8; 16]). A reply
+/// carries the request's sequence number and client GID (so the client
+/// matches it to its request) and the server's send time.
 pub fn attachment(sequence: i64, unix_ns: i64, gid: &[u8; 16]) -> [u8; 33] {
     let mut a = [0u8; 33];
     a[..8].copy_from_slice(&sequence.to_le_bytes());

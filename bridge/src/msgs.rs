@@ -8,8 +8,9 @@
 //! Fixed-size arrays longer than serde's 32 (`float64[36]` covariances) are
 //! [`Fixed`]: written as a tuple, without a length, as CDR wants arrays.
 
+use serde::de::DeserializeOwned;
 use serde::ser::SerializeTuple;
-use serde::{Serialize, Serializer};
+use serde::{Deserialize, Serialize, Serializer};
 
 /// A ROS 2 message type: its `package/msg/Type` name.
 pub trait RosMessage: Serialize {
@@ -32,6 +33,58 @@ pub enum EncodeError {
 
 /// The CDR_LE encapsulation header (RTPS 10.5: representation id 0x0001, options 0).
 pub const CDR_LE_HEADER: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
+
+/// The CDR_BE encapsulation header (representation id 0x0000).
+pub const CDR_BE_HEADER: [u8; 4] = [0x00, 0x00, 0x00, 0x00];
+
+/// Errors while decoding a serialized message (a service request).
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    /// Fewer than the 4 bytes of the encapsulation header.
+    #[error("{type_name}: {len} bytes, less than the 4-byte CDR encapsulation header")]
+    Short {
+        /// What was decoded.
+        type_name: &'static str,
+        /// Bytes given.
+        len: usize,
+    },
+    /// An encapsulation other than plain CDR, little or big endian.
+    #[error("{type_name}: encapsulation {header:02x?} at byte 0 is not CDR_LE (00 01) nor CDR_BE (00 00)")]
+    Encapsulation {
+        /// What was decoded.
+        type_name: &'static str,
+        /// The first two bytes.
+        header: [u8; 2],
+    },
+    /// The body does not hold the type.
+    #[error("{type_name}: CDR body from byte 4: {source}")]
+    Cdr {
+        /// What was decoded.
+        type_name: &'static str,
+        /// The reader's error.
+        source: cdr_encoding::Error,
+    },
+}
+
+/// A ROS 2 serialized message (encapsulation header + CDR body) as `M`.
+/// Bytes after the message (CDR padding) are ignored, as Fast-CDR does.
+pub fn decode<M: RosMessage + DeserializeOwned>(bytes: &[u8]) -> Result<M, DecodeError> {
+    let type_name = M::TYPE_NAME;
+    if bytes.len() < 4 {
+        return Err(DecodeError::Short {
+            type_name,
+            len: bytes.len(),
+        });
+    }
+    let body = &bytes[4..];
+    let cdr = |source| DecodeError::Cdr { type_name, source };
+    let value = match [bytes[0], bytes[1]] {
+        [0x00, 0x01] => cdr_encoding::from_bytes::<M, byteorder::LittleEndian>(body),
+        [0x00, 0x00] => cdr_encoding::from_bytes::<M, byteorder::BigEndian>(body),
+        header => return Err(DecodeError::Encapsulation { type_name, header }),
+    };
+    value.map(|(m, _)| m).map_err(cdr)
+}
 
 /// `msg` as a ROS 2 serialized message: encapsulation header + CDR body.
 pub fn encode<M: RosMessage>(msg: &M) -> Result<Vec<u8>, EncodeError> {
@@ -128,6 +181,27 @@ pub struct StringMsg {
     pub data: String,
 }
 ros_type!(StringMsg, "std_msgs/msg/String");
+
+/// std_srvs/srv/Trigger's request: empty, so rosidl's one placeholder byte.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct TriggerRequest {
+    /// Always 0.
+    pub structure_needs_at_least_one_member: u8,
+}
+ros_type!(TriggerRequest, "std_srvs/srv/Trigger_Request");
+
+/// std_srvs/srv/Trigger's response.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TriggerResponse {
+    /// Whether the service did what it was asked.
+    pub success: bool,
+    /// What it did, or why not.
+    pub message: String,
+}
+ros_type!(TriggerResponse, "std_srvs/srv/Trigger_Response");
+
+/// The ROS 2 service type of the bridge's services (`~/status`, `~/realign`).
+pub const TRIGGER_SERVICE: &str = "std_srvs/srv/Trigger";
 
 /// std_msgs/msg/ColorRGBA.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]

@@ -76,6 +76,39 @@ const PUBLISHED: &[(&str, &str, &str)] = &[
         "RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a",
         "hpmicro/hpm_sdk .../sensor_msgs/sensor_msgs/msg/detail/compressed_image__description.c",
     ),
+    // The service type of `~/status` and `~/realign`, its parts, and the
+    // message its `_Event` refers to. REP-2011 hashes a service from a
+    // description with `request_message`, `response_message` and
+    // `event_message`; rmw_zenoh keys a service by that hash.
+    (
+        "std_srvs/srv/Trigger",
+        "RIHS01_eeff2cd6fa5ad9d27cdf4dec64818317839b62f212a91e6b5304b634b2062c5f",
+        "hpmicro/hpm_sdk middleware/microros/kilted/include/std_srvs/std_srvs/srv/detail/trigger__description.c \
+         (rosidl_generator_c output, std_srvs__srv__Trigger__get_type_hash); the same value as Jazzy's in \
+         public rmw_zenoh service tests (`0/.../std_srvs::srv::dds_::Trigger_/RIHS01_eeff2cd6...` keys)",
+    ),
+    (
+        "std_srvs/srv/Trigger_Request",
+        "RIHS01_d010825374ce8918e72bfd826c82603e60f45419e932ea976f807b74a863a199",
+        "hpmicro/hpm_sdk .../std_srvs/srv/detail/trigger__description.c (Trigger_Request)",
+    ),
+    (
+        "std_srvs/srv/Trigger_Response",
+        "RIHS01_2d946c21e2fc3f1e9ca6986a8191d85fcc70097a8bb7771a053564bc47009cdf",
+        "hpmicro/hpm_sdk .../std_srvs/srv/detail/trigger__description.c (Trigger_Response)",
+    ),
+    (
+        "std_srvs/srv/Trigger_Event",
+        "RIHS01_ec4a1d26b0575e61906890342aba9523a2360e9845857c5590fa6e23bc39e1c2",
+        "hpmicro/hpm_sdk .../std_srvs/srv/detail/trigger__description.c (Trigger_Event)",
+    ),
+    (
+        "service_msgs/msg/ServiceEventInfo",
+        "RIHS01_41bcbbe07a75c9b52bc96bfd5c24d7f0fc0a08c0cb7921b3373c5732345a6f45",
+        "hpmicro/hpm_sdk .../std_srvs/srv/detail/trigger__description.c \
+         (service_msgs__msg__ServiceEventInfo__EXPECTED_HASH); rosbags 0.11 hashes `char[16] client_gid` \
+         as CHAR and gets another value, rosidl reads `char` as uint8",
+    ),
 ];
 
 // hpm_sdk's generated files are for Kilted; these types' definitions are the
@@ -200,4 +233,56 @@ fn namespaced_and_transient_local_tokens() {
          tf2_msgs::msg::dds_::TFMessage_/\
          RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087/:1:,1:,:,:,,"
     );
+}
+
+#[test]
+fn service_keys_and_tokens() {
+    // rmw_zenoh (rmw_service_data.cpp): a service's key has the topic's
+    // shape with the service's DDS type name (the response type's without
+    // `Response_`) and the service type's hash; its token is `SS`.
+    let node = NodeInfo {
+        domain_id: 0,
+        session_id: "1234abcd".into(),
+        node_id: 0,
+        namespace: "robot1".into(),
+        name: "layoutd_bridge".into(),
+        enclave: String::new(),
+    };
+    let ty = msgs::TRIGGER_SERVICE;
+    let dds = dds_type_name(ty);
+    assert_eq!(dds, "std_srvs::srv::dds_::Trigger_");
+    let hash = type_hash(ty).unwrap();
+    let name = node.private_name("realign");
+    assert_eq!(name, "/robot1/layoutd_bridge/realign");
+    assert_eq!(
+        topic_key(0, &name, &dds, &hash),
+        "0/robot1/layoutd_bridge/realign/std_srvs::srv::dds_::Trigger_/\
+         RIHS01_eeff2cd6fa5ad9d27cdf4dec64818317839b62f212a91e6b5304b634b2062c5f"
+    );
+    assert_eq!(
+        node.service_token(12, &name, &dds, &hash, &Qos::SERVICES),
+        "@ros2_lv/0/1234abcd/0/12/SS/%/%robot1/layoutd_bridge/%robot1%layoutd_bridge%realign/\
+         std_srvs::srv::dds_::Trigger_/\
+         RIHS01_eeff2cd6fa5ad9d27cdf4dec64818317839b62f212a91e6b5304b634b2062c5f/::,10:,:,:,,"
+    );
+}
+
+#[test]
+fn trigger_messages_round_trip_in_cdr() {
+    // The request rclcpp sends for Trigger: CDR_LE header and the placeholder byte.
+    let req: msgs::TriggerRequest = msgs::decode(&[0, 1, 0, 0, 0]).unwrap();
+    assert_eq!(req.structure_needs_at_least_one_member, 0);
+    assert_eq!(msgs::encode(&req).unwrap(), [0, 1, 0, 0, 0]);
+    let resp = msgs::TriggerResponse {
+        success: true,
+        message: "ok".into(),
+    };
+    // bool, 3 bytes of padding, u32 length 3, "ok\0".
+    let bytes = msgs::encode(&resp).unwrap();
+    assert_eq!(bytes, [0, 1, 0, 0, 1, 0, 0, 0, 3, 0, 0, 0, b'o', b'k', 0]);
+    assert_eq!(msgs::decode::<msgs::TriggerResponse>(&bytes).unwrap(), resp);
+    let err = msgs::decode::<msgs::TriggerRequest>(&[0, 1]).unwrap_err();
+    assert!(err.to_string().contains("less than the 4-byte"), "{err}");
+    let err = msgs::decode::<msgs::TriggerRequest>(&[0, 7, 0, 0, 0]).unwrap_err();
+    assert!(err.to_string().contains("encapsulation"), "{err}");
 }
