@@ -193,6 +193,7 @@ pub fn zenoh_config(cfg: &BridgeConfig) -> Result<zenoh::Config, BridgeError> {
     let mode = match cfg.mode {
         ZenohMode::Peer => "\"peer\"",
         ZenohMode::Client => "\"client\"",
+        ZenohMode::Router => "\"router\"",
     };
     set("mode", mode.into())?;
     let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());

@@ -31,7 +31,7 @@ struct Cli {
     /// Overrides [bridge] robot (the ROS namespace).
     #[arg(long)]
     robot: Option<String>,
-    /// Overrides [bridge] mode: peer or client.
+    /// Overrides [bridge] mode: peer, client or router.
     #[arg(long)]
     mode: Option<String>,
     /// Overrides [bridge] connect (repeat for several endpoints).
@@ -68,8 +68,11 @@ fn main() -> ExitCode {
         config.bridge.mode = match m.as_str() {
             "peer" => ZenohMode::Peer,
             "client" => ZenohMode::Client,
+            "router" => ZenohMode::Router,
             other => {
-                eprintln!("layoutd-bridge: --mode {other:?}: must be \"peer\" or \"client\"");
+                eprintln!(
+                    "layoutd-bridge: --mode {other:?}: must be \"peer\", \"client\" or \"router\""
+                );
                 return ExitCode::from(2);
             }
         };

@@ -54,7 +54,8 @@ pub use error::{ConfigError, ConfigErrors, ErrorKind, Location};
 pub use reload::{diff, merge_live, reload_class, Change, ConfigDiff, Process, Reload};
 pub use schema::known_keys;
 pub use sections::bridge::{
-    BridgeConfig, BridgeFrames, BridgeTopics, ScanFormat, TopicConfig, ZenohMode, MAX_TOPIC_RATE_HZ,
+    BridgeConfig, BridgeFrames, BridgeServices, BridgeTopics, ScanFormat, TopicConfig, ZenohMode,
+    MAX_SERVICE_TIMEOUT_S, MAX_TOPIC_RATE_HZ,
 };
 pub use sections::camera::{CameraConfig, PixelFormat, MAX_FRAME_BYTES_LIMIT, V4L_BY_ID_DIR};
 pub use sections::common::{

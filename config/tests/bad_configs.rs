@@ -162,6 +162,14 @@ const CASES: &[Case] = &[
         says: &["camera.width = 1279: must be even for YUYV"],
     },
     Case {
+        file: "bridge_router_without_listen.toml",
+        kind: |k| *k == ErrorKind::Inconsistent,
+        key: Some("bridge.listen"),
+        line: 4,
+        column: 1,
+        says: &["bridge.listen = []: mode = \"router\" needs an endpoint to listen on"],
+    },
+    Case {
         file: "frame_slice_too_small.toml",
         kind: |k| *k == ErrorKind::Inconsistent,
         key: Some("camera.max_frame_bytes"),

@@ -19,6 +19,39 @@ string_enum! {
         Peer => "peer",
         /// A client: everything through one router it connects to.
         Client => "client",
+        /// A router: the bridge is the Zenoh router that rmw_zenoh's nodes
+        /// and base stations connect to (rmw_zenoh's `rmw_zenohd` listens on
+        /// `tcp/[::]:7447`); it needs a `listen` endpoint.
+        Router => "router",
+    }
+}
+
+/// Longest wait for the daemon's answer to a service request, s.
+pub const MAX_SERVICE_TIMEOUT_S: f64 = 60.0;
+
+/// The daemon's control service as ROS 2 services of the bridge's node,
+/// `std_srvs/srv/Trigger` each.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BridgeServices {
+    /// `~/status`: the daemon's status, as `layoutctl status --json`
+    /// prints it, in the response's `message`.
+    pub status: bool,
+    /// `~/realign`: drop the current alignment and search anew, as
+    /// `layoutctl realign` does. Off: nobody on the network can ask for it.
+    pub realign: bool,
+    /// How long the bridge waits for the daemon's answer, 0.01..=60 s; a
+    /// request not answered in time gets `success = false`.
+    pub timeout_s: f64,
+}
+
+impl Default for BridgeServices {
+    fn default() -> Self {
+        BridgeServices {
+            status: true,
+            realign: true,
+            timeout_s: 2.0,
+        }
     }
 }
 
@@ -180,6 +213,8 @@ pub struct BridgeConfig {
     pub jpeg_quality: u32,
     /// The allow-list.
     pub topics: BridgeTopics,
+    /// The control services.
+    pub services: BridgeServices,
 }
 
 impl Default for BridgeConfig {
@@ -200,6 +235,7 @@ impl Default for BridgeConfig {
             image_scale: 0.25,
             jpeg_quality: 75,
             topics: BridgeTopics::default(),
+            services: BridgeServices::default(),
         }
     }
 }
@@ -239,6 +275,23 @@ impl BridgeConfig {
                     );
                 }
             }
+        }
+        match self.mode {
+            ZenohMode::Router if self.listen.is_empty() => c.fail(
+                "listen",
+                Some("[]".into()),
+                ErrorKind::Inconsistent,
+                "mode = \"router\" needs an endpoint to listen on, e.g. [\"tcp/0.0.0.0:7447\"] \
+                 (rmw_zenoh's nodes connect to tcp/localhost:7447)",
+            ),
+            ZenohMode::Client if self.connect.is_empty() && !self.multicast_scouting => c.fail(
+                "connect",
+                Some("[]".into()),
+                ErrorKind::Inconsistent,
+                "mode = \"client\" needs a router to connect to, e.g. [\"tcp/192.168.1.2:7447\"], \
+                 or multicast_scouting = true to find one",
+            ),
+            _ => {}
         }
         c.int_in("domain_id", self.domain_id, 0, 232, "");
         if !self.robot.is_empty() {
@@ -292,6 +345,13 @@ impl BridgeConfig {
         c.f64_in("map_resolution_m", self.map_resolution_m, 0.01, 1.0, "m");
         c.f64_in("image_scale", self.image_scale, 0.05, 1.0, "");
         c.int_in("jpeg_quality", self.jpeg_quality, 1, 100, "");
+        c.table("services").f64_in(
+            "timeout_s",
+            self.services.timeout_s,
+            0.01,
+            MAX_SERVICE_TIMEOUT_S,
+            "s",
+        );
         let mut t = c.table("topics");
         for (name, topic) in self.topics.all() {
             let mut k = t.table(name);
@@ -336,5 +396,51 @@ mod tests {
             ]
         );
         assert_eq!(out[0].value.as_deref(), Some("\"192.168.1.2:7447\""));
+    }
+
+    #[test]
+    fn router_and_client_modes_need_their_endpoints() {
+        let keys = |cfg: BridgeConfig| {
+            let mut out = Vec::new();
+            cfg.check(&mut Checker::new(&mut out).table("bridge"));
+            out.into_iter()
+                .map(|v| (v.key, v.message))
+                .collect::<Vec<_>>()
+        };
+        let router = BridgeConfig {
+            mode: ZenohMode::Router,
+            ..Default::default()
+        };
+        let got = keys(router.clone());
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert_eq!(got[0].0, "bridge.listen");
+        assert!(got[0].1.contains("mode = \"router\""), "{}", got[0].1);
+        let listening = BridgeConfig {
+            listen: vec!["tcp/0.0.0.0:7447".into()],
+            ..router
+        };
+        assert!(keys(listening).is_empty());
+        let client = BridgeConfig {
+            mode: ZenohMode::Client,
+            ..Default::default()
+        };
+        let got = keys(client.clone());
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert_eq!(got[0].0, "bridge.connect");
+        let scouting = BridgeConfig {
+            multicast_scouting: true,
+            ..client
+        };
+        assert!(keys(scouting).is_empty());
+        let slow = BridgeConfig {
+            services: BridgeServices {
+                timeout_s: 0.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let got = keys(slow);
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert_eq!(got[0].0, "bridge.services.timeout_s");
     }
 }
