@@ -10,14 +10,20 @@
 //! matches is counted (`unmatched`). Zenoh re-establishes the configured
 //! links by itself, so delivery resumes when a link returns, without a
 //! restart.
+//!
+//! The daemon's control service is offered as ROS 2 services of the node
+//! (`~/status`, `~/realign`, [`crate::service`]), answered by a thread of
+//! their own so a slow daemon answer never holds a publisher.
 
 use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use layoutd_config::{BridgeConfig, IpcConfig, ScanFormat, ZenohMode};
 use layoutd_ipc::transport::{Ipc, IpcError, IpcOptions, SignalHandlingMode, WaitOutcome};
+use layoutd_ipc::ControlCommand;
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig};
@@ -27,6 +33,7 @@ use crate::idl;
 use crate::keys::{self, NodeInfo, Qos};
 use crate::msgs::{self, RosMessage};
 use crate::rate::RateLimiter;
+use crate::service::{ControlLoop, Pending, ServiceInfo};
 
 /// Errors starting the bridge.
 #[derive(Debug, thiserror::Error)]
@@ -78,6 +85,10 @@ pub struct Counters {
     pub failed: AtomicU64,
     /// layoutd messages read.
     pub received: AtomicU64,
+    /// Service requests answered.
+    pub requests: AtomicU64,
+    /// Service requests refused (no rmw_zenoh attachment, not the request type).
+    pub refused: AtomicU64,
 }
 
 impl Counters {
@@ -226,6 +237,9 @@ struct Shared {
     /// The daemon's last `mono_to_unix_ns`; `i64::MIN` until one arrived.
     offset_ns: AtomicI64,
     outputs: Vec<Output>,
+    services: Vec<ServiceInfo>,
+    /// The queryables' requests, taken by the control thread.
+    pending: Mutex<Option<Receiver<Pending>>>,
 }
 
 impl Shared {
@@ -251,6 +265,8 @@ pub struct Bridge {
     shared: Arc<Shared>,
     _node_token: zenoh::liveliness::LivelinessToken,
     node_token_key: String,
+    _queryables: Vec<zenoh::query::Queryable<()>>,
+    _service_tokens: Vec<zenoh::liveliness::LivelinessToken>,
     threads: Vec<(&'static str, JoinHandle<Result<(), IpcError>>)>,
 }
 
@@ -411,6 +427,50 @@ impl Bridge {
                 counters: counters.clone(),
             });
         }
+        // The control services, entity ids after the publishers'.
+        let (tx, rx) = mpsc::channel::<Pending>();
+        let mut services = Vec::new();
+        let mut queryables = Vec::new();
+        let mut service_tokens = Vec::new();
+        let wanted = [
+            ("status", ControlCommand::Status, cfg.services.status),
+            ("realign", ControlCommand::Realign, cfg.services.realign),
+        ];
+        let ty = msgs::TRIGGER_SERVICE;
+        let (dds, hash) = (idl::dds_type_name(ty), idl::type_hash(ty)?);
+        for (name, command, _) in wanted.into_iter().filter(|w| w.2) {
+            let index = services.len();
+            let fq_name = node.private_name(name);
+            let key = keys::topic_key(cfg.domain_id, &fq_name, &dds, &hash);
+            let entity_id = (outputs.len() + index) as u32 + 1;
+            let token_key =
+                node.service_token(entity_id, &fq_name, &dds, &hash, &keys::Qos::SERVICES);
+            let tx = tx.clone();
+            // rmw_zenoh declares its service queryables complete.
+            let queryable = session
+                .declare_queryable(key.clone())
+                .complete(true)
+                .callback(move |q| {
+                    // The control thread is gone only at shutdown.
+                    let _ = tx.send((index, q));
+                })
+                .wait()
+                .map_err(|e| BridgeError::Declare {
+                    what: "queryable",
+                    key: key.clone(),
+                    message: e.to_string(),
+                })?;
+            service_tokens.push(declare_token(&session, &token_key)?);
+            queryables.push(queryable);
+            tracing::info!("serving {fq_name} ({ty}) on {key}");
+            services.push(ServiceInfo {
+                name,
+                fq_name,
+                key,
+                token_key,
+                command,
+            });
+        }
         let shared = Arc::new(Shared {
             cfg: cfg.clone(),
             ipc: ipc.clone(),
@@ -418,12 +478,16 @@ impl Bridge {
             stop,
             offset_ns: AtomicI64::new(i64::MIN),
             outputs,
+            services,
+            pending: Mutex::new(Some(rx)),
         });
         let mut bridge = Bridge {
             session,
             shared,
             _node_token: node_token,
             node_token_key,
+            _queryables: queryables,
+            _service_tokens: service_tokens,
             threads: Vec::new(),
         };
         let want = |names: &[&str]| names.iter().any(|n| bridge.shared.output(n).is_some());
@@ -442,6 +506,9 @@ impl Bridge {
         readers.push(("alignment", read_status));
         if want(&["image"]) {
             readers.push(("frame", read_frames));
+        }
+        if !bridge.shared.services.is_empty() {
+            readers.push(("control", serve_control));
         }
         for (name, f) in readers {
             let shared = bridge.shared.clone();
@@ -467,6 +534,11 @@ impl Bridge {
     /// The publishers.
     pub fn outputs(&self) -> &[Output] {
         &self.shared.outputs
+    }
+
+    /// The ROS 2 services.
+    pub fn services(&self) -> &[ServiceInfo] {
+        &self.shared.services
     }
 
     /// The counters.
@@ -686,4 +758,24 @@ fn read_frames(shared: &Shared) -> Result<(), IpcError> {
             }
         }
     })
+}
+
+/// The control thread: answers the services' requests with the daemon's
+/// control service, one at a time.
+fn serve_control(shared: &Shared) -> Result<(), IpcError> {
+    let Some(rx) = shared.pending.lock().ok().and_then(|mut p| p.take()) else {
+        return Ok(());
+    };
+    let ipc = open_ipc(shared, "control")?;
+    let client = ipc.control_client()?;
+    let serve = ControlLoop {
+        services: &shared.services,
+        timeout: Duration::from_secs_f64(shared.cfg.services.timeout_s.clamp(0.01, 60.0)),
+        answered: &shared.counters.requests,
+        refused: &shared.counters.refused,
+    };
+    serve.run(&rx, &shared.stop, WAIT_SLICE, |command, timeout| {
+        client.request(command, timeout)
+    });
+    Ok(())
 }

@@ -15,6 +15,7 @@
 //!   and sample attachments;
 //! - [`convert`]: layoutd's messages as ROS 2 messages (ROS time =
 //!   monotonic stamp + the daemon's `mono_to_unix_ns`);
+//! - [`service`]: the daemon's control service as ROS 2 services;
 //! - [`bridge`]: the running bridge.
 #![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
@@ -24,3 +25,4 @@ pub mod idl;
 pub mod keys;
 pub mod msgs;
 pub mod rate;
+pub mod service;

@@ -116,13 +116,15 @@ fn log_counts(bridge: &Bridge, what: &str) {
     let c = bridge.counters();
     let r = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
     tracing::info!(
-        "{what}: received={} published={} unmatched={} lost={} rate_limited={} failed={}",
+        "{what}: received={} published={} unmatched={} lost={} rate_limited={} failed={} requests={} refused={}",
         r(&c.received),
         r(&c.published),
         r(&c.unmatched),
         r(&c.lost),
         r(&c.rate_limited),
-        r(&c.failed)
+        r(&c.failed),
+        r(&c.requests),
+        r(&c.refused)
     );
 }
 
