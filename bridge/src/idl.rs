@@ -297,8 +297,12 @@ fn split_service(
         }
         out.push(d);
     }
-    let response = out.pop().ok_or_else(|| IdlError::Unknown(service.to_string()))?;
-    let request = out.pop().ok_or_else(|| IdlError::Unknown(service.to_string()))?;
+    let response = out
+        .pop()
+        .ok_or_else(|| IdlError::Unknown(service.to_string()))?;
+    let request = out
+        .pop()
+        .ok_or_else(|| IdlError::Unknown(service.to_string()))?;
     Ok((request, response))
 }
 
@@ -509,10 +513,7 @@ pub fn dds_type_name(type_name: &str) -> String {
 
 /// Every compiled-in type name (messages, then services).
 pub fn known_types() -> impl Iterator<Item = &'static str> {
-    DEFINITIONS
-        .iter()
-        .chain(SERVICES.iter())
-        .map(|(n, _)| *n)
+    DEFINITIONS.iter().chain(SERVICES.iter()).map(|(n, _)| *n)
 }
 
 #[cfg(test)]
@@ -571,7 +572,10 @@ mod tests {
     fn a_service_is_described_as_rosidl_describes_it() {
         let (main, referenced) = describe("std_srvs/srv/Trigger").unwrap();
         let names: Vec<&str> = main.fields.iter().map(|f| f.name.as_str()).collect();
-        assert_eq!(names, ["request_message", "response_message", "event_message"]);
+        assert_eq!(
+            names,
+            ["request_message", "response_message", "event_message"]
+        );
         let refs: Vec<&str> = referenced.iter().map(|d| d.type_name.as_str()).collect();
         assert_eq!(
             refs,
@@ -588,8 +592,14 @@ mod tests {
         assert_eq!(referenced[3].fields[0].field_type.type_id, 3);
         // The event holds at most one request and one response.
         let event = &referenced[2].fields;
-        assert_eq!((event[1].field_type.type_id, event[1].field_type.capacity), (97, 1));
-        assert_eq!(dds_type_name("std_srvs/srv/Trigger"), "std_srvs::srv::dds_::Trigger_");
+        assert_eq!(
+            (event[1].field_type.type_id, event[1].field_type.capacity),
+            (97, 1)
+        );
+        assert_eq!(
+            dds_type_name("std_srvs/srv/Trigger"),
+            "std_srvs::srv::dds_::Trigger_"
+        );
     }
 
     #[test]

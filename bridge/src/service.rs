@@ -22,8 +22,8 @@
 //! within `[bridge.services] timeout_s` the reply is `success = false` with
 //! the reason.
 
-use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::atomic::Ordering;
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use layoutd_ipc::transport::IpcError;

@@ -14,7 +14,18 @@
 //!   resumes without a restart, the gap shows in the samples' sequence
 //!   numbers and in the bridge's `unmatched` count;
 //! - `three_robots_one_wildcard`: three roots, three bridges named robot1..3,
-//!   one subscriber on `0/*/pose/**`: all three streams, none mixed.
+//!   one subscriber on `0/*/pose/**`: all three streams, none mixed;
+//! - `control_services_over_zenoh`: a Zenoh client of the test calls the
+//!   bridge's `~/status` and `~/realign` (std_srvs/srv/Trigger) as rmw_zenoh
+//!   does, a query with rmw_zenoh's attachment on the service key after the
+//!   `SS` tokens showed: replies carry the request's sequence number and
+//!   GID, decode (here and with `rosbags`) to the status `layoutctl status
+//!   --json` prints, and the realign is one the daemon performs (its
+//!   hypotheses dropped, its log says so); a query without the attachment is
+//!   refused with a reason;
+//! - `router_mode_joins_two_clients`: the bridge as the router
+//!   (`mode = "router"`): two plain Zenoh clients meet through it, and see
+//!   the bridge's node.
 //!
 //! Waits are on conditions with deadlines, never sleeps.
 
@@ -165,10 +176,16 @@ impl Env {
 
     /// `layoutd-bridge` for this root, named `robot`, connecting to `connect`.
     fn bridge(&self, robot: &str, connect: &str) -> (Proc, Receiver<String>) {
+        self.bridge_with(robot, &["--connect", connect])
+    }
+
+    /// `layoutd-bridge` for this root, named `robot`, with more flags.
+    fn bridge_with(&self, robot: &str, flags: &[&str]) -> (Proc, Receiver<String>) {
         let mut child = Command::new(env!("CARGO_BIN_EXE_layoutd-bridge"))
             .arg("--config")
             .arg(self.config())
-            .args(["--robot", robot, "--connect", connect])
+            .args(["--robot", robot])
+            .args(flags)
             .env("RUST_LOG", "info,zenoh=warn")
             .env_remove("NOTIFY_SOCKET")
             .stdout(Stdio::null())
@@ -602,9 +619,9 @@ fn delivers_scans_poses_and_map() {
     bridge.wait_exit(LIMIT);
 }
 
-/// Decodes every sample with the Python `rosbags` CDR reader and compares
-/// the poses with layoutd's.
-fn python_check(dir: &Path, all: &[Got], published: &BTreeMap<u64, AlignedPose>) {
+/// The venv's python with `rosbags`, made once per target dir; None (and
+/// why, printed) when python3 or its venv module is not there.
+fn rosbags_python() -> Option<PathBuf> {
     let missing = match Command::new("python3")
         .args(["-c", "import venv, ensurepip"])
         .output()
@@ -617,7 +634,7 @@ fn python_check(dir: &Path, all: &[Got], published: &BTreeMap<u64, AlignedPose>)
     };
     if let Some(why) = missing {
         println!("skipped the rosbags decoding: {why}");
-        return;
+        return None;
     }
     let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bridge-rosbags-venv");
     let python = venv.join("bin/python");
@@ -649,6 +666,15 @@ fn python_check(dir: &Path, all: &[Got], published: &BTreeMap<u64, AlignedPose>)
             String::from_utf8_lossy(&out.stderr)
         );
     }
+    Some(python)
+}
+
+/// Decodes every sample with the Python `rosbags` CDR reader and compares
+/// the poses with layoutd's.
+fn python_check(dir: &Path, all: &[Got], published: &BTreeMap<u64, AlignedPose>) {
+    let Some(python) = rosbags_python() else {
+        return;
+    };
     // The samples (key, hex payload) and layoutd's poses as JSON lines.
     let mut text = String::new();
     for g in all {
@@ -787,16 +813,356 @@ fn three_robots_one_wildcard() {
     drop(procs);
 }
 
+// ------------------------------------------------------- services, router
+
+/// A plain Zenoh client connecting to `port` on loopback.
+fn client_session(port: u16) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"client\"").expect("mode");
+    c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        .expect("connect");
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .expect("scouting");
+    zenoh::open(c).wait().expect("client session")
+}
+
+fn liveliness_of(session: &zenoh::Session) -> Vec<String> {
+    let replies = session
+        .liveliness()
+        .get("@ros2_lv/**")
+        .timeout(Duration::from_secs(2))
+        .wait()
+        .expect("liveliness get");
+    let mut out = Vec::new();
+    while let Ok(r) = replies.recv() {
+        if let Ok(s) = r.result() {
+            out.push(s.key_expr().to_string());
+        }
+    }
+    out
+}
+
+/// One service reply: the payload and the attachment, or the error reply's text.
+type Answer = Result<(Vec<u8>, Vec<u8>), String>;
+
+/// A ROS 2 service call as rmw_zenoh's client makes it: a query on the
+/// service key with the CDR request and (unless `attachment` is None) the
+/// attachment; the first reply.
+fn call(session: &zenoh::Session, key: &str, attachment: Option<Vec<u8>>) -> Answer {
+    // std_srvs/srv/Trigger_Request: CDR_LE header and the placeholder byte.
+    let mut get = session
+        .get(key.to_string())
+        .payload(vec![0u8, 1, 0, 0, 0])
+        .timeout(Duration::from_secs(10));
+    if let Some(a) = attachment {
+        get = get.attachment(a);
+    }
+    let replies = get.wait().expect("get");
+    let reply = replies
+        .recv()
+        .unwrap_or_else(|e| panic!("no reply from {key}: {e}"));
+    match reply.result() {
+        Ok(sample) => Ok((
+            sample.payload().to_bytes().to_vec(),
+            sample
+                .attachment()
+                .map(|a| a.to_bytes().to_vec())
+                .unwrap_or_default(),
+        )),
+        Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+    }
+}
+
+/// Calls `key` with sequence number `seq` and checks the reply's attachment
+/// (the request's sequence number and GID, a source time after the call
+/// started); returns the serialized response and its decoding.
+fn trigger(
+    session: &zenoh::Session,
+    key: &str,
+    seq: i64,
+    gid: [u8; 16],
+) -> (Vec<u8>, layoutd_bridge::msgs::TriggerResponse) {
+    let t0 = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock")
+        .as_nanos() as i64;
+    let request = layoutd_bridge::keys::attachment(seq, t0, &gid).to_vec();
+    let (payload, attachment) = call(session, key, Some(request)).expect("a reply, not an error");
+    let (rseq, rts, rgid) =
+        parse_attachment(&attachment).expect("rmw_zenoh attachment on the reply");
+    assert_eq!((rseq, rgid), (seq, gid), "reply attachment of {key}");
+    assert!(rts >= t0, "reply source time {rts} before the request {t0}");
+    let decoded = layoutd_bridge::msgs::decode(&payload).expect("Trigger_Response");
+    (payload, decoded)
+}
+
+fn control_services_over_zenoh() {
+    use layoutd_bridge::idl::type_hash;
+    use layoutd_ipc::ControlCommand;
+
+    let env = Env::new("services", false);
+    let port = free_port();
+    // What layoutctl reads: the daemon's control service and its status topic.
+    let ipc = Ipc::open_with(&env.root, &IpcOptions::new("bridge-test-services")).expect("ipc");
+    let statuses = ipc.alignment_subscriber().expect("alignment subscriber");
+    let control = ipc.control_client().expect("control client");
+    let _layoutd = env.layoutd();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let (mut bridge, brx) = env.bridge_with("robot1", &["--listen", &listen]);
+    wait_line(&brx, "ready zid=", LIMIT);
+    let client = client_session(port);
+
+    let hash = type_hash("std_srvs/srv/Trigger").expect("hash");
+    let key =
+        |name: &str| format!("0/robot1/layoutd_bridge/{name}/std_srvs::srv::dds_::Trigger_/{hash}");
+    // `ros2 service list` finds the services by their SS tokens.
+    for name in ["status", "realign"] {
+        let want = format!(
+            "/SS/%/%robot1/layoutd_bridge/%robot1%layoutd_bridge%{name}/\
+             std_srvs::srv::dds_::Trigger_/{hash}/::,10:,:,:,,"
+        );
+        let t0 = Instant::now();
+        while !liveliness_of(&client).iter().any(|k| k.ends_with(&want)) {
+            assert!(
+                t0.elapsed() < LIMIT,
+                "no SS token ending {want}: {:#?}",
+                liveliness_of(&client)
+            );
+        }
+    }
+
+    // A query without rmw_zenoh's attachment is refused, saying why.
+    let err = call(&client, &key("status"), None).expect_err("refused");
+    assert!(err.contains("attachment"), "{err}");
+
+    // The daemon's control server is up when it answers layoutctl's request.
+    let t0 = Instant::now();
+    while control
+        .request(ControlCommand::Status, Duration::from_secs(1))
+        .is_err()
+    {
+        assert!(
+            t0.elapsed() < LIMIT,
+            "layoutd's control service never answered"
+        );
+    }
+
+    let gid = [0x5au8; 16];
+    let mut raw = Vec::new();
+    // ~/status while the daemon has seen nothing yet.
+    let (bytes, before) = trigger(&client, &key("status"), 1, gid);
+    raw.push(bytes);
+    assert!(before.success, "{}", before.message);
+    let doc: serde_json::Value = serde_json::from_str(&before.message).expect("JSON message");
+    assert_eq!(doc["ok"], true);
+    let expected = layoutctl::json::alignment(
+        &control
+            .request(ControlCommand::Status, Duration::from_secs(5))
+            .expect("status over iceoryx2")
+            .status,
+    );
+    let keys_of = |v: &serde_json::Value| -> Vec<String> {
+        v.as_object().expect("object").keys().cloned().collect()
+    };
+    assert_eq!(
+        keys_of(&doc["status"]),
+        keys_of(&expected),
+        "layoutctl's keys"
+    );
+
+    // Let the daemon find an alignment (leave `searching`), then stop the replay.
+    let mut replay = env.replay(true);
+    let t0 = Instant::now();
+    let mut found = false;
+    while !found {
+        assert!(t0.elapsed() < LIMIT, "the daemon never left `searching`");
+        while let Some(st) = statuses.receive().expect("receive") {
+            found |= st.payload().state != layoutd_ipc::AlignmentState::Searching as u32
+                && st.payload().has_hypothesis != 0;
+        }
+        let _ = statuses.wait(Duration::from_millis(200)).expect("wait");
+    }
+    replay.term();
+    replay.wait_exit(LIMIT);
+    let (bytes, aligned) = trigger(&client, &key("status"), 2, gid);
+    raw.push(bytes);
+    let doc: serde_json::Value = serde_json::from_str(&aligned.message).expect("JSON message");
+    let state_before = doc["status"]["state"].as_str().expect("state").to_string();
+    assert!(
+        state_before != "searching" && state_before != "realigning",
+        "{doc}"
+    );
+
+    // ~/realign: the daemon drops its hypotheses, as for `layoutctl realign`.
+    let (bytes, realign) = trigger(&client, &key("realign"), 3, gid);
+    raw.push(bytes);
+    assert!(realign.success, "{}", realign.message);
+    let doc: serde_json::Value = serde_json::from_str(&realign.message).expect("JSON message");
+    assert_eq!(doc["message"], "re-alignment started", "{doc}");
+    let state = doc["status"]["state"].as_str().expect("state").to_string();
+    assert!(
+        state == "realigning" || state == "searching",
+        "state after realign: {state} (before: {state_before})"
+    );
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(env.dir.join("layoutd.log"))
+        .unwrap_or_default()
+        .contains("re-alignment requested over the control service")
+    {
+        assert!(t0.elapsed() < LIMIT, "the daemon did not log the realign");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+
+    // ~/status now says what layoutctl status says: the same document but
+    // for the stamps (each answer is stamped when made).
+    let mut matched = false;
+    for seq in 4..10 {
+        let (bytes, after) = trigger(&client, &key("status"), seq, gid);
+        raw.push(bytes);
+        let mut doc: serde_json::Value = serde_json::from_str(&after.message).expect("JSON");
+        let mut expected = layoutctl::json::alignment(
+            &control
+                .request(ControlCommand::Status, Duration::from_secs(5))
+                .expect("status over iceoryx2")
+                .status,
+        );
+        // Through the same JSON text as the reply (serde_json's default
+        // float parser may move the last digit of a double).
+        expected = serde_json::from_str(&expected.to_string()).expect("JSON");
+        for v in [&mut doc["status"], &mut expected] {
+            let o = v.as_object_mut().expect("object");
+            o.remove("stamp_ns");
+            o.remove("mono_to_unix_ns");
+        }
+        if doc["status"] == expected {
+            assert_eq!(doc["status"]["state"], state.as_str());
+            matched = true;
+            break;
+        }
+        println!(
+            "status moved between the two reads, again:\n{}\n{expected}",
+            doc["status"]
+        );
+    }
+    assert!(matched, "~/status never equalled layoutctl's status");
+
+    // The responses decoded by rosbags: the same values.
+    if let Some(python) = rosbags_python() {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/decode_trigger.py");
+        let hex: Vec<String> = raw
+            .iter()
+            .map(|b| b.iter().map(|x| format!("{x:02x}")).collect())
+            .collect();
+        let out = Command::new(&python)
+            .arg(script)
+            .args(&hex)
+            .output()
+            .expect("python");
+        assert!(
+            out.status.success(),
+            "rosbags decoding failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("json line"))
+            .collect();
+        assert_eq!(lines.len(), raw.len());
+        for (line, b) in lines.iter().zip(&raw) {
+            let ours: layoutd_bridge::msgs::TriggerResponse =
+                layoutd_bridge::msgs::decode(b).expect("decode");
+            assert_eq!(line["success"], ours.success);
+            assert_eq!(line["message"], ours.message.as_str());
+        }
+        println!("rosbags decoded {} Trigger responses alike", lines.len());
+    }
+
+    bridge.term();
+    let line = wait_line(&brx, "exiting:", LIMIT);
+    assert!(line.contains(&format!("requests={}", raw.len())), "{line}");
+    assert!(line.contains("refused=1"), "{line}");
+    bridge.wait_exit(LIMIT);
+}
+
+fn router_mode_joins_two_clients() {
+    let env = Env::new("router", false);
+    let port = free_port();
+    let _layoutd = env.layoutd();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let (mut bridge, brx) = env.bridge_with("robot1", &["--mode", "router", "--listen", &listen]);
+    let ready = wait_line(&brx, "ready zid=", LIMIT);
+    let zid = ready
+        .split("zid=")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .expect("zid")
+        .to_string();
+    let a = client_session(port);
+    let b = client_session(port);
+    // Each client's session is joined to the bridge as to a router (a peer
+    // would show among the peers, not the routers).
+    for s in [&a, &b] {
+        let routers: Vec<String> = s
+            .info()
+            .routers_zid()
+            .wait()
+            .map(|z| z.to_string())
+            .collect();
+        assert_eq!(routers, std::slice::from_ref(&zid), "the clients' routers");
+    }
+    let (tx, rx) = mpsc::channel();
+    let tx = Mutex::new(tx);
+    let _sub = a
+        .declare_subscriber("router-test/**")
+        .callback(move |s| {
+            let _ = tx.lock().map(|t| t.send(s.payload().to_bytes().to_vec()));
+        })
+        .wait()
+        .expect("subscriber");
+    // The router propagates the subscription to b; put until one arrives.
+    let t0 = Instant::now();
+    let got = loop {
+        assert!(
+            t0.elapsed() < LIMIT,
+            "the clients never met through the bridge"
+        );
+        b.put("router-test/hello", b"from b".to_vec())
+            .wait()
+            .expect("put");
+        if let Ok(p) = rx.recv_timeout(Duration::from_millis(200)) {
+            break p;
+        }
+    };
+    assert_eq!(got, b"from b");
+    // Both clients see the bridge's node through it, as rmw_zenoh's nodes would.
+    for s in [&a, &b] {
+        let t0 = Instant::now();
+        while !liveliness_of(s)
+            .iter()
+            .any(|k| k.ends_with("/NN/%/%robot1/layoutd_bridge"))
+        {
+            assert!(t0.elapsed() < LIMIT, "no node token through the router");
+        }
+    }
+    bridge.term();
+    bridge.wait_exit(LIMIT);
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
     if let Some(code) = child_main(&args) {
         return code;
     }
     let filter = args.iter().skip(1).find(|a| !a.starts_with('-')).cloned();
-    let tests: [(&str, fn()); 3] = [
+    let tests: [(&str, fn()); 5] = [
         ("delivers_scans_poses_and_map", delivers_scans_poses_and_map),
         ("relay_cut_then_restored", relay_cut_then_restored),
         ("three_robots_one_wildcard", three_robots_one_wildcard),
+        ("control_services_over_zenoh", control_services_over_zenoh),
+        (
+            "router_mode_joins_two_clients",
+            router_mode_joins_two_clients,
+        ),
     ];
     let mut failed = 0;
     let mut ran = 0;
