@@ -18,9 +18,22 @@
 //!   and from `getrusage(RUSAGE_CHILDREN)` over its whole life (start-up
 //!   and shutdown included).
 //!
+//! `cargo bench -p layoutd-bridge --bench bridge -- attached`: the daemon's
+//! scan-to-pose latency without and with the bridge attached, in the same
+//! run, as daemon/benches/latency.rs `attached` measures it for the
+//! recorder and the viewer: a real layoutd (this binary's `--layoutd`
+//! mode, the daemon's code) at its unit's SCHED_FIFO 10 (`chrt`; needs
+//! root; `LAYOUTD_BENCH_SCHED=none` leaves the default policy), this
+//! thread publishing the simulator's 1920x1080 keyframes (frame, then
+//! scan, 100 ms apart) at the LiDAR driver's SCHED_FIFO 11, and phases of
+//! [`ATTACHED_PHASE_KEYFRAMES`] keyframes alternating without and with
+//! `layoutd-bridge` (every default topic, a Zenoh subscriber on
+//! everything), twice each; each phase's median / p99 / max.
+//!
 //! The bridge runs as its unit runs it: SCHED_OTHER (a `pre_exec` resets
-//! whatever policy the bench thread has) at nice 5 (`Nice=5` in
-//! systemd/layoutd-bridge.service).
+//! whatever policy the bench thread has, FIFO 11 in `attached`) at nice 5
+//! (`Nice=5` in systemd/layoutd-bridge.service), so it never preempts the
+//! daemon.
 
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -30,10 +43,10 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use criterion::Criterion;
-use layoutd_ipc::transport::{Ipc, IpcOptions};
+use layoutd_ipc::transport::{FrameGeometry, Ipc, IpcOptions};
 use layoutd_ipc::{
-    AlignedPose, AlignmentStatus, LidarSample, ScanHeader, ScanMode, SAMPLE_FLAG_NO_RETURN,
-    SCHEMA_VERSION,
+    AlignedPose, AlignmentStatus, FrameHeader, LidarSample, ScanHeader, ScanMode, FOURCC_GREY,
+    SAMPLE_FLAG_NO_RETURN, SCHEMA_VERSION,
 };
 use layoutd_sim::{Scenario, Simulator};
 use zenoh::Wait;
@@ -50,6 +63,18 @@ const PROBE_SPACING: Duration = Duration::from_millis(10);
 const PROBE_LIMIT: Duration = Duration::from_secs(2);
 /// The bridge's nice value (its unit's `Nice=`).
 const UNIT_NICE: i32 = 5;
+/// Keyframes per phase of `attached`.
+const ATTACHED_PHASE_KEYFRAMES: usize = 150;
+/// Keyframes of the simulator's room played forth and back in `attached`.
+const ATTACHED_KEYFRAMES: usize = 24;
+/// layoutd's real-time priority (systemd/layoutd.service).
+const DAEMON_FIFO_PRIORITY: &str = "10";
+/// The LiDAR driver's (systemd/layoutd-rplidar.service): the bench thread's.
+const DRIVER_FIFO_PRIORITY: i32 = 11;
+/// Wall-clock spacing of `attached`'s keyframes (1.5 m/s, 15 cm apart).
+const KEYFRAME_INTERVAL: Duration = Duration::from_millis(100);
+/// Monotonic spacing of `attached`'s keyframe stamps.
+const STEP_NS: u64 = 200_000_000;
 
 /// One received Zenoh sample: its key and payload, and when it arrived.
 struct Got {
@@ -143,7 +168,8 @@ impl BridgeChild {
         // Fields after the command name (which is in parentheses).
         let rest = &text[text.rfind(')').expect("stat format") + 2..];
         let f: Vec<&str> = rest.split_whitespace().collect();
-        let ticks: u64 = f[11].parse::<u64>().expect("utime") + f[12].parse::<u64>().expect("stime");
+        let ticks: u64 =
+            f[11].parse::<u64>().expect("utime") + f[12].parse::<u64>().expect("stime");
         // SAFETY: sysconf has no preconditions.
         let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
         Duration::from_secs_f64(ticks as f64 / hz)
@@ -285,7 +311,254 @@ fn write_config(dir: &Path, root: &str, scan_rate_hz: f64) -> PathBuf {
     path
 }
 
+/// The daemon's code as a child process (`--layoutd CONFIG`), as
+/// bridge/tests/e2e_bridge.rs runs it.
+fn layoutd_main(path: &Path) -> ExitCode {
+    let config = match layoutd_config::check_file(path) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(2);
+        }
+    };
+    let log = layoutd::daemon::logging::init(config.log.level);
+    let overrides = layoutd::daemon::Overrides::default();
+    match layoutd::daemon::run(config, path, &overrides, &log) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("layoutd: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// One keyframe of `attached`: the scan and the frame.
+struct Keyframe {
+    samples: Vec<LidarSample>,
+    pixels: Vec<u8>,
+}
+
+/// `attached`: the daemon's scan-to-pose latency without and with the bridge.
+fn attached() -> ExitCode {
+    let pid = std::process::id();
+    let dir = std::env::temp_dir().join(format!("layoutd-bridge-bench-attached-{pid}"));
+    let root = format!("layoutd-bridge-bench/attached-{pid}");
+    std::fs::create_dir_all(dir.join("state")).expect("bench dir");
+    let config = dir.join("layoutd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[ipc]\nroot = \"{root}\"\n\n[log]\nlevel = \"warn\"\n\n\
+             [daemon]\nstate_dir = \"state\"\nstale_sensor_timeout_s = 60.0\n\n\
+             [daemon.keyframe]\ndistance_m = 0.05\nrotation_rad = 0.05\n"
+        ),
+    )
+    .expect("config");
+    let sim = Simulator::new(Scenario::builtin("room").expect("room")).expect("simulator");
+    let k = sim.intrinsics();
+    let (w, h) = (k.width, k.height);
+    eprintln!("rendering {ATTACHED_KEYFRAMES} keyframes at {w}x{h} ...");
+    let keyframes: Vec<Keyframe> = sim
+        .keyframes()
+        .iter()
+        .take(ATTACHED_KEYFRAMES)
+        .map(|kf| {
+            let t = kf.arrive_ns;
+            let scan = sim.scan_at(t);
+            Keyframe {
+                samples: scan
+                    .samples
+                    .iter()
+                    .map(|s| LidarSample {
+                        angle_rad: s.angle as f32,
+                        range_m: s.range as f32,
+                        offset_ns: s.t_ns.saturating_sub(scan.start_ns) as u32,
+                        quality: s.quality,
+                        flags: if s.range > 0.0 {
+                            0
+                        } else {
+                            SAMPLE_FLAG_NO_RETURN
+                        },
+                        _reserved: 0,
+                    })
+                    .collect(),
+                pixels: sim.frame_at(t).pixels,
+            }
+        })
+        .collect();
+    let log = std::fs::File::create(dir.join("layoutd.log")).expect("log");
+    let mut daemon = Command::new(std::env::current_exe().expect("bench exe"))
+        .arg("--layoutd")
+        .arg(&config)
+        .env_remove("NOTIFY_SOCKET")
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .expect("spawn layoutd");
+    // The far side first: its threads stay at the default policy.
+    let far = Far::open("0/benchbot/**");
+    let sched = std::env::var("LAYOUTD_BENCH_SCHED").unwrap_or_else(|_| "fifo".into());
+    if sched != "none" {
+        let ok = Command::new("chrt")
+            .args(["--fifo", "--all-tasks", "--pid", DAEMON_FIFO_PRIORITY])
+            .arg(daemon.id().to_string())
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(
+            ok,
+            "chrt --fifo {DAEMON_FIFO_PRIORITY} on layoutd failed (needs root)"
+        );
+        let param = libc::sched_param {
+            sched_priority: DRIVER_FIFO_PRIORITY,
+        };
+        // SAFETY: this thread's own scheduling; `param` is valid.
+        let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        assert_eq!(r, 0, "SCHED_FIFO for the bench thread (needs root)");
+    }
+    let ipc = Ipc::open_with(&root, &IpcOptions::new("bridge-bench-attached")).expect("ipc");
+    let scans = ipc.scan_publisher().expect("scan publisher");
+    let frames = ipc
+        .frame_publisher(FrameGeometry {
+            width: w,
+            height: h,
+            bytes_per_pixel: 1,
+        })
+        .expect("frame publisher");
+    let poses = ipc.pose_subscriber().expect("pose subscriber");
+    let mut step = 0u64;
+    let mut index = 0usize;
+    let mut forward = true;
+    let mut last_publish: Option<Instant> = None;
+    let mut one = || -> Option<Duration> {
+        step += 1;
+        let kf = &keyframes[index];
+        if forward && index + 1 == keyframes.len() {
+            forward = false;
+        } else if !forward && index == 0 {
+            forward = true;
+        }
+        index = if forward { index + 1 } else { index - 1 };
+        let mid = 1_000_000_000_000 + step * STEP_NS;
+        if let Some(last) = last_publish {
+            let next = last + KEYFRAME_INTERVAL;
+            let now = Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
+            }
+        }
+        let fh = FrameHeader {
+            schema_version: SCHEMA_VERSION,
+            sequence: step,
+            stamp_ns: mid,
+            width: w,
+            height: h,
+            stride: w,
+            fourcc: FOURCC_GREY,
+            payload_len: u64::from(w * h),
+            ..Default::default()
+        };
+        frames.publish_copy(&fh, &kf.pixels).expect("frame");
+        let sh = ScanHeader {
+            schema_version: SCHEMA_VERSION,
+            sequence: step,
+            stamp_start_ns: mid - STEP_NS / 4,
+            stamp_end_ns: mid + STEP_NS / 4,
+            sample_count: kf.samples.len() as u32,
+            scan_mode: ScanMode::Replay as u32,
+            ..Default::default()
+        };
+        let t0 = Instant::now();
+        last_publish = Some(t0);
+        scans.publish_copy(&sh, &kf.samples).expect("scan");
+        let deadline = t0 + Duration::from_secs(3);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return None;
+            }
+            if let Some(p) = poses.receive_timeout(left).expect("receive") {
+                if p.payload().stamp_ns == mid {
+                    return Some(t0.elapsed());
+                }
+            }
+        }
+    };
+    // Warm up: the daemon's first keyframes, subscriptions connected.
+    for _ in 0..6 {
+        let _ = one();
+    }
+    println!(
+        "attached bench: layoutd at {}, the bridge at SCHED_OTHER nice {UNIT_NICE}",
+        if sched == "none" {
+            "the default policy".to_string()
+        } else {
+            format!("SCHED_FIFO {DAEMON_FIFO_PRIORITY} (chrt)")
+        }
+    );
+    for phase in 0..4 {
+        let with = phase % 2 == 1;
+        let bridge = with.then(|| {
+            let b = BridgeChild::start(&config, &root, far.port);
+            // Attached once its first sample (the status, the map) arrives.
+            let _ = far.rx.recv_timeout(Duration::from_secs(30));
+            b
+        });
+        let mut l = Vec::with_capacity(ATTACHED_PHASE_KEYFRAMES);
+        let mut no_pose = 0;
+        let mut delivered = 0usize;
+        let cpu0 = bridge.as_ref().map(BridgeChild::cpu);
+        let t_phase = Instant::now();
+        for _ in 0..ATTACHED_PHASE_KEYFRAMES {
+            match one() {
+                Some(d) => l.push(d),
+                None => no_pose += 1,
+            }
+            delivered += far.rx.try_iter().count();
+        }
+        let secs = t_phase.elapsed().as_secs_f64();
+        let cpu = bridge
+            .as_ref()
+            .zip(cpu0)
+            .map(|(b, c0)| b.cpu().saturating_sub(c0));
+        if let Some(b) = bridge {
+            let _ = b.stop();
+        }
+        let name = if with {
+            "bridge attached"
+        } else {
+            "nothing attached"
+        };
+        let n = l.len();
+        match summary(&mut l) {
+            Some((med, p99, max)) => println!(
+                "phase {}: {name:<16} median {med:.1} ms, p99 {p99:.1} ms, max {max:.1} ms \
+                 over {n} keyframes, {no_pose} without a pose",
+                phase + 1
+            ),
+            None => println!("phase {}: {name}: no poses", phase + 1),
+        }
+        if let Some(cpu) = cpu {
+            println!(
+                "  bridge: {delivered} samples delivered, {:.2} CPU s per minute",
+                cpu.as_secs_f64() / secs * 60.0
+            );
+        }
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(daemon.id() as i32, libc::SIGTERM) };
+    let _ = daemon.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+    ExitCode::SUCCESS
+}
+
 fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("--layoutd") {
+        return layoutd_main(Path::new(&args[2]));
+    }
+    if args.iter().skip(1).any(|a| a == "attached") {
+        return attached();
+    }
     let pid = std::process::id();
     let dir = std::env::temp_dir().join(format!("layoutd-bridge-bench-{pid}"));
     let root = format!("layoutd-bridge-bench/{pid}");
@@ -304,7 +577,10 @@ fn main() -> ExitCode {
     let mut n = 0u64;
     let t0 = Instant::now();
     loop {
-        assert!(t0.elapsed() < Duration::from_secs(60), "the bridge never delivered");
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the bridge never delivered"
+        );
         n += 1;
         pose_pub.publish(&pose(n)).expect("pose");
         if far.rx.recv_timeout(Duration::from_millis(200)).is_ok() {
@@ -416,7 +692,10 @@ fn main() -> ExitCode {
     let t0 = Instant::now();
     let mut k = 1_000_000u64;
     loop {
-        assert!(t0.elapsed() < Duration::from_secs(60), "the bridge never delivered");
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the bridge never delivered"
+        );
         k += 1;
         pose_pub.publish(&pose(k)).expect("pose");
         if far.rx.recv_timeout(Duration::from_millis(200)).is_ok() {
@@ -440,7 +719,7 @@ fn main() -> ExitCode {
             .publish_copy(&scan_header(scans_sent, samples.len()), samples)
             .expect("scan");
         scans_sent += 1;
-        if scans_sent % SCANS_PER_KEYFRAME == 0 {
+        if scans_sent.is_multiple_of(SCANS_PER_KEYFRAME) {
             k += 1;
             pose_pub.publish(&pose(k)).expect("pose");
             status_pub.publish(&status(k)).expect("status");
@@ -449,8 +728,8 @@ fn main() -> ExitCode {
     }
     let secs = start.elapsed().as_secs_f64();
     let during = bridge.cpu().saturating_sub(cpu0);
-    delivered += std::iter::from_fn(|| far.rx.recv_timeout(Duration::from_millis(500)).ok())
-        .count();
+    delivered +=
+        std::iter::from_fn(|| far.rx.recv_timeout(Duration::from_millis(500)).ok()).count();
     let life = bridge.stop();
     println!(
         "bridge CPU at 10 Hz scans ({} samples each) + 5 Hz keyframe poses and status, \

@@ -228,6 +228,9 @@ pub fn zenoh_config(cfg: &BridgeConfig) -> Result<zenoh::Config, BridgeError> {
     Ok(z)
 }
 
+/// Service requests that may wait for the control thread.
+const SERVICE_QUEUE: usize = 16;
+
 /// What a running bridge shares with its threads.
 struct Shared {
     cfg: BridgeConfig,
@@ -428,7 +431,9 @@ impl Bridge {
             });
         }
         // The control services, entity ids after the publishers'.
-        let (tx, rx) = mpsc::channel::<Pending>();
+        // Requests wait for the control thread in a bounded queue: a flood
+        // of queries is refused with an error reply instead of growing it.
+        let (tx, rx) = mpsc::sync_channel::<Pending>(SERVICE_QUEUE);
         let mut services = Vec::new();
         let mut queryables = Vec::new();
         let mut service_tokens = Vec::new();
@@ -446,13 +451,23 @@ impl Bridge {
             let token_key =
                 node.service_token(entity_id, &fq_name, &dds, &hash, &keys::Qos::SERVICES);
             let tx = tx.clone();
+            let refused = counters.clone();
+            let busy_name = fq_name.clone();
             // rmw_zenoh declares its service queryables complete.
             let queryable = session
                 .declare_queryable(key.clone())
                 .complete(true)
-                .callback(move |q| {
+                .callback(move |q| match tx.try_send((index, q)) {
+                    Ok(()) => {}
+                    Err(mpsc::TrySendError::Full((_, q))) => {
+                        refused.refused.fetch_add(1, Ordering::Relaxed);
+                        let why = format!(
+                            "{busy_name}: {SERVICE_QUEUE} requests already wait for layoutd; try again"
+                        );
+                        let _ = q.reply_err(why).wait();
+                    }
                     // The control thread is gone only at shutdown.
-                    let _ = tx.send((index, q));
+                    Err(mpsc::TrySendError::Disconnected(_)) => {}
                 })
                 .wait()
                 .map_err(|e| BridgeError::Declare {
