@@ -89,9 +89,9 @@ pub enum IdlError {
     #[error("no definition of {0} (known: bridge/msg/<package>/<Type>.msg)")]
     Unknown(String),
     /// A line of a definition that does not parse.
-    #[error("{type_name}.msg line {line}: {message}: {text:?}")]
+    #[error("{type_name}.{} line {line}: {message}: {text:?}", file_kind(.type_name))]
     Syntax {
-        /// `package/msg/Type`.
+        /// `package/msg/Type` or `package/srv/Type`.
         type_name: String,
         /// 1-based line number.
         line: usize,
@@ -100,6 +100,15 @@ pub enum IdlError {
         /// What is wrong.
         message: String,
     },
+}
+
+/// The definition file's kind of a type (`msg` or `srv`), for messages.
+fn file_kind(type_name: &str) -> &'static str {
+    if type_name.contains("/srv/") {
+        "srv"
+    } else {
+        "msg"
+    }
 }
 
 /// `type_description_interfaces/msg/FieldType` ids of the scalar types.
@@ -609,7 +618,7 @@ mod tests {
         let err = split_service("x/srv/Y", "int32 a\n---\nfloat64\n").unwrap_err();
         assert_eq!(
             err.to_string(),
-            "x/srv/Y.msg line 3: expected `TYPE NAME`: \"float64\""
+            "x/srv/Y.srv line 3: expected `TYPE NAME`: \"float64\""
         );
     }
 
