@@ -31,7 +31,7 @@ struct Cli {
     /// Overrides [bridge] robot (the ROS namespace).
     #[arg(long)]
     robot: Option<String>,
-    /// Overrides [bridge] mode: peer or client.
+    /// Overrides [bridge] mode: peer, client or router.
     #[arg(long)]
     mode: Option<String>,
     /// Overrides [bridge] connect (repeat for several endpoints).
@@ -68,8 +68,11 @@ fn main() -> ExitCode {
         config.bridge.mode = match m.as_str() {
             "peer" => ZenohMode::Peer,
             "client" => ZenohMode::Client,
+            "router" => ZenohMode::Router,
             other => {
-                eprintln!("layoutd-bridge: --mode {other:?}: must be \"peer\" or \"client\"");
+                eprintln!(
+                    "layoutd-bridge: --mode {other:?}: must be \"peer\", \"client\" or \"router\""
+                );
                 return ExitCode::from(2);
             }
         };
@@ -113,13 +116,15 @@ fn log_counts(bridge: &Bridge, what: &str) {
     let c = bridge.counters();
     let r = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
     tracing::info!(
-        "{what}: received={} published={} unmatched={} lost={} rate_limited={} failed={}",
+        "{what}: received={} published={} unmatched={} lost={} rate_limited={} failed={} requests={} refused={}",
         r(&c.received),
         r(&c.published),
         r(&c.unmatched),
         r(&c.lost),
         r(&c.rate_limited),
-        r(&c.failed)
+        r(&c.failed),
+        r(&c.requests),
+        r(&c.refused)
     );
 }
 
