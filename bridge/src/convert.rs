@@ -8,9 +8,11 @@
 //! one the daemon published ([`Clock`]).
 
 use layoutd_ipc::{
-    AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, FrameHeader, Layout, LidarSample,
-    LocalizationState, ScanHeader, FOURCC_GREY, FOURCC_RGB3, FOURCC_YUYV, SAMPLE_FLAG_NO_RETURN,
+    AlignedPose, AlignmentState, AlignmentStatus, FrameHeader, Layout, LidarSample, ScanHeader,
+    FOURCC_GREY, FOURCC_RGB3, FOURCC_YUYV, SAMPLE_FLAG_NO_RETURN,
 };
+
+use layoutd_ipc::codes::{localization_name, reason_name, state_name};
 
 use crate::msgs::*;
 
@@ -488,90 +490,10 @@ pub struct BridgeCounts {
     pub published: u64,
 }
 
-fn state_name(code: u32) -> &'static str {
-    match AlignmentState::from_code(code) {
-        Some(AlignmentState::Searching) => "searching",
-        Some(AlignmentState::Tracking) => "tracking",
-        Some(AlignmentState::Realigning) => "realigning",
-        Some(AlignmentState::Lost) => "lost",
-        Some(AlignmentState::Confirming) => "confirming",
-        None => "unknown",
-    }
-}
-
-fn reason_name(code: u32) -> &'static str {
-    match ConfirmReason::from_code(code) {
-        Some(ConfirmReason::None) => "none",
-        Some(ConfirmReason::TooFewPairs) => "too_few_pairs",
-        Some(ConfirmReason::TooFewDistinctTurns) => "too_few_distinct_turns",
-        Some(ConfirmReason::HandednessUndecided) => "handedness_undecided",
-        Some(ConfirmReason::RotationSigma) => "rotation_sigma",
-        Some(ConfirmReason::PositionSigma) => "position_sigma",
-        Some(ConfirmReason::HeightSigma) => "height_sigma",
-        None => "unknown",
-    }
-}
-
-fn localization_name(code: u32) -> &'static str {
-    match LocalizationState::from_code(code) {
-        Some(LocalizationState::Session) => "session",
-        Some(LocalizationState::Localizing) => "localizing",
-        Some(LocalizationState::Localized) => "localized",
-        Some(LocalizationState::Ambiguous) => "ambiguous",
-        None => "unknown",
-    }
-}
-
-fn handedness_name(code: u32) -> &'static str {
-    match code {
-        x if x == layoutd_ipc::Handedness::Upright as u32 => "upright",
-        x if x == layoutd_ipc::Handedness::Mirrored as u32 => "mirrored",
-        _ => "unknown",
-    }
-}
-
 /// The alignment status as the JSON object `layoutctl status --json` prints
-/// under `status` (the same keys and encodings: names for codes, null for
-/// a 3 sigma not yet known, the map id as 16 hex digits), so a ROS 2 client
-/// of `~/status` reads what an operator on the robot reads.
+/// under `status`: the same function (`layoutd_ipc::codes::alignment_json`).
 pub fn status_json(a: &AlignmentStatus) -> serde_json::Value {
-    let finite = |x: f64| {
-        if x.is_finite() {
-            serde_json::json!(x)
-        } else {
-            serde_json::Value::Null
-        }
-    };
-    serde_json::json!({
-        "topic": "alignment",
-        "schema_version": a.schema_version,
-        "state": state_name(a.state),
-        "keyframe_id": a.keyframe_id,
-        "stamp_ns": a.stamp_ns,
-        "epoch": a.epoch,
-        "keyframes_since_change": a.keyframes_since_change,
-        "dropped_keyframes": a.dropped_keyframes,
-        "has_hypothesis": a.has_hypothesis != 0,
-        "d": a.d,
-        "phi": a.phi,
-        "o": a.o,
-        "r_g": a.r_g,
-        "support": a.support,
-        "confidence": a.confidence,
-        "live_hypotheses": a.live_hypotheses,
-        "handedness": handedness_name(a.handedness),
-        "stale_lidar": a.stale_sensors & layoutd_ipc::STALE_LIDAR != 0,
-        "stale_camera": a.stale_sensors & layoutd_ipc::STALE_CAMERA != 0,
-        "reason": reason_name(a.reason),
-        "sigma3_rotation": finite(a.sigma3_rotation),
-        "sigma3_position": finite(a.sigma3_position),
-        "sigma3_height": finite(a.sigma3_height),
-        "mono_to_unix_ns": a.mono_to_unix_ns,
-        "map_id": format!("{:016x}", a.map_id),
-        "localization": localization_name(a.localization),
-        "layouts_skipped": a.layouts_skipped,
-        "labels_skipped": a.labels_skipped,
-    })
+    layoutd_ipc::codes::alignment_json(a)
 }
 
 /// The alignment status as a DiagnosticArray: level OK while tracking, WARN

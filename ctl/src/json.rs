@@ -1,10 +1,10 @@
 //! Messages as JSON (one object per line in `layoutctl echo --json`) and as
 //! one-line text. Frames and labels carry a payload checksum, never pixels.
 
+use layoutd_ipc::codes::{localization_name, map_id_string, state_name};
 use layoutd_ipc::{
-    fnv1a64, AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, FrameHeader, Handedness,
-    LabelsHeader, Layout, LidarSample, LocalizationState, ScanHeader, ScanMode, MAX_CORNERS,
-    MAX_REGION_VERTICES, MAX_WALLS,
+    fnv1a64, AlignedPose, AlignmentStatus, FrameHeader, LabelsHeader, Layout, LidarSample,
+    ScanHeader, ScanMode, MAX_CORNERS, MAX_REGION_VERTICES, MAX_WALLS,
 };
 use serde_json::{json, Value};
 
@@ -13,63 +13,6 @@ fn fourcc_str(code: u32) -> String {
         .iter()
         .map(|&b| if b.is_ascii_graphic() { b as char } else { '?' })
         .collect()
-}
-
-fn state_str(code: u32) -> &'static str {
-    match AlignmentState::from_code(code) {
-        Some(AlignmentState::Searching) => "searching",
-        Some(AlignmentState::Tracking) => "tracking",
-        Some(AlignmentState::Realigning) => "realigning",
-        Some(AlignmentState::Lost) => "lost",
-        Some(AlignmentState::Confirming) => "confirming",
-        None => "invalid",
-    }
-}
-
-fn reason_str(code: u32) -> &'static str {
-    match ConfirmReason::from_code(code) {
-        Some(ConfirmReason::None) => "none",
-        Some(ConfirmReason::TooFewPairs) => "too_few_pairs",
-        Some(ConfirmReason::TooFewDistinctTurns) => "too_few_distinct_turns",
-        Some(ConfirmReason::HandednessUndecided) => "handedness_undecided",
-        Some(ConfirmReason::RotationSigma) => "rotation_sigma",
-        Some(ConfirmReason::PositionSigma) => "position_sigma",
-        Some(ConfirmReason::HeightSigma) => "height_sigma",
-        None => "invalid",
-    }
-}
-
-/// A 3-sigma value: JSON has no NaN (none yet), so null.
-fn finite(x: f64) -> Value {
-    if x.is_finite() {
-        json!(x)
-    } else {
-        Value::Null
-    }
-}
-
-fn localization_str(code: u32) -> &'static str {
-    match LocalizationState::from_code(code) {
-        Some(LocalizationState::Session) => "session",
-        Some(LocalizationState::Localizing) => "localizing",
-        Some(LocalizationState::Localized) => "localized",
-        Some(LocalizationState::Ambiguous) => "ambiguous",
-        None => "invalid",
-    }
-}
-
-/// A map id as 16 hex digits: JSON readers that hold numbers as doubles
-/// (JavaScript) would round a 64-bit integer.
-fn map_id_str(id: u64) -> String {
-    format!("{id:016x}")
-}
-
-fn handedness_str(code: u32) -> &'static str {
-    match code {
-        x if x == Handedness::Upright as u32 => "upright",
-        x if x == Handedness::Mirrored as u32 => "mirrored",
-        _ => "unknown",
-    }
 }
 
 fn scan_mode_str(code: u32) -> &'static str {
@@ -146,7 +89,7 @@ pub fn pose(p: &AlignedPose) -> Value {
     json!({
         "topic": "pose",
         "schema_version": p.schema_version,
-        "alignment_state": state_str(p.alignment_state),
+        "alignment_state": state_name(p.alignment_state),
         "keyframe_id": p.keyframe_id,
         "stamp_ns": p.stamp_ns,
         "epoch": p.epoch,
@@ -156,8 +99,8 @@ pub fn pose(p: &AlignedPose) -> Value {
         "camera_position": p.camera_position,
         "camera_orientation": p.camera_orientation,
         "mono_to_unix_ns": p.mono_to_unix_ns,
-        "map_id": map_id_str(p.map_id),
-        "localization": localization_str(p.localization),
+        "map_id": map_id_string(p.map_id),
+        "localization": localization_name(p.localization),
     })
 }
 
@@ -172,8 +115,8 @@ pub fn layout(l: &Layout) -> Value {
         "keyframe_id": l.keyframe_id,
         "stamp_ns": l.stamp_ns,
         "epoch": l.epoch,
-        "map_id": map_id_str(l.map_id),
-        "localization": localization_str(l.localization),
+        "map_id": map_id_string(l.map_id),
+        "localization": localization_name(l.localization),
         "units": "m",
         "walls": walls.iter().map(|w| json!({"id": w.id, "support": w.support, "a": w.a, "b": w.b})).collect::<Vec<_>>(),
         "corners": corners,
@@ -181,38 +124,9 @@ pub fn layout(l: &Layout) -> Value {
     })
 }
 
-/// An alignment status.
+/// An alignment status (the one spelling: `layoutd_ipc::codes`).
 pub fn alignment(a: &AlignmentStatus) -> Value {
-    json!({
-        "topic": "alignment",
-        "schema_version": a.schema_version,
-        "state": state_str(a.state),
-        "keyframe_id": a.keyframe_id,
-        "stamp_ns": a.stamp_ns,
-        "epoch": a.epoch,
-        "keyframes_since_change": a.keyframes_since_change,
-        "dropped_keyframes": a.dropped_keyframes,
-        "has_hypothesis": a.has_hypothesis != 0,
-        "d": a.d,
-        "phi": a.phi,
-        "o": a.o,
-        "r_g": a.r_g,
-        "support": a.support,
-        "confidence": a.confidence,
-        "live_hypotheses": a.live_hypotheses,
-        "handedness": handedness_str(a.handedness),
-        "stale_lidar": a.stale_sensors & layoutd_ipc::STALE_LIDAR != 0,
-        "stale_camera": a.stale_sensors & layoutd_ipc::STALE_CAMERA != 0,
-        "reason": reason_str(a.reason),
-        "sigma3_rotation": finite(a.sigma3_rotation),
-        "sigma3_position": finite(a.sigma3_position),
-        "sigma3_height": finite(a.sigma3_height),
-        "mono_to_unix_ns": a.mono_to_unix_ns,
-        "map_id": map_id_str(a.map_id),
-        "localization": localization_str(a.localization),
-        "layouts_skipped": a.layouts_skipped,
-        "labels_skipped": a.labels_skipped,
-    })
+    layoutd_ipc::codes::alignment_json(a)
 }
 
 /// One human-readable line: the JSON's scalar fields, without big arrays.

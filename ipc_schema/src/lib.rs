@@ -30,6 +30,7 @@
 //! ```
 #![cfg_attr(not(test), deny(clippy::unwrap_used))]
 
+pub mod codes;
 pub mod lock;
 pub mod lockstep;
 mod map_messages;

@@ -28,9 +28,8 @@ use foxglove::Encode;
 use image::codecs::jpeg::JpegEncoder;
 use image::{imageops, ExtendedColorType, GrayImage, ImageBuffer, Rgb};
 use layoutd_ipc::{
-    AlignedPose, AlignmentState, AlignmentStatus, ConfirmReason, FrameHeader, Handedness,
-    LabelsHeader, Layout, LidarSample, LocalizationState, FOURCC_GREY, FOURCC_RGB3, FOURCC_YUYV,
-    MAX_CORNERS, MAX_REGION_VERTICES, MAX_WALLS, SAMPLE_FLAG_NO_RETURN,
+    AlignedPose, AlignmentStatus, FrameHeader, LabelsHeader, Layout, LidarSample, FOURCC_GREY,
+    FOURCC_RGB3, FOURCC_YUYV, MAX_CORNERS, MAX_REGION_VERTICES, MAX_WALLS, SAMPLE_FLAG_NO_RETURN,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3 as V3};
 use thiserror::Error;
@@ -609,86 +608,15 @@ pub fn labels(h: &LabelsHeader, pixels: &[u8], ts: Timestamp) -> RawImage {
     }
 }
 
-fn state_name(code: u32) -> &'static str {
-    match AlignmentState::from_code(code) {
-        Some(AlignmentState::Searching) => "searching",
-        Some(AlignmentState::Tracking) => "tracking",
-        Some(AlignmentState::Realigning) => "realigning",
-        Some(AlignmentState::Lost) => "lost",
-        Some(AlignmentState::Confirming) => "confirming",
-        None => "unknown",
-    }
-}
-
-fn reason_name(code: u32) -> &'static str {
-    match ConfirmReason::from_code(code) {
-        Some(ConfirmReason::None) => "none",
-        Some(ConfirmReason::TooFewPairs) => "too_few_pairs",
-        Some(ConfirmReason::TooFewDistinctTurns) => "too_few_distinct_turns",
-        Some(ConfirmReason::HandednessUndecided) => "handedness_undecided",
-        Some(ConfirmReason::RotationSigma) => "rotation_sigma",
-        Some(ConfirmReason::PositionSigma) => "position_sigma",
-        Some(ConfirmReason::HeightSigma) => "height_sigma",
-        None => "unknown",
-    }
-}
-
-fn localization_name(code: u32) -> &'static str {
-    match LocalizationState::from_code(code) {
-        Some(LocalizationState::Session) => "session",
-        Some(LocalizationState::Localizing) => "localizing",
-        Some(LocalizationState::Localized) => "localized",
-        Some(LocalizationState::Ambiguous) => "ambiguous",
-        None => "unknown",
-    }
-}
-
-fn finite(v: f64) -> serde_json::Value {
-    if v.is_finite() {
-        serde_json::json!(v)
-    } else {
-        serde_json::Value::Null
-    }
-}
-
-/// The alignment status as JSON (NaN as null).
+/// The alignment status as JSON (`layoutd_ipc::codes::alignment_json`, as
+/// `layoutctl echo --json` writes it).
 pub fn status_json(s: &AlignmentStatus) -> serde_json::Value {
-    let handedness = match s.handedness {
-        x if x == Handedness::Upright as u32 => "upright",
-        x if x == Handedness::Mirrored as u32 => "mirrored",
-        _ => "unknown",
-    };
-    serde_json::json!({
-        "state": state_name(s.state),
-        "reason": reason_name(s.reason),
-        "keyframe_id": s.keyframe_id,
-        "stamp_ns": s.stamp_ns,
-        "epoch": s.epoch,
-        "has_hypothesis": s.has_hypothesis != 0,
-        "d": finite(s.d),
-        "phi": finite(s.phi),
-        "o": [finite(s.o[0]), finite(s.o[1])],
-        "support": finite(s.support),
-        "confidence": finite(s.confidence),
-        "live_hypotheses": s.live_hypotheses,
-        "handedness": handedness,
-        "stale_lidar": s.stale_sensors & layoutd_ipc::STALE_LIDAR != 0,
-        "stale_camera": s.stale_sensors & layoutd_ipc::STALE_CAMERA != 0,
-        "sigma3_rotation": finite(s.sigma3_rotation),
-        "sigma3_position": finite(s.sigma3_position),
-        "sigma3_height": finite(s.sigma3_height),
-        "keyframes_since_change": s.keyframes_since_change,
-        "dropped_keyframes": s.dropped_keyframes,
-        "layouts_skipped": s.layouts_skipped,
-        "labels_skipped": s.labels_skipped,
-        "localization": localization_name(s.localization),
-        "map_id": s.map_id.to_string(),
-    })
+    layoutd_ipc::codes::alignment_json(s)
 }
 
 /// The JSON schema of [`status_json`].
 pub fn status_schema() -> SchemaDef {
-    const SCHEMA: &str = r#"{"title":"layoutd.AlignmentStatus","type":"object","properties":{"state":{"type":"string","enum":["searching","tracking","realigning","lost","confirming","unknown"]},"reason":{"type":"string"},"keyframe_id":{"type":"integer"},"stamp_ns":{"type":"integer"},"epoch":{"type":"integer"},"has_hypothesis":{"type":"boolean"},"d":{"type":["number","null"]},"phi":{"type":["number","null"]},"o":{"type":"array","items":{"type":["number","null"]}},"support":{"type":["number","null"]},"confidence":{"type":["number","null"]},"live_hypotheses":{"type":"integer"},"handedness":{"type":"string"},"stale_lidar":{"type":"boolean"},"stale_camera":{"type":"boolean"},"sigma3_rotation":{"type":["number","null"]},"sigma3_position":{"type":["number","null"]},"sigma3_height":{"type":["number","null"]},"keyframes_since_change":{"type":"integer"},"dropped_keyframes":{"type":"integer"},"layouts_skipped":{"type":"integer"},"labels_skipped":{"type":"integer"},"localization":{"type":"string"},"map_id":{"type":"string"}}}"#;
+    const SCHEMA: &str = r#"{"title":"layoutd.AlignmentStatus","type":"object","properties":{"state":{"type":"string","enum":["searching","tracking","realigning","lost","confirming","invalid"]},"reason":{"type":"string"},"keyframe_id":{"type":"integer"},"stamp_ns":{"type":"integer"},"epoch":{"type":"integer"},"has_hypothesis":{"type":"boolean"},"d":{"type":["number","null"]},"phi":{"type":["number","null"]},"o":{"type":"array","items":{"type":["number","null"]}},"support":{"type":["number","null"]},"confidence":{"type":["number","null"]},"live_hypotheses":{"type":"integer"},"handedness":{"type":"string"},"stale_lidar":{"type":"boolean"},"stale_camera":{"type":"boolean"},"sigma3_rotation":{"type":["number","null"]},"sigma3_position":{"type":["number","null"]},"sigma3_height":{"type":["number","null"]},"keyframes_since_change":{"type":"integer"},"dropped_keyframes":{"type":"integer"},"layouts_skipped":{"type":"integer"},"labels_skipped":{"type":"integer"},"localization":{"type":"string"},"map_id":{"type":"string"}}}"#;
     SchemaDef {
         name: "layoutd.AlignmentStatus".into(),
         encoding: "jsonschema".into(),
