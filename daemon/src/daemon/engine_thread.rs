@@ -823,17 +823,7 @@ fn publish_labels(
     }
 }
 
-/// A readable name of a state code.
-pub fn state_name(code: u32) -> &'static str {
-    match AlignmentState::from_code(code) {
-        Some(AlignmentState::Searching) => "searching",
-        Some(AlignmentState::Tracking) => "tracking",
-        Some(AlignmentState::Realigning) => "realigning",
-        Some(AlignmentState::Lost) => "lost",
-        Some(AlignmentState::Confirming) => "confirming",
-        None => "unknown",
-    }
-}
+pub use layoutd_ipc::codes::state_name;
 
 #[cfg(test)]
 mod tests {

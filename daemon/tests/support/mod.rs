@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use layoutd_drivers::replay::{Pacing, ReplaySettings, Replayer};
 use layoutd_fusion::align::Hypothesis;
 use layoutd_ipc::transport::{Ipc, IpcOptions};
-use layoutd_ipc::{AlignmentState, AlignmentStatus, Handedness};
+use layoutd_ipc::{AlignmentStatus, Handedness};
 use nalgebra::{Matrix3, Vector2};
 
 /// What a test's `layoutd.toml` sets (everything else is the default).
@@ -294,17 +294,9 @@ pub fn within(e: &[f64; 3], tolerance: &[f64; 3]) -> bool {
     e.iter().zip(tolerance).all(|(v, t)| v <= t)
 }
 
-/// A state code's name for the printed tables.
-pub fn state_name(code: u32) -> &'static str {
-    match AlignmentState::from_code(code) {
-        Some(AlignmentState::Searching) => "searching",
-        Some(AlignmentState::Tracking) => "tracking",
-        Some(AlignmentState::Realigning) => "realigning",
-        Some(AlignmentState::Lost) => "lost",
-        Some(AlignmentState::Confirming) => "confirming",
-        None => "?",
-    }
-}
+/// A state code's name for the printed tables (`layoutd_ipc::codes`).
+#[allow(unused_imports)] // not every test binary prints states
+pub use layoutd_ipc::codes::state_name;
 
 /// Starts `layoutd` with `config`, its log (stderr) written to `log`.
 pub fn spawn_layoutd(config: &Path, log: &Path) -> Proc {
