@@ -8,7 +8,8 @@
 //! latency of an engine that has finished the previous keyframe's map. Prints the median and p99
 //! besides criterion's figures.
 //!
-//! `cargo bench -p layoutd --bench latency`
+//! `cargo bench -p layoutd --bench latency` (`LAYOUTD_BENCH_LOOPS=off`:
+//! without loop closure, which the revisits otherwise trigger)
 //!
 //! `cargo bench -p layoutd --bench latency -- load`: the pose path under
 //! CPU load. The daemon runs with the scheduling its unit gives it
@@ -382,10 +383,14 @@ fn bench(args: &[String]) {
         Ok("info") => "info",
         _ => "warn",
     };
+    // LAYOUTD_BENCH_LOOPS=off: without loop closure, to compare (the room
+    // played forth and back revisits every place, so closures happen).
+    let loop_closure = std::env::var("LAYOUTD_BENCH_LOOPS").as_deref() != Ok("off");
     env.write_config(&DaemonConfig {
         log_level,
         keyframe_distance_m: 0.05,
         keyframe_rotation_rad: Some(0.05),
+        loop_closure,
         ..DaemonConfig::default()
     });
     let _daemon = Daemon(env.layoutd(1));

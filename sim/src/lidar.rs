@@ -265,7 +265,8 @@ pub(crate) fn revolution(
         if quality == 0 {
             range = 0.0;
         }
-        let reported = (a_dev + angle_sigma * gaussian(&mut rng)).rem_euclid(TAU);
+        let reported = (a_dev * (1.0 + spec.angle_scale_error) + angle_sigma * gaussian(&mut rng))
+            .rem_euclid(TAU);
         samples.push(LidarSample {
             angle: reported,
             range,

@@ -303,6 +303,11 @@ pub struct LidarSpec {
     pub mixed_threshold_m: f64,
     /// Noise of the reported angle, degrees (1 sigma).
     pub angle_sigma_deg: f64,
+    /// Scale error of the angle encoder: a sample at device angle `a` (from
+    /// the index mark) is reported at `a (1 + angle_scale_error)`. Scan
+    /// matching then turns `1 + angle_scale_error` times as far as the robot
+    /// does: the turn-gain bias whose drift loop closure must undo.
+    pub angle_scale_error: f64,
     /// Mounted upside down: the reported angle sense is mirrored.
     pub mirrored: bool,
 }
@@ -322,6 +327,7 @@ impl Default for LidarSpec {
             mixed_pixel_prob: 0.5,
             mixed_threshold_m: 0.05,
             angle_sigma_deg: 0.02,
+            angle_scale_error: 0.0,
             mirrored: false,
         }
     }
@@ -922,6 +928,12 @@ fn validate(s: &ScenarioSpec) -> Vec<Problem> {
         l.range_sigma_m >= 0.0 && l.range_sigma_rel >= 0.0 && l.angle_sigma_deg >= 0.0,
         "lidar.range_sigma_m",
         "noise sigmas must be >= 0",
+    );
+    check(
+        o,
+        l.angle_scale_error.abs() <= 0.05,
+        "lidar.angle_scale_error",
+        "must be within +-0.05 (5 %)",
     );
     for (k, v) in [
         ("lidar.dropout_prob", l.dropout_prob),

@@ -234,6 +234,10 @@ pub struct LocalizationConfig {
     pub fuse_camera: bool,
     /// Keyframes in the sliding-window pose graph, 2..=64.
     pub window_keyframes: usize,
+    /// Close loops: match the scan against the walls older keyframes saw
+    /// when the robot is back where it has been, and correct the whole
+    /// trajectory and map (docs/design.md §8.4).
+    pub loop_closure: bool,
 }
 
 impl Default for LocalizationConfig {
@@ -241,6 +245,7 @@ impl Default for LocalizationConfig {
         LocalizationConfig {
             fuse_camera: true,
             window_keyframes: 10,
+            loop_closure: true,
         }
     }
 }

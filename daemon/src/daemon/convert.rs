@@ -60,6 +60,7 @@ pub fn engine_params(config: &Config, frame_size: Option<(u32, u32)>) -> EngineP
     p.refine_with_boundaries = d.alignment.refine_with_boundaries;
     p.planar.enabled = d.localization.fuse_camera;
     p.planar.graph.window = d.localization.window_keyframes;
+    p.loops.enabled = d.localization.loop_closure;
     p.segmentation_size = None;
     p
 }

@@ -24,6 +24,7 @@ use layoutd_fusion::engine::FloorPlan;
 use layoutd_fusion::pipeline::{
     AfterPose, FrameRef, KeyframeReport, KeyframeStage, PipelineEvent, PoseReport, PoseSource,
 };
+use layoutd_fusion::planar::LoopOutcome;
 use layoutd_ipc::transport::{
     AlignmentPublisher, ControlServer, Ipc, IpcError, IpcOptions, IpcService, LabelsPublisher,
     LayoutPublisher, MapServer, PosePublisher,
@@ -572,6 +573,27 @@ impl EngineLoop {
             after_pose(&yielding, lockstep, waiting, c.received.elapsed())
         });
         let p = &report.pose;
+        if let LoopOutcome::Closed {
+            anchor,
+            moved,
+            rebuild,
+            ..
+        } = self.pipeline.engine().loop_outcome()
+        {
+            // Most closures move the trajectory by millimetres; one that
+            // moves the map is worth the log.
+            if *rebuild {
+                tracing::info!(
+                    keyframe = p.id,
+                    anchor,
+                    moved_m = moved.0,
+                    moved_deg = moved.1.to_degrees(),
+                    "loop closed: the map is rebuilt from the corrected trajectory"
+                );
+            } else {
+                tracing::debug!(keyframe = p.id, anchor, moved_m = moved.0, "loop closed");
+            }
+        }
         // After the pose: relocalise (tens of ms, only when not behind).
         let may_attempt = lockstep || queue.is_empty();
         let was = self.frame;

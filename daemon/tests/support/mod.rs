@@ -43,6 +43,8 @@ pub struct DaemonConfig {
     pub yield_on_backlog: bool,
     /// `daemon.publish.segmentation`: a label image per keyframe.
     pub publish_segmentation: bool,
+    /// `daemon.localization.loop_closure`.
+    pub loop_closure: bool,
 }
 
 impl Default for DaemonConfig {
@@ -56,6 +58,7 @@ impl Default for DaemonConfig {
             alignment: "",
             yield_on_backlog: true,
             publish_segmentation: false,
+            loop_closure: true,
         }
     }
 }
@@ -108,6 +111,9 @@ impl Env {
         }
         if c.publish_segmentation {
             text.push_str("\n[daemon.publish]\nsegmentation = true\n");
+        }
+        if !c.loop_closure {
+            text.push_str("\n[daemon.localization]\nloop_closure = false\n");
         }
         if !c.alignment.is_empty() {
             text.push_str("\n[daemon.alignment]\n");

@@ -37,7 +37,10 @@ use crate::lidar::filter::{filter_scan, FilterParams};
 use crate::lidar::lines::{extract_lines, LineParams as LidarLineParams};
 use crate::lidar::odometry::{LidarOdometry, OdometryError, OdometryParams, OdometryUpdate};
 use crate::lidar::wall_map::{WallMap, WallMapParams};
-use crate::planar::{OdometryKeyframe, PlanarParams, PlanarStep, PlanarTracker, VisionInput};
+use crate::planar::{
+    LoopCloser, LoopOutcome, LoopParams, OdometryKeyframe, PlanarParams, PlanarStep, PlanarTracker,
+    VisionInput,
+};
 use crate::vision::frontend::{Features, Frame, FrontEnd, FrontEndParams};
 use crate::vision::topdown::floor_homography;
 use crate::vision::GrayView;
@@ -69,6 +72,9 @@ pub struct EngineParams {
     /// pose graph; docs/design.md §8). `planar.enabled = false` gives LiDAR-only
     /// poses for comparison.
     pub planar: PlanarParams,
+    /// Loop closure over every keyframe (docs/design.md §8.4): on the fused
+    /// poses, or on the odometry's when `planar.enabled` is false.
+    pub loops: LoopParams,
     /// Segmentation output: `None` disables it; otherwise the label image size.
     pub segmentation_size: Option<(u32, u32)>,
     /// Refine the tracked alignment on the ground-wall boundaries (the
@@ -103,6 +109,7 @@ impl EngineParams {
             align: AlignParams::default(),
             plan: layout::PlanParams::default(),
             planar: PlanarParams::default(),
+            loops: LoopParams::default(),
             segmentation_size: Some((intrinsics.width, intrinsics.height)),
             refine_with_boundaries: false,
             parallel_front_end: true,
@@ -287,6 +294,24 @@ pub struct KeyframeEngine {
     /// camera's floor motion keeps using it for a while when the aligner
     /// briefly loses support).
     held_alignment: Option<(Hypothesis, u64)>,
+    /// Loop closure: the pose graph over every keyframe and the correction
+    /// it gives the fused poses.
+    loops: LoopCloser,
+    /// The keyframe's pose before the loop correction (fused, or the
+    /// odometry's), set by `process_pose` for `add_to_map`.
+    uncorrected_pose: Se2,
+    /// What loop closure did with the last keyframe.
+    loop_outcome: LoopOutcome,
+    /// A map rebuild after a loop closure, in progress.
+    rebuild: Option<MapRebuild>,
+}
+
+/// A wall map and free space being rebuilt from the corrected keyframes.
+struct MapRebuild {
+    walls: WallMap,
+    plan: layout::PlanBuilder,
+    /// The next keyframe (index into the loop closer's) to insert.
+    next: usize,
 }
 
 impl KeyframeEngine {
@@ -297,6 +322,7 @@ impl KeyframeEngine {
         let walls = WallMap::new(params.wall_map.clone());
         let plan_builder = layout::PlanBuilder::new(params.plan.clone());
         let planar = PlanarTracker::new(params.planar.clone(), params.odometry.icp.clone());
+        let loops = LoopCloser::new(params.loops.clone());
         Self {
             params,
             front_end,
@@ -310,6 +336,10 @@ impl KeyframeEngine {
             planar,
             planar_step: None,
             held_alignment: None,
+            loops,
+            uncorrected_pose: Se2::identity(),
+            loop_outcome: LoopOutcome::NotDue,
+            rebuild: None,
         }
     }
 
@@ -359,11 +389,22 @@ impl KeyframeEngine {
     /// reported after the last keyframe, e.g. a non-keyframe scan's: the last
     /// keyframe's correction applied to it (identity when disabled).
     pub fn correct_pose(&self, odometry_pose: &Se2) -> Se2 {
-        if self.params.planar.enabled {
+        let fused = if self.params.planar.enabled {
             self.planar.correct(odometry_pose)
         } else {
             *odometry_pose
-        }
+        };
+        self.loops.correction().compose(&fused)
+    }
+
+    /// The loop closure: its graph, counts and correction.
+    pub fn loops(&self) -> &LoopCloser {
+        &self.loops
+    }
+
+    /// What loop closure did with the last keyframe added to the map.
+    pub fn loop_outcome(&self) -> &LoopOutcome {
+        &self.loop_outcome
     }
 
     /// The floor plan now, in the world frame (`mirrored`: the handedness to
@@ -517,7 +558,7 @@ impl KeyframeEngine {
                 },
                 vision,
             );
-            self.map_pose = step.pose;
+            self.uncorrected_pose = step.pose;
             information = step.information;
             if self.params.planar.fused_motion_to_aligner {
                 if let Some(prev_pose) = step.prev_pose {
@@ -531,8 +572,9 @@ impl KeyframeEngine {
             }
             self.planar_step = Some(step);
         } else {
-            self.map_pose = kf.pose;
+            self.uncorrected_pose = kf.pose;
         }
+        self.map_pose = self.loops.correction().compose(&self.uncorrected_pose);
         let t_localised = Instant::now();
         if let (Some((pairs, r_g)), Some((from, to))) = (pair, aligner_motion) {
             let mut input = KeyframeInput::from_poses(&from, &to, pairs, r_g);
@@ -622,6 +664,64 @@ impl KeyframeEngine {
         let lines = extract_lines(kf.points, &self.params.lidar_lines);
         self.walls.insert(&self.map_pose, &lines, kf.id as usize);
         self.plan_builder.add_scan(&self.map_pose, kf.points);
+        // Loop closure after the pose is out (docs/design.md §8.4): a
+        // closure corrects the next poses and, when keyframes moved, the
+        // map is rebuilt from the corrected trajectory.
+        let prev = self
+            .planar_step
+            .as_ref()
+            .filter(|_| self.params.planar.enabled)
+            .and_then(|s| s.prev_pose);
+        self.loop_outcome = self.loops.add(
+            kf.id,
+            &self.uncorrected_pose,
+            prev.as_ref(),
+            &lines,
+            kf.points,
+        );
+        if let LoopOutcome::Closed { rebuild: true, .. } = self.loop_outcome {
+            self.rebuild.get_or_insert_with(|| MapRebuild {
+                walls: WallMap::new(self.params.wall_map.clone()),
+                plan: layout::PlanBuilder::new(self.params.plan.clone()),
+                next: 0,
+            });
+        }
+        self.advance_rebuild();
+    }
+
+    /// The next keyframes of a rebuild in progress: the wall map and the
+    /// plan's free space again from every keyframe at its corrected pose
+    /// (the poses as they are when it gets to each), a bounded number per
+    /// keyframe; the rebuilt map replaces the live one when it has caught up
+    /// (keyframes added meanwhile went into both).
+    fn advance_rebuild(&mut self) {
+        let Some(r) = self.rebuild.as_mut() else {
+            return;
+        };
+        let n = self.loops.len();
+        let end = (r.next + self.params.loops.rebuild_keyframes_per_step.max(1)).min(n);
+        for i in r.next..end {
+            let (id, pose, lines, points) = self.loops.keyframe(i);
+            r.walls.insert(&pose, lines, id as usize);
+            r.plan.add_scan(&pose, points);
+            self.loops.set_built(i, pose);
+        }
+        r.next = end;
+        if end < n {
+            return;
+        }
+        if let Some(done) = self.rebuild.take() {
+            self.walls = done.walls;
+            self.plan_builder = done.plan;
+        }
+        if self.loops.needs_rebuild() {
+            // Keyframes the closures moved after the rebuild had passed them.
+            self.rebuild = Some(MapRebuild {
+                walls: WallMap::new(self.params.wall_map.clone()),
+                plan: layout::PlanBuilder::new(self.params.plan.clone()),
+                next: 0,
+            });
+        }
     }
 
     /// The floor plan from the map as it stands, and the segmentation when

@@ -79,7 +79,11 @@ pub struct PoseGraph {
 
 /// Residual of an edge (predicted minus measured, on `(t, theta)`) and its
 /// Jacobians with respect to `pose_i` and `pose_j` (additive on x, y, theta).
-fn edge_terms(pi: &Se2, pj: &Se2, m: &Se2) -> (Vector3<f64>, Matrix3<f64>, Matrix3<f64>) {
+pub(crate) fn edge_terms(
+    pi: &Se2,
+    pj: &Se2,
+    m: &Se2,
+) -> (Vector3<f64>, Matrix3<f64>, Matrix3<f64>) {
     let (s, c) = pj.theta.sin_cos();
     let dx = pi.x - pj.x;
     let dy = pi.y - pj.y;

@@ -19,12 +19,16 @@
 //! ICP and camera estimates can be added.
 
 pub mod fuse;
+pub mod global;
 pub mod graph;
+pub mod loops;
 pub mod tracker;
 pub mod visual;
 
 pub use fuse::{deflate_degenerate, fuse, motion_information_from_pose, FusedMotion};
+pub use global::{GlobalGraph, GlobalReport, LoopEdge};
 pub use graph::{EdgeKind, GraphReport, PoseGraph, PoseGraphParams};
+pub use loops::{LoopCloser, LoopOutcome, LoopParams, LoopRejection, LoopStats};
 pub use tracker::{OdometryKeyframe, PlanarStep, PlanarTracker, VisionInput};
 pub use visual::{visual_motion, VisualError, VisualMotion, VisualParams};
 
