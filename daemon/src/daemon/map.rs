@@ -355,12 +355,15 @@ impl MapKeeper {
     /// The map to save: the restored one (with the keyframes added while
     /// localised in it), or else the session's own, built from the engine's
     /// `walls` and the last floor plan (`plan`, world frame, and whether
-    /// it was un-mirrored). `None` when there is nothing yet.
+    /// it was un-mirrored), with `corrected` as its keyframe poses when loop
+    /// closure has corrected them since they were published (map frame as
+    /// measured). `None` when there is nothing yet.
     pub fn persisted(
         &self,
         walls: &[(u32, Segment2)],
         plan: Option<&(FloorPlan, bool)>,
         mirrored: Option<bool>,
+        corrected: Option<&[Se2]>,
     ) -> Option<SavedMap> {
         if let Some(m) = &self.restored {
             let mut m = m.clone();
@@ -379,6 +382,14 @@ impl MapKeeper {
             return None;
         }
         let mut m = self.session_keyframes.clone();
+        if let Some(poses) = corrected {
+            let seen = m.keyframes_seen;
+            m.keyframes.clear();
+            for p in poses {
+                m.push_keyframe(*p);
+            }
+            m.keyframes_seen = seen.max(poses.len() as u64);
+        }
         m.mirrored = mirrored;
         m.walls = walls.to_vec();
         if let Some((p, plan_mirrored)) = plan {
@@ -696,7 +707,9 @@ mod tests {
         let step = Se2::new(0.3, 0.0, 0.1);
         let e = k.observe(step, &scan(&room(), &start.compose(&step)), true);
         assert_eq!(e, None);
-        let m = k.persisted(&[], None, None).expect("the restored map");
+        let m = k
+            .persisted(&[], None, None, None)
+            .expect("the restored map");
         assert_eq!(m.map_id, 0x5eed);
         assert_eq!(m.keyframes.len(), 2);
         assert!(m.validate().is_ok());
@@ -734,7 +747,7 @@ mod tests {
         assert_eq!(k.frame().localization, LocalizationState::Session);
         assert!(k.localise_at(Se2::identity(), false).is_err());
         let m = k
-            .persisted(&room(), None, Some(false))
+            .persisted(&room(), None, Some(false), None)
             .expect("session map");
         assert_eq!(m.map_id, k.frame().map_id);
         assert_eq!(m.keyframes.len(), 4);
@@ -764,7 +777,9 @@ mod tests {
             (2, session((9.0, 0.0), (9.0, 3.0))),
             (3, session((7.0, 0.5), (7.0, 2.5))),
         ];
-        let m = k.persisted(&walls, None, None).expect("the restored map");
+        let m = k
+            .persisted(&walls, None, None, None)
+            .expect("the restored map");
         assert_eq!(m.map_id, 0x5eed);
         assert_eq!(m.walls.len(), before.len() + 1, "{:?}", m.walls);
         let w1 = m.walls.iter().find(|(id, _)| *id == 1).expect("wall 1").1;
@@ -787,7 +802,9 @@ mod tests {
         let mut saved = SavedMap::new(0x5eed);
         saved.walls = room();
         let k = MapKeeper::new(Some(saved));
-        let m = k.persisted(&walls, None, None).expect("the restored map");
+        let m = k
+            .persisted(&walls, None, None, None)
+            .expect("the restored map");
         assert_eq!(m.walls, before);
     }
 
