@@ -609,16 +609,16 @@ fn two_halves_end_in_one_map() {
     );
     assert!(first_localized <= 3, "localised within three keyframes");
     // What holds today (docs/results.md §15): most walls are the same to
-    // the millimetre; the walls each half saw only in part are not refitted
-    // across the restart (design.md §10.4), so the 5 cm target is not met
-    // for every wall.
+    // the millimetre; a restored wall is not refitted with what the second
+    // half saw of it (design.md §10.4), so the 5 cm target is not met for
+    // every wall.
     assert!(median <= 0.01, "median wall offset {median:.3} m");
     assert!(
         within >= 0.7 * length,
         "only {within:.1} m of {length:.1} m of walls within 5 cm"
     );
     assert!(
-        unmatched <= 0.1 * length,
+        unmatched <= 0.05 * length,
         "{unmatched:.1} m of {length:.1} m of walls have no counterpart"
     );
 }

@@ -54,6 +54,8 @@ pub struct Outcome {
     pub ambiguous: u64,
     /// Map rebuilds.
     pub rebuilds: u64,
+    /// Keyframes in the loop graph, and those whose scan it keeps.
+    pub kept: (usize, usize),
     /// Wall time of the keyframes that closed a loop (graph, and the map
     /// rebuild where there was one), ms.
     pub closure_ms: Vec<f64>,
@@ -181,6 +183,7 @@ pub fn run(name: &str, text: &str, laps: usize, angle_scale: f64, width: u32) ->
             false_closures,
             ambiguous: stats.ambiguous,
             rebuilds: stats.rebuilds,
+            kept: (loops.len(), loops.scans_kept()),
             closure_ms: closure_ms[e].clone(),
         }
     };
@@ -232,7 +235,7 @@ pub fn report(r: &LoopRun) {
         println!(
             "{name:>8} loop closure: end error {:.3} m / {:.2} deg, max error {:.3} m, \
              walls {} ({} doubled), closures {} ({} false, {} ambiguous attempts), rebuilds {}, \
-             closing keyframe median {:.1} ms, max {:.1} ms",
+             scans kept {} of {}, closing keyframe median {:.1} ms, max {:.1} ms",
             o.end_error,
             o.end_heading_error.to_degrees(),
             o.max_error,
@@ -242,6 +245,8 @@ pub fn report(r: &LoopRun) {
             o.false_closures,
             o.ambiguous,
             o.rebuilds,
+            o.kept.1,
+            o.kept.0,
             pct(0.5),
             pct(1.0),
         );

@@ -28,6 +28,8 @@ use std::path::{Path, PathBuf};
 use layoutd_fusion::align::extrinsic::unmirror_se2;
 use layoutd_fusion::engine::{FloorPlan, PlanWall};
 use layoutd_fusion::geometry::{wrap_angle, Se2, Segment2};
+use layoutd_fusion::lidar::lines::{extract_lines, LineParams};
+use layoutd_fusion::lidar::wall_map::{WallMap, WallMapParams};
 use layoutd_fusion::map::raster::occupancy;
 use layoutd_fusion::map::reloc::{RelocOutcome, RelocParams, Relocaliser};
 use layoutd_fusion::map::SavedMap;
@@ -138,6 +140,12 @@ pub struct MapKeeper {
     session_keyframes: SavedMap,
     /// Keyframes added to the restored map while localised (map frame).
     added: Vec<Se2>,
+    /// The walls seen while localised, each keyframe's at its own
+    /// localised pose (map frame): what grows the restored map. Mapping
+    /// the session's wall map with one transform instead would rotate what
+    /// was seen early by however far the session odometry turned against
+    /// the map since.
+    localised_walls: WallMap,
     last_event: Option<MapEvent>,
 }
 
@@ -175,6 +183,7 @@ impl MapKeeper {
             unexplained: 0,
             session_keyframes: SavedMap::new(session.map_id),
             added: Vec::new(),
+            localised_walls: WallMap::new(WallMapParams::default()),
             last_event: None,
         }
     }
@@ -247,6 +256,14 @@ impl MapKeeper {
                 }
             }
             let map_now = self.t_map_session.unwrap_or(t).compose(&map_pose);
+            if self.unexplained == 0 {
+                add_localised(
+                    &mut self.localised_walls,
+                    self.added.len(),
+                    &map_now,
+                    points,
+                );
+            }
             self.added.push(map_now);
             if self.unexplained == 0 || !may_attempt || self.unexplained % RETRY_EVERY != 1 {
                 return None;
@@ -286,6 +303,7 @@ impl MapKeeper {
                 self.t_map_session = Some(m.pose.compose(&map_pose.inverse()));
                 self.state = LocalizationState::Localized;
                 self.guess = None;
+                add_localised(&mut self.localised_walls, self.added.len(), &m.pose, points);
                 self.added.push(m.pose);
                 MapEvent::Localized {
                     pose: m.pose,
@@ -348,6 +366,7 @@ impl MapKeeper {
         self.t_map_session = None;
         self.guess = None;
         self.added.clear();
+        self.localised_walls = WallMap::new(WallMapParams::default());
         self.state = LocalizationState::Session;
         self.last_event = None;
     }
@@ -372,7 +391,15 @@ impl MapKeeper {
             }
             // Localised: what this session saw of the walls, in the map's
             // frame, grows the map (one map across restarts).
-            if let Some(t) = &self.t_map_session {
+            if !self.localised_walls.walls().is_empty() {
+                let seen: Vec<Segment2> = self
+                    .localised_walls
+                    .walls()
+                    .iter()
+                    .map(|w| w.segment)
+                    .collect();
+                grow_walls(&mut m.walls, &seen);
+            } else if let Some(t) = &self.t_map_session {
                 let seen: Vec<Segment2> = walls.iter().map(|(_, w)| w.transformed(t)).collect();
                 grow_walls(&mut m.walls, &seen);
             }
@@ -440,6 +467,12 @@ impl MapKeeper {
         s.push_str(&format!(", {} attempts", self.attempts));
         s
     }
+}
+
+/// A keyframe's walls (`points`, LiDAR frame) into `walls` at its map pose.
+fn add_localised(walls: &mut WallMap, keyframe: usize, map_pose: &Se2, points: &[Point2<f64>]) {
+    let lines = extract_lines(points, &LineParams::default());
+    walls.insert(map_pose, &lines, keyframe);
 }
 
 /// A session wall within this distance (m) of a map wall's line at both
@@ -758,46 +791,56 @@ mod tests {
     /// again are left where they were mapped.
     #[test]
     fn a_restored_map_grows_with_what_the_session_saw() {
+        // The saved map knew wall 1 (y = 0) only up to x = 5; the room also
+        // has a partition the map never saw.
         let mut saved = SavedMap::new(0x5eed);
         saved.walls = room();
+        saved.walls[0].1 = Segment2::new(Point2::new(0.0, 0.0), Point2::new(5.0, 0.0));
         let before = saved.walls.clone();
+        let partition = Segment2::new(Point2::new(1.5, 3.6), Point2::new(1.5, 5.0));
+        let mut world = room();
+        world.push((7, partition));
         let mut k = MapKeeper::new(Some(saved));
+        // Localised at the first keyframe (session pose identity), then a
+        // second keyframe 2.5 m on: each keyframe's walls go into the map
+        // at its localised pose.
         let start = Se2::new(1.5, 1.2, 0.3);
-        let e = k.observe(Se2::identity(), &scan(&room(), &start), true);
+        let e = k.observe(Se2::identity(), &scan(&world, &start), true);
         assert!(matches!(e, Some(MapEvent::Localized { .. })), "{e:?}");
-        // The session's walls (its own frame): wall 1 (y = 0, x 0..7) seen
-        // again 1 cm off, and on to x = 9 (the map ended at 7); a new wall
-        // at x = 9; the session frame is `start` in the map.
-        let inv = start.inverse();
-        let session = |a: (f64, f64), b: (f64, f64)| {
-            Segment2::new(Point2::new(a.0, a.1), Point2::new(b.0, b.1)).transformed(&inv)
-        };
-        let walls = vec![
-            (1, session((2.0, 0.01), (9.0, 0.01))),
-            (2, session((9.0, 0.0), (9.0, 3.0))),
-            (3, session((7.0, 0.5), (7.0, 2.5))),
-        ];
+        let next = Se2::new(4.0, 1.0, 0.0);
+        let _ = k.observe(start.inverse().compose(&next), &scan(&world, &next), true);
         let m = k
-            .persisted(&walls, None, None, None)
+            .persisted(&[], None, None, None)
             .expect("the restored map");
         assert_eq!(m.map_id, 0x5eed);
         assert_eq!(m.walls.len(), before.len() + 1, "{:?}", m.walls);
         let w1 = m.walls.iter().find(|(id, _)| *id == 1).expect("wall 1").1;
-        assert!((w1.a - Point2::new(0.0, 0.0)).norm() < 1e-9, "{w1:?}");
-        assert!((w1.b.x - 9.0).abs() < 0.02 && w1.b.y.abs() < 1e-9, "{w1:?}");
-        let w2 = before.iter().find(|(id, _)| *id == 2).expect("wall 2").1;
-        assert_eq!(
-            m.walls.iter().find(|(id, _)| *id == 2).map(|w| w.1),
-            Some(w2)
+        assert!((w1.a - Point2::new(0.0, 0.0)).norm() < 0.02, "{w1:?}");
+        // Extended to the corner (line fits stop a few cm short of one).
+        assert!(
+            w1.b.x > 6.8 && w1.b.x < 7.05 && w1.b.y.abs() < 0.02,
+            "extended: {w1:?}"
         );
+        // What was mapped is not moved.
+        for (id, w) in &before[1..] {
+            let now = m.walls.iter().find(|(i, _)| i == id).expect("kept").1;
+            assert!(
+                (now.a - w.a).norm() < 0.02 && (now.b - w.b).norm() < 0.02,
+                "wall {id}: {w:?} -> {now:?}"
+            );
+        }
         let new = m
             .walls
             .iter()
             .find(|(id, _)| *id == 7)
-            .expect("the new wall, id 7")
+            .expect("the partition, id 7")
             .1;
-        assert!((new.a - Point2::new(9.0, 0.0)).norm() < 0.02, "{new:?}");
+        assert!(
+            partition.distance_to(new.a) < 0.03 && partition.distance_to(new.b) < 0.03,
+            "{new:?}"
+        );
         assert!(m.validate().is_ok());
+        let walls = vec![(1, partition)];
         // Not localised (a fresh keeper): the restored map is kept as it was.
         let mut saved = SavedMap::new(0x5eed);
         saved.walls = room();
@@ -805,7 +848,7 @@ mod tests {
         let m = k
             .persisted(&walls, None, None, None)
             .expect("the restored map");
-        assert_eq!(m.walls, before);
+        assert_eq!(m.walls, room());
     }
 
     #[test]

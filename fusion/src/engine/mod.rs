@@ -701,10 +701,15 @@ impl KeyframeEngine {
         let n = self.loops.len();
         let end = (r.next + self.params.loops.rebuild_keyframes_per_step.max(1)).min(n);
         for i in r.next..end {
-            let (id, pose, lines, points) = self.loops.keyframe(i);
-            r.walls.insert(&pose, lines, id as usize);
-            r.plan.add_scan(&pose, points);
-            self.loops.set_built(i, pose);
+            let (id, pose, scan) = self.loops.keyframe(i);
+            match scan {
+                Some((lines, points)) => {
+                    r.walls.insert(&pose, lines, id as usize);
+                    r.plan.add_scan(&pose, points);
+                    self.loops.set_built(i, pose);
+                }
+                None => r.plan.add_path(&pose),
+            }
         }
         r.next = end;
         if end < n {

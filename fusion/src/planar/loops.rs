@@ -74,6 +74,13 @@ pub struct LoopParams {
     pub max_keyframes: usize,
     /// Points kept per keyframe (evenly), for the map rebuild.
     pub max_points: usize,
+    /// A keyframe's scan (lines and points) is kept only when no kept one
+    /// lies within this (m) ...
+    pub store_distance: f64,
+    /// ... and this heading difference (rad): driving the same loop again
+    /// adds nodes to the graph (about 200 bytes each) but no scans, so the
+    /// memory grows with the space covered, not with the time driven.
+    pub store_angle: f64,
     /// Keyframes a rebuild re-inserts per keyframe processed: a rebuild is
     /// spread over the next keyframes so no keyframe waits long for it.
     pub rebuild_keyframes_per_step: usize,
@@ -104,6 +111,8 @@ impl Default for LoopParams {
             rebuild_distance: 0.03,
             max_keyframes: 5000,
             max_points: 720,
+            store_distance: 0.15,
+            store_angle: 20f64.to_radians(),
             rebuild_keyframes_per_step: 250,
             reloc: RelocParams::default(),
             wall_map: WallMapParams::default(),
@@ -176,9 +185,14 @@ pub struct LoopStats {
     pub rebuilds: u64,
 }
 
+/// A kept keyframe scan: its lines and points, LiDAR frame.
+pub type KeptScan<'a> = (&'a [LineSegment], &'a [Point2<f64>]);
+
 /// What the closer keeps of a keyframe.
 #[derive(Debug, Clone)]
 struct Stored {
+    /// Whether its scan is kept (see [`LoopParams::store_distance`]).
+    scan: bool,
     lines: Vec<LineSegment>,
     points: Vec<Point2<f64>>,
     /// Path length from the first keyframe (m).
@@ -236,37 +250,29 @@ impl LoopCloser {
         &self.graph
     }
 
-    /// Every keyframe kept: id, corrected pose, lines and points (LiDAR
-    /// frame), oldest first; what a map rebuild inserts.
-    pub fn keyframes(&self) -> impl Iterator<Item = (u64, Se2, &[LineSegment], &[Point2<f64>])> {
-        self.store.iter().enumerate().map(|(i, s)| {
-            (
-                self.graph.id(i),
-                self.graph.pose(i),
-                s.lines.as_slice(),
-                s.points.as_slice(),
-            )
-        })
-    }
-
-    /// Keyframes kept.
+    /// Keyframes in the graph.
     pub fn len(&self) -> usize {
         self.store.len()
     }
 
-    /// Whether none is kept.
+    /// Whether the graph is empty.
     pub fn is_empty(&self) -> bool {
         self.store.is_empty()
     }
 
-    /// Keyframe `i` (oldest first): id, corrected pose, lines and points.
-    pub fn keyframe(&self, i: usize) -> (u64, Se2, &[LineSegment], &[Point2<f64>]) {
+    /// Keyframes whose scan is kept.
+    pub fn scans_kept(&self) -> usize {
+        self.store.iter().filter(|s| s.scan).count()
+    }
+
+    /// Keyframe `i` (oldest first): id, corrected pose, and its lines and
+    /// points (LiDAR frame) when its scan is kept.
+    pub fn keyframe(&self, i: usize) -> (u64, Se2, Option<KeptScan<'_>>) {
         let s = &self.store[i];
         (
             self.graph.id(i),
             self.graph.pose(i),
-            s.lines.as_slice(),
-            s.points.as_slice(),
+            s.scan.then_some((s.lines.as_slice(), s.points.as_slice())),
         )
     }
 
@@ -281,8 +287,9 @@ impl LoopCloser {
     /// into the map.
     pub fn needs_rebuild(&self) -> bool {
         self.store.iter().enumerate().any(|(i, s)| {
-            (self.graph.pose(i).translation() - s.built.translation()).norm()
-                > self.params.rebuild_distance
+            s.scan
+                && (self.graph.pose(i).translation() - s.built.translation()).norm()
+                    > self.params.rebuild_distance
         })
     }
 
@@ -349,10 +356,21 @@ impl LoopCloser {
         // applied to its fused pose.
         let pose = self.correction.compose(fused);
         let path = self.store.last().map_or(0.0, |s| s.path) + step;
+        let novel = !self.store.iter().enumerate().any(|(i, s)| {
+            let p = self.graph.pose(i);
+            s.scan
+                && (p.translation() - pose.translation()).norm() < self.params.store_distance
+                && crate::geometry::wrap_angle(p.theta - pose.theta).abs() < self.params.store_angle
+        });
         self.graph.push(id, pose, odometry);
         self.store.push(Stored {
-            lines: lines.to_vec(),
-            points: decimate(points, self.params.max_points),
+            scan: novel,
+            lines: if novel { lines.to_vec() } else { Vec::new() },
+            points: if novel {
+                decimate(points, self.params.max_points)
+            } else {
+                Vec::new()
+            },
             path,
             built: pose,
         });
@@ -412,7 +430,7 @@ impl LoopCloser {
                     (self.graph.pose(i).translation() - anchor_pose.translation()).norm(),
                 )
             })
-            .filter(|(_, d)| *d <= self.params.submap_radius)
+            .filter(|(i, d)| self.store[*i].scan && *d <= self.params.submap_radius)
             .collect();
         near.sort_by(|x, y| x.1.total_cmp(&y.1));
         near.truncate(self.params.submap_keyframes.max(1));

@@ -24,11 +24,19 @@ impl PlanBuilder {
         }
     }
 
-    /// Adds a keyframe scan (points in the LiDAR frame, pose in the map).
-    pub fn add_scan(&mut self, pose: &Se2, points: &[Point2<f64>]) {
+    /// Extends the robot's path to a keyframe whose scan is not added (a
+    /// rebuild after a loop closure keeps the scans of new places only; the
+    /// path must still follow every keyframe, or it would cut across walls).
+    pub fn add_path(&mut self, pose: &Se2) {
         let origin = Point2::new(pose.x, pose.y);
         self.first.get_or_insert(origin);
         self.path.push(&origin);
+    }
+
+    /// Adds a keyframe scan (points in the LiDAR frame, pose in the map).
+    pub fn add_scan(&mut self, pose: &Se2, points: &[Point2<f64>]) {
+        self.add_path(pose);
+        let origin = Point2::new(pose.x, pose.y);
         let mut pts: Vec<(f64, Point2<f64>)> = points
             .iter()
             .filter(|p| p.coords.norm() <= self.params.max_range && p.coords.norm() > 0.05)
