@@ -601,11 +601,12 @@ fn two_halves_end_in_one_map() {
     println!(
         "walls of the uninterrupted run (>= 0.5 m): {} ({length:.1} m); with a counterpart in the \
          two-halves map: {} (median offset {median:.3} m, worst {worst:.3} m); within 5 cm: \
-         {:.1} m ({:.0} %); without a counterpart: {unmatched:.1} m",
+         {:.1} m ({:.0} %); without a counterpart: {:.1} m",
         offsets.len(),
         matched.len(),
         within,
         100.0 * within / length.max(1e-9),
+        unmatched.abs(),
     );
     assert!(first_localized <= 3, "localised within three keyframes");
     // What holds today (docs/results.md §15): most walls are the same to
