@@ -26,16 +26,7 @@ fn main() -> ExitCode {
     let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(20);
     // A third argument: the image width (the camera scaled, 16:9).
     if let Some(w) = args.get(2).and_then(|s| s.parse::<u32>().ok()) {
-        let k = scenario.spec.camera.intrinsics().scaled(w, w * 9 / 16);
-        scenario.spec.camera.intrinsics = Some(layoutd_sim::scenario::IntrinsicsSpec {
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx,
-            cy: k.cy,
-            skew: k.skew,
-            width: k.width,
-            height: k.height,
-        });
+        scenario.spec.camera.scale_to(w, w * 9 / 16);
     }
     let sim = match Simulator::new(scenario) {
         Ok(s) => s,

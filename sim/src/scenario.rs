@@ -420,6 +420,20 @@ impl Default for CameraSpec {
 }
 
 impl CameraSpec {
+    /// Renders at `width` x `height`: the intrinsics in effect, scaled.
+    pub fn scale_to(&mut self, width: u32, height: u32) {
+        let k = self.intrinsics().scaled(width, height);
+        self.intrinsics = Some(IntrinsicsSpec {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            skew: k.skew,
+            width: k.width,
+            height: k.height,
+        });
+    }
+
     /// The intrinsics in effect.
     pub fn intrinsics(&self) -> Intrinsics {
         match self.intrinsics {

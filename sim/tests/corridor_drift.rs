@@ -23,7 +23,7 @@ use layoutd_fusion::engine::EngineParams;
 use layoutd_fusion::eval::{corner_rmse, f_score, register_plans, truth_corners, truth_region};
 use layoutd_fusion::geometry::{Se2, Segment2};
 use layoutd_fusion::pipeline::{FrameRef, KeyframeStage, PoseSource, ScanStage, Selection};
-use layoutd_sim::scenario::{IntrinsicsSpec, Scenario};
+use layoutd_sim::scenario::Scenario;
 use layoutd_sim::simulator::Simulator;
 use nalgebra::Vector2;
 
@@ -101,16 +101,7 @@ pub fn compare_scenario(
     let mut scenario = Scenario::builtin(name).expect("built-in scenario");
     scenario.spec.trajectory.max_keyframes = keyframes;
     if half_resolution {
-        let k = scenario.spec.camera.intrinsics().scaled(960, 540);
-        scenario.spec.camera.intrinsics = Some(IntrinsicsSpec {
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx,
-            cy: k.cy,
-            skew: k.skew,
-            width: k.width,
-            height: k.height,
-        });
+        scenario.spec.camera.scale_to(960, 540);
     }
     let sim = Simulator::new(scenario).expect("simulator");
     let k = sim.intrinsics();

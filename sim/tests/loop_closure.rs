@@ -23,7 +23,7 @@ use layoutd_fusion::geometry::{wrap_angle, Se2, Segment2};
 use layoutd_fusion::lidar::motion_between;
 use layoutd_fusion::pipeline::{FrameRef, KeyframeStage, ScanStage, Selection};
 use layoutd_fusion::planar::LoopOutcome;
-use layoutd_sim::scenario::{IntrinsicsSpec, Scenario};
+use layoutd_sim::scenario::Scenario;
 use layoutd_sim::simulator::Simulator;
 use std::time::Instant;
 
@@ -87,20 +87,7 @@ pub fn run(name: &str, text: &str, laps: usize, angle_scale: f64, width: u32) ->
         scenario.spec.trajectory.waypoints = Some(all);
     }
     scenario.spec.lidar.angle_scale_error = angle_scale;
-    let k = scenario
-        .spec
-        .camera
-        .intrinsics()
-        .scaled(width, width * 9 / 16);
-    scenario.spec.camera.intrinsics = Some(IntrinsicsSpec {
-        fx: k.fx,
-        fy: k.fy,
-        cx: k.cx,
-        cy: k.cy,
-        skew: k.skew,
-        width: k.width,
-        height: k.height,
-    });
+    scenario.spec.camera.scale_to(width, width * 9 / 16);
     let sim = Simulator::new(scenario).expect("simulator");
     let mut base = EngineParams::new(sim.intrinsics());
     base.segmentation_size = None;

@@ -314,6 +314,17 @@ struct MapRebuild {
     next: usize,
 }
 
+impl MapRebuild {
+    /// An empty map to rebuild into.
+    fn new(params: &EngineParams) -> Self {
+        Self {
+            walls: WallMap::new(params.wall_map.clone()),
+            plan: layout::PlanBuilder::new(params.plan.clone()),
+            next: 0,
+        }
+    }
+}
+
 impl KeyframeEngine {
     /// A fresh engine.
     pub fn new(params: EngineParams) -> Self {
@@ -680,11 +691,8 @@ impl KeyframeEngine {
             kf.points,
         );
         if let LoopOutcome::Closed { rebuild: true, .. } = self.loop_outcome {
-            self.rebuild.get_or_insert_with(|| MapRebuild {
-                walls: WallMap::new(self.params.wall_map.clone()),
-                plan: layout::PlanBuilder::new(self.params.plan.clone()),
-                next: 0,
-            });
+            let params = &self.params;
+            self.rebuild.get_or_insert_with(|| MapRebuild::new(params));
         }
         self.advance_rebuild();
     }
@@ -721,11 +729,7 @@ impl KeyframeEngine {
         }
         if self.loops.needs_rebuild() {
             // Keyframes the closures moved after the rebuild had passed them.
-            self.rebuild = Some(MapRebuild {
-                walls: WallMap::new(self.params.wall_map.clone()),
-                plan: layout::PlanBuilder::new(self.params.plan.clone()),
-                next: 0,
-            });
+            self.rebuild = Some(MapRebuild::new(&self.params));
         }
     }
 
