@@ -28,6 +28,7 @@ pub fn reason_name(code: u32) -> &'static str {
         Some(ConfirmReason::RotationSigma) => "rotation_sigma",
         Some(ConfirmReason::PositionSigma) => "position_sigma",
         Some(ConfirmReason::HeightSigma) => "height_sigma",
+        Some(ConfirmReason::FitChanged) => "fit_changed",
         None => "invalid",
     }
 }

@@ -215,6 +215,9 @@ pub enum ConfirmReason {
     PositionSigma = 5,
     /// 3 sigma of the camera height above the tolerance.
     HeightSigma = 6,
+    /// It failed a keyframe pair, and the pairs since do not yet fit it as
+    /// closely as before (a knock is suspected).
+    FitChanged = 7,
 }
 
 impl ConfirmReason {
@@ -228,6 +231,7 @@ impl ConfirmReason {
             4 => Some(Self::RotationSigma),
             5 => Some(Self::PositionSigma),
             6 => Some(Self::HeightSigma),
+            7 => Some(Self::FitChanged),
             _ => None,
         }
     }

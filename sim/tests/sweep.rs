@@ -167,3 +167,42 @@ fn check_sweep(name: &str, generate: GenerateOptions) {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Two draws of the 100-draw sweep (`make sweep N=100 SEED=1`: draws 22 and
+/// 99) in which the alignment that was usable before a knock failed the pair
+/// across it, then passed one or two pairs driven straight and went back to
+/// `tracking` 4.4 and 7.0 deg off (docs/design.md §6.8). (Cut short, a draw
+/// renders differently: the files are whole.) A hypothesis that failed a pair must fit the
+/// pairs after it as closely as it fitted its earlier ones before it is
+/// usable again.
+#[test]
+fn a_knocked_alignment_is_not_usable_again_on_loose_pairs() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scenarios");
+    let opts = SweepOptions {
+        generate: GenerateOptions::default(),
+        out: None,
+        progress: false,
+        uncertainty: None,
+    };
+    for name in ["knock_after_turns", "knock_yaw_straight"] {
+        let scenario =
+            Scenario::from_toml_file(&dir.join(format!("{name}.toml"))).expect("scenario");
+        let r = sweep::run_scenario(scenario, &opts).expect("runs");
+        let knocks: Vec<usize> = r.facts.knocks.iter().map(|k| k.at_keyframe).collect();
+        // The old alignment was usable before the knock, so the case is the
+        // one it was taken for.
+        let before = knocks[0] - 2;
+        assert!(
+            r.rows[..before].iter().any(|k| k.usable),
+            "{name}: never usable before the knock at {knocks:?}"
+        );
+        let bad: Vec<_> = r
+            .rows
+            .iter()
+            .filter(|k| k.false_valid())
+            .map(|k| (k.index, k.error))
+            .collect();
+        println!("{name}: knocks {knocks:?}, false-valid {bad:?}");
+        assert_eq!(r.score.false_valid, 0, "{name}: {bad:?}");
+    }
+}

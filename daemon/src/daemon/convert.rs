@@ -103,6 +103,7 @@ pub fn reason_code(r: Option<EngineReason>) -> ConfirmReason {
         Some(EngineReason::RotationSigma) => ConfirmReason::RotationSigma,
         Some(EngineReason::PositionSigma) => ConfirmReason::PositionSigma,
         Some(EngineReason::HeightSigma) => ConfirmReason::HeightSigma,
+        Some(EngineReason::FitChanged) => ConfirmReason::FitChanged,
     }
 }
 

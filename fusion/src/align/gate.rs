@@ -47,6 +47,9 @@ pub enum ConfirmReason {
     PositionSigma,
     /// 3 sigma of the camera height exceeds the tolerance.
     HeightSigma,
+    /// It failed a pair, and the pairs since have not yet fitted it as
+    /// closely as the pairs before (`rransac::FitRecord`).
+    FitChanged,
 }
 
 impl ConfirmReason {
@@ -59,6 +62,7 @@ impl ConfirmReason {
             ConfirmReason::RotationSigma => "rotation sigma above tolerance",
             ConfirmReason::PositionSigma => "position sigma above tolerance",
             ConfirmReason::HeightSigma => "height sigma above tolerance",
+            ConfirmReason::FitChanged => "fits less closely since a failed pair",
         }
     }
 }

@@ -174,6 +174,22 @@ pub struct AlignParams {
     /// support of every live, unfailed hypothesis of the other handedness,
     /// or the handedness is undecided (not usable).
     pub handedness_margin: f64,
+    /// A hypothesis that failed a pair is usable again only after this many
+    /// consecutive supporting pairs that fit it cleanly
+    /// (`rransac::FitRecord`).
+    pub recovery_clean_pairs: u32,
+    /// A supporting pair fits cleanly when its floor motion's relative error
+    /// and its floor-LiDAR turn difference are within this many times the
+    /// hypothesis' running means of them ...
+    pub clean_fit_factor: f64,
+    /// ... or within these floors (relative, and rad): the running means of
+    /// a good hypothesis on textured floors are 0.3-3 % and 0.01-0.04 deg.
+    pub clean_floor_w_error: f64,
+    /// See `clean_floor_w_error` (rad).
+    pub clean_floor_turn_error: f64,
+    /// This many consecutive supporting pairs that do not fit cleanly make a
+    /// hypothesis suspect as a failure does.
+    pub dirty_run_suspect: u32,
     /// RNG seed (runs are deterministic).
     pub seed: u64,
 }
@@ -223,6 +239,11 @@ impl Default for AlignParams {
             height_vertical_coupling: 2.0,
             usable_hysteresis: 1.25,
             handedness_margin: 2.0,
+            recovery_clean_pairs: 2,
+            clean_fit_factor: 3.0,
+            clean_floor_w_error: 0.03,
+            clean_floor_turn_error: 0.1f64.to_radians(),
+            dirty_run_suspect: 3,
             seed: 0x001a_700d,
         }
     }

@@ -142,6 +142,106 @@ pub struct TrackedHypothesis {
     /// pairs that supported it (see `AlignParams::min_distinct_turns`).
     #[serde(default)]
     pub turns: Vec<[f64; 2]>,
+    /// How well the pairs that support it fit, and whether it must prove
+    /// itself again after a failure ([`FitRecord`]).
+    #[serde(default)]
+    pub fit: FitRecord,
+}
+
+/// How closely a hypothesis' supporting pairs fit it, kept to tell a
+/// transient failure (the robot rocked, a blurred image) from a changed
+/// mount.
+///
+/// After a knock the stale alignment fails the pair that straddles it, and
+/// the next pairs can still pass its support gates: a straight pair hardly
+/// constrains the yaw, and a floor motion 9 % off its prediction passes a
+/// 10 % gate. Its motion-cue evidence all predates the knock, so its 3 sigma
+/// stays tight and it would be reported usable again while degrees off
+/// (the 100-draw sweep: 4 such keyframes in 3 draws, 4-10 deg off, every
+/// one with the floor's motion 8.7-9.9 % off where the hypothesis' own pairs
+/// before the knock were 0.3-2.8 % off, or its turn 0.12-0.41 deg off
+/// against at most 0.04 deg). So a hypothesis that fails a pair becomes
+/// *suspect*, and is usable again only after
+/// [`AlignParams::recovery_clean_pairs`] consecutive pairs that fit it as
+/// closely as the pairs that made it usable did (within
+/// [`AlignParams::clean_fit_factor`] times their running mean, never
+/// stricter than the floors). A rocking robot's pairs fit as well after the
+/// failure as before, so it recovers on the next pair; a knocked mount's do
+/// not. A run of [`AlignParams::dirty_run_suspect`] supported but loose
+/// pairs makes a hypothesis suspect too (a knock small enough never to fail
+/// a pair still shifts every pair's fit).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct FitRecord {
+    /// Running mean of the floor motion's relative error (`|w - w0| / |w0|`)
+    /// over the pairs that supported it while not suspect.
+    pub w_error: f64,
+    /// Running mean of |floor turn - LiDAR turn| (rad), the same pairs.
+    pub turn_error: f64,
+    /// Pairs in the running means.
+    pub pairs: u32,
+    /// Failed a pair and has not yet fitted cleanly since.
+    pub suspect: bool,
+    /// Consecutive clean supporting pairs.
+    pub clean_run: u32,
+    /// Consecutive supporting pairs that were not clean.
+    pub dirty_run: u32,
+}
+
+/// Pairs over which [`FitRecord`]'s running means settle (an exponential
+/// mean with weight `1/n` up to this many pairs).
+const FIT_MEMORY: u32 = 20;
+
+/// Pairs [`FitRecord`]'s means need before a pair is judged against them.
+const MIN_FIT_PAIRS: u32 = 4;
+
+impl FitRecord {
+    /// Whether a supporting pair fits as closely as the record's pairs.
+    fn is_clean(&self, v: &super::ransac::PairVerdict, params: &AlignParams) -> bool {
+        let k = params.clean_fit_factor;
+        let w_lim = (k * self.w_error).max(params.clean_floor_w_error);
+        let t_lim = (k * self.turn_error).max(params.clean_floor_turn_error);
+        let tilt = nalgebra::Vector3::from(v.tilt).norm();
+        let saturated = params.epipolar_max_tilt > 0.0 && tilt >= 0.99 * params.epipolar_max_tilt;
+        v.floor_w_error.is_finite()
+            && v.floor_w_error <= w_lim
+            && v.floor_turn_diff.abs() <= t_lim
+            && !saturated
+    }
+
+    /// Records a pair's outcome for the hypothesis.
+    fn note(&mut self, supported: bool, v: &super::ransac::PairVerdict, params: &AlignParams) {
+        if !supported {
+            // A young hypothesis' failures are its own inaccuracy, which its
+            // wide 3 sigma already covers; suspicion is for an established
+            // fit that stops fitting.
+            self.suspect |= self.pairs >= MIN_FIT_PAIRS;
+            self.clean_run = 0;
+            self.dirty_run = 0;
+            return;
+        }
+        // Until the means rest on a few pairs there is nothing to compare
+        // with: every supporting pair counts as clean.
+        let clean = self.pairs < MIN_FIT_PAIRS || self.is_clean(v, params);
+        if !self.suspect && v.floor_w_error.is_finite() {
+            self.pairs = (self.pairs + 1).min(FIT_MEMORY);
+            let a = 1.0 / f64::from(self.pairs);
+            self.w_error += a * (v.floor_w_error - self.w_error);
+            self.turn_error += a * (v.floor_turn_diff.abs() - self.turn_error);
+        }
+        if clean {
+            self.clean_run += 1;
+            self.dirty_run = 0;
+        } else {
+            self.dirty_run += 1;
+            self.clean_run = 0;
+            if self.dirty_run >= params.dirty_run_suspect.max(1) {
+                self.suspect = true;
+            }
+        }
+        if self.suspect && self.clean_run >= params.recovery_clean_pairs {
+            self.suspect = false;
+        }
+    }
 }
 
 /// Angle (rad) between the verticals (third rows) of two `R_g`.
@@ -528,6 +628,7 @@ impl Aligner {
             r_g_sq: 0.0,
             vertical_sd: None,
             turns: Vec::new(),
+            fit: FitRecord::default(),
         });
         self
     }
@@ -696,6 +797,7 @@ impl Aligner {
                 } else {
                     t.failures += 1;
                 }
+                t.fit.note(a.supported, &a.verdict, &self.params);
             }
         }
 
@@ -739,6 +841,7 @@ impl Aligner {
         // from the pairs under the vertical measured now.
         let best_ok = self.best_tracked().is_some_and(|b| {
             b.failures == 0
+                && !b.fit.suspect
                 && b.support >= self.params.min_tracking_support
                 && vertical_angle(&b.hypothesis.r_g, &input.r_g) < self.params.r_g_adopt_angle
         });
@@ -899,6 +1002,7 @@ impl Aligner {
                 r_g_sq: 0.0,
                 vertical_sd: input_vertical_sd,
                 turns: Vec::new(),
+                fit: FitRecord::default(),
             };
             turns.note_turn(partner, &self.params);
             turns.note_turn(b, &self.params);
@@ -936,6 +1040,7 @@ impl Aligner {
                     r_g_sq: 0.0,
                     vertical_sd: input_vertical_sd,
                     turns: turns.turns,
+                    fit: FitRecord::default(),
                 },
                 its,
             )));
@@ -968,6 +1073,9 @@ impl Aligner {
                     let k = &mut self.hyps[keep];
                     k.support = k.support.max(dropped.support);
                     k.failures = k.failures.min(dropped.failures);
+                    // A duplicate that never failed does not clear a
+                    // suspect: the kept values are the suspect's own.
+                    k.fit.suspect |= dropped.fit.suspect;
                     if dropped.normal.pairs > k.normal.pairs {
                         k.normal = dropped.normal;
                     }
@@ -1083,12 +1191,17 @@ impl Aligner {
         let total: f64 = self.hyps.iter().map(|t| t.support).sum();
         let verdict = best.as_ref().map(|b| self.judge(b));
         let state = match (&best, &verdict) {
+            (Some(b), Some(_)) if b.fit.suspect && self.was_established && b.failures == 0 => {
+                // The alignment that was usable fits less closely since a
+                // failed pair: a knock is suspected.
+                AlignmentState::Realigning
+            }
             (Some(b), Some(v))
                 if b.failures == 0
                     && b.support >= p.min_tracking_support
                     && b.supported_pairs >= p.min_supported_pairs =>
             {
-                if v.reason.is_none() {
+                if v.reason.is_none() && !b.fit.suspect {
                     self.was_established = true;
                     AlignmentState::Tracking
                 } else {
@@ -1128,7 +1241,10 @@ impl Aligner {
             generation_error,
             best_pair: None,
             confirm_reason: if state == AlignmentState::Confirming {
-                verdict.and_then(|v| v.reason)
+                let suspect = best.as_ref().is_some_and(|b| b.fit.suspect);
+                verdict
+                    .and_then(|v| v.reason)
+                    .or(suspect.then_some(ConfirmReason::FitChanged))
             } else {
                 None
             },
@@ -1179,5 +1295,89 @@ impl Aligner {
             },
             p,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::align::ransac::PairVerdict;
+
+    /// A supporting pair whose floor motion is `w` (relative) and whose turn
+    /// is `turn_deg` off the prediction.
+    fn pair(w: f64, turn_deg: f64) -> PairVerdict {
+        PairVerdict {
+            floor_ok: true,
+            floor_w_error: w,
+            floor_turn_diff: turn_deg.to_radians(),
+            ..PairVerdict::default()
+        }
+    }
+
+    /// A record established on pairs 1 % and 0.02 deg off.
+    fn established(p: &AlignParams) -> FitRecord {
+        let mut f = FitRecord::default();
+        for _ in 0..10 {
+            f.note(true, &pair(0.01, 0.02), p);
+        }
+        assert!(!f.suspect);
+        f
+    }
+
+    #[test]
+    fn a_failure_needs_clean_pairs_to_be_forgiven() {
+        let p = AlignParams::default();
+        let mut f = established(&p);
+        f.note(false, &PairVerdict::default(), &p);
+        assert!(f.suspect);
+        // The pairs after a knock: supported, but 9 % and 0.35 deg off.
+        f.note(true, &pair(0.09, 0.02), &p);
+        f.note(true, &pair(0.012, 0.35), &p);
+        assert!(f.suspect, "loose pairs do not clear it");
+        f.note(true, &pair(0.012, 0.03), &p);
+        assert!(f.suspect, "one clean pair is not enough");
+        f.note(true, &pair(0.008, 0.01), &p);
+        assert!(!f.suspect, "two clean pairs in a row clear it");
+        // The loose pairs while suspect did not widen what counts as clean.
+        assert!(f.w_error < 0.015 && f.turn_error < 0.03f64.to_radians());
+    }
+
+    #[test]
+    fn a_run_of_loose_pairs_makes_it_suspect_without_a_failure() {
+        let p = AlignParams::default();
+        let mut f = established(&p);
+        for i in 0..p.dirty_run_suspect {
+            assert!(!f.suspect, "after {i} loose pairs");
+            f.note(true, &pair(0.07, 0.02), &p);
+        }
+        assert!(f.suspect);
+    }
+
+    #[test]
+    fn clean_is_relative_to_the_hypothesis_own_pairs() {
+        let p = AlignParams::default();
+        // A noisy but right hypothesis (a rocking robot): pairs 4 % off.
+        let mut f = FitRecord::default();
+        for _ in 0..10 {
+            f.note(true, &pair(0.04, 0.08), &p);
+        }
+        f.note(false, &PairVerdict::default(), &p);
+        f.note(true, &pair(0.09, 0.1), &p);
+        f.note(true, &pair(0.05, 0.15), &p);
+        assert!(!f.suspect, "as close as its own pairs: {f:?}");
+        // A young hypothesis' failure is not suspicion.
+        let mut young = FitRecord::default();
+        young.note(true, &pair(0.01, 0.01), &p);
+        young.note(false, &PairVerdict::default(), &p);
+        assert!(!young.suspect);
+        // A tilt at the allowance's bound is not a clean fit.
+        let mut g = established(&p);
+        g.note(false, &PairVerdict::default(), &p);
+        for _ in 0..2 {
+            let mut v = pair(0.01, 0.01);
+            v.tilt = [p.epipolar_max_tilt, 0.0, 0.0];
+            g.note(true, &v, &p);
+        }
+        assert!(g.suspect);
     }
 }

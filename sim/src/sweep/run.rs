@@ -147,6 +147,8 @@ pub fn run_draw(draw: &Draw, opts: &SweepOptions) -> Result<DrawResult, SimError
                 .uncertainty
                 .map_or_else(|| reported_sigma3(st), |f| f(st)),
             tracks: step.tracks,
+            best_pair: st.best_pair,
+            confirm_reason: st.confirm_reason,
         });
     });
     let score = score_draw(&draw.facts, &headings(&sim), &rows);

@@ -87,6 +87,13 @@ pub struct KeyframeScore {
     pub sigma3: Option<[f64; 3]>,
     /// KLT tracks.
     pub tracks: usize,
+    /// The numbers the best hypothesis was judged on at this pair
+    /// (diagnostics; absent without a best or a pair).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub best_pair: Option<layoutd_fusion::align::ransac::PairVerdict>,
+    /// Why the best is not usable yet, while `Confirming`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub confirm_reason: Option<layoutd_fusion::align::ConfirmReason>,
 }
 
 impl KeyframeScore {
@@ -284,6 +291,8 @@ mod tests {
             error: Some(e),
             sigma3: None,
             tracks: 0,
+            best_pair: None,
+            confirm_reason: None,
         }
     }
 

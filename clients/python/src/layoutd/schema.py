@@ -42,6 +42,7 @@ CONFIRM_REASONS = {
     4: "rotation_sigma",
     5: "position_sigma",
     6: "height_sigma",
+    7: "fit_changed",
 }
 
 LOCALIZATION_STATES = {
