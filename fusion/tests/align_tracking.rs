@@ -205,7 +205,7 @@ fn status_and_hypothesis_serialise() {
 /// (`AlignParams::epipolar_max_tilt`, default 1 deg) an established
 /// alignment stays `Tracking` on at least 75 % of the keyframes after it was
 /// first found, at least 15 points more than without it (measured: 81.2 %
-/// against 53.7 %). At 0.3 deg rms it is 52 % against 18 %: rocking that
+/// against 53.7 %). At 0.3 deg rms it is 48 % against 15 %: rocking that
 /// strong still costs support (candidates are generated without the
 /// allowance, and a hypothesis that failed its last pair has none).
 #[test]
