@@ -1073,8 +1073,9 @@ impl Aligner {
                     let k = &mut self.hyps[keep];
                     k.support = k.support.max(dropped.support);
                     k.failures = k.failures.min(dropped.failures);
-                    // A duplicate that never failed does not clear a
-                    // suspect: the kept values are the suspect's own.
+                    // Either one suspect keeps the merged one suspect:
+                    // neither is known to fit the pairs since the failure
+                    // as closely as before.
                     k.fit.suspect |= dropped.fit.suspect;
                     if dropped.normal.pairs > k.normal.pairs {
                         k.normal = dropped.normal;
