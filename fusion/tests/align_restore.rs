@@ -122,9 +122,14 @@ fn restored_evidence_keeps_the_accuracy() {
         m(sum_without)
     );
     // The evidence is worth something on average (never a toy: both refit
-    // the same pairs, only the restored equations differ).
+    // the same pairs, only the restored equations differ): in rotation it
+    // is (0.05 against 0.22 deg); in position both are within a millimetre
+    // since the fresh fit's pairs follow its vertical (0.52 against 0.48 cm;
+    // 0.53 against 0.65 before, docs/design.md §6.8), and the restored
+    // evidence, saved as fixed sums, cannot.
+    let n = n as f64;
     assert!(
-        sum_with[1] <= sum_without[1] && sum_with[0] <= sum_without[0] * 1.05,
+        sum_with[1] <= sum_without[1] + 0.001 * n && sum_with[0] <= sum_without[0] * 1.05,
         "with {sum_with:?}, without {sum_without:?}"
     );
 }

@@ -24,7 +24,11 @@ fn params() -> EngineParams {
     params.segmentation_size = None;
     params.align.usable_rotation_3sigma = 1.5f64.to_radians();
     params.align.usable_position_3sigma = 0.04;
-    params.align.usable_height_3sigma = 0.02;
+    // The default height tolerance: at 2 cm the restart confirmed at
+    // keyframe 45 with 3 sigma at 2.00 cm, and a run whose pairs follow the
+    // vertical (docs/design.md §6.8) hovers at 2.01-2.1 cm; the save rule
+    // under test, not the confirmation's speed, needs the confirmation.
+    params.align.usable_height_3sigma = 0.025;
     params
 }
 

@@ -449,6 +449,7 @@ mod tests {
                 height: 0.02,
                 heading: 0.003,
                 vertical: 0.002,
+                evidence_vertical: 0.002,
                 variance_factor: 1.2,
             }),
             ..Default::default()

@@ -8,7 +8,9 @@
 //!   a-posteriori variance factor, puts 3 sigma of the camera's height `d`,
 //!   of its horizontal position `o` and of its heading `phi` inside the
 //!   configured tolerances (the rotation also carries the uncertainty of the
-//!   vertical, from the scatter of the `R_g` measurements averaged into it);
+//!   vertical, from the scatter of the `R_g` measurements averaged into it,
+//!   and the height and the position the bias that vertical's error puts
+//!   into every pair's floor motion);
 //! - the pairs that supported it turned about enough distinct centres of
 //!   rotation (`p_d` of eq. 5): pure turns on the spot or one arc leave the
 //!   offset and the scale of eq. 2 unseparated, whatever the arithmetic of
@@ -80,6 +82,11 @@ pub struct Uncertainty3 {
     pub heading: f64,
     /// The vertical's share of `rotation`, rad.
     pub vertical: f64,
+    /// 3 sigma of the verticals the motion-cue evidence was measured under
+    /// (rad): today's vertical's, with the angle between it and their mean.
+    /// It drives the height's and the position's vertical coupling.
+    #[serde(default)]
+    pub evidence_vertical: f64,
     /// A-posteriori variance factor of the motion-cue fit.
     pub variance_factor: f64,
 }
@@ -108,12 +115,15 @@ pub fn vertical_sigma(sum_sq: f64, count: u32, window: usize) -> Option<f64> {
     Some((var / n_eff).sqrt())
 }
 
-/// The 3-sigma uncertainty of `h` from its motion-cue evidence and the
-/// vertical's standard deviation (rad).
+/// The 3-sigma uncertainty of `h` from its motion-cue evidence, the
+/// vertical's standard deviation (rad) and that of the verticals its
+/// evidence was measured under (`evidence_vertical_sd`, rad: at least
+/// `vertical_sd`; see [`Uncertainty3::evidence_vertical`]).
 pub fn uncertainty(
     h: &Hypothesis,
     normal: &MotionCueNormal,
     vertical_sd: f64,
+    evidence_vertical_sd: f64,
     params: &AlignParams,
 ) -> Option<Uncertainty3> {
     let ab = h.similarity_ab();
@@ -131,11 +141,16 @@ pub fn uncertainty(
     // The top-down view's scale follows the vertical: an error `delta` of
     // it scales the floor motion `w` (hence `d`) by about `delta` times the
     // cotangent of the floor tracks' depression, a bias that every pair
-    // shares and no residual shows (docs/design.md §6.8).
-    let coupled = params.height_vertical_coupling * d * vertical_sd;
+    // shares and no residual shows; it shifts the camera's position along
+    // its optical axis with it (docs/design.md §6.8). The pairs' floor
+    // motions were measured under the verticals the hypothesis had then, so
+    // the bias is that of those verticals, not only of today's.
+    let ev_sd = evidence_vertical_sd.max(vertical_sd);
+    let coupled = params.height_vertical_coupling * d * ev_sd;
+    let coupled_o = params.position_vertical_coupling * d * ev_sd;
     let var_d = (jd.transpose() * cab * jd)[(0, 0)].max(0.0) + coupled * coupled;
     let var_phi = (jp.transpose() * cab * jp)[(0, 0)].max(0.0);
-    let var_o = (c[(2, 2)] + c[(3, 3)]).max(0.0);
+    let var_o = (c[(2, 2)] + c[(3, 3)]).max(0.0) + coupled_o * coupled_o;
     let heading = 3.0 * var_phi.sqrt();
     let vertical = 3.0 * vertical_sd;
     Some(Uncertainty3 {
@@ -144,6 +159,7 @@ pub fn uncertainty(
         height: 3.0 * var_d.sqrt(),
         heading,
         vertical,
+        evidence_vertical: 3.0 * ev_sd,
         variance_factor: s2,
     })
 }
@@ -245,13 +261,13 @@ mod tests {
         };
         let right = normal_of(&h, 200, 0.004, 0.004, 3);
         let optimistic = normal_of(&h, 200, 0.004, 0.001, 3);
-        let ur = uncertainty(&h, &right, 0.0, &p).expect("sigma");
-        let uo = uncertainty(&h, &optimistic, 0.0, &p).expect("sigma");
+        let ur = uncertainty(&h, &right, 0.0, 0.0, &p).expect("sigma");
+        let uo = uncertainty(&h, &optimistic, 0.0, 0.0, &p).expect("sigma");
         assert!((ur.variance_factor - 1.0).abs() < 0.3, "{ur:?}");
         assert!((uo.variance_factor / 16.0 - 1.0).abs() < 0.3, "{uo:?}");
         assert!((uo.height / ur.height - 1.0).abs() < 0.01);
         assert!((uo.position / ur.position - 1.0).abs() < 0.01);
-        assert!(uncertainty(&h, &normal_of(&h, 2, 0.004, 0.004, 3), 0.0, &p).is_none());
+        assert!(uncertainty(&h, &normal_of(&h, 2, 0.004, 0.004, 3), 0.0, 0.0, &p).is_none());
     }
 
     #[test]
@@ -263,6 +279,7 @@ mod tests {
             height: 0.005,
             heading: 0.001,
             vertical: 0.0,
+            evidence_vertical: 0.0,
             variance_factor: 1.0,
         };
         let ok = Evidence {

@@ -37,6 +37,7 @@
 //!   `R^c = R_wc^T R R_wc`, `t^c = R_wc^T ((R o + t - o), 0)`. For `det R_g < 0`
 //!   this is the paper's eq. 7 exactly (times `d`).
 
+pub mod cue_history;
 pub mod epipolar;
 pub mod extrinsic;
 pub mod gate;

@@ -166,6 +166,13 @@ pub struct AlignParams {
     /// `sim/tests/scenarios/small_knock.toml`: 10.8 mm of height from a
     /// 0.4 deg vertical error at 0.9 m, k about 1.6).
     pub height_vertical_coupling: f64,
+    /// The camera position's error (m) per metre of height and radian of
+    /// error of the verticals the evidence was measured under, added to the
+    /// position's variance (`(k d sigma_vertical)^2`): the same tilt of the
+    /// top-down view that scales the floor motion moves the fitted camera
+    /// along its optical axis, about `cot(depression)` times the height's
+    /// error (measured on the sweep's draws 24 and 87, docs/results.md §11).
+    pub position_vertical_coupling: f64,
     /// A hypothesis that was usable stays usable while its 3 sigma is within
     /// this many times the `usable_*_3sigma` tolerances (1: no hysteresis).
     /// Far below the false-valid bounds (1 deg / 6 cm / 3 cm) at 1.25.
@@ -237,6 +244,7 @@ impl Default for AlignParams {
             variance_confidence_z: 2.326,
             variance_factor_floor: 0.01,
             height_vertical_coupling: 2.0,
+            position_vertical_coupling: 4.0,
             usable_hysteresis: 1.25,
             handedness_margin: 2.0,
             recovery_clean_pairs: 2,

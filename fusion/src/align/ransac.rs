@@ -5,7 +5,10 @@
 
 use super::epipolar::{evaluate, evaluate_with_tilt, EpipolarResult, NormalisedTracks};
 use super::extrinsic::{rot2, Hypothesis};
-use super::motion_cue::{bottom_weight, fit_floor_motion_adaptive, FloorMotion, PairCue};
+use super::motion_cue::{
+    bottom_weight, fit_floor_motion_adaptive, fit_rigid2, q_weight, transfer_error, FloorMotion,
+    PairCue,
+};
 use super::params::AlignParams;
 use super::similarity::{MotionCueNormal, Similarity2};
 use super::topdown::TopDown;
@@ -317,6 +320,79 @@ pub fn cue_weight(h: &Hypothesis, f: &FloorMotion, params: &AlignParams) -> f64 
     1.0 / s2.max(1e-12)
 }
 
+/// Tilt of the top-down view (rad) for [`floor_tilt_jacobian`]'s finite
+/// differences: far above the floor fit's round-off, far below any tilt
+/// whose effect is not linear.
+const TILT_STEP: f64 = 1e-3;
+
+/// The derivative of a pair's floor translation `w` with the vertical:
+/// the floor motion's inliers under `h` (transfer error below the floor
+/// gate), fitted again in the top-down views of `R(e) R_g` for small
+/// rotations `e` about the view's x and y axes. Columns: `dw/de_x`,
+/// `dw/de_y` (above-view units per radian). `None` with fewer than three
+/// inliers or a fit that fails.
+pub fn floor_tilt_jacobian(
+    h: &Hypothesis,
+    tracks: &[Track],
+    f: &FloorMotion,
+    k: &Intrinsics,
+    params: &AlignParams,
+) -> Option<nalgebra::Matrix2<f64>> {
+    let td = h.topdown(k);
+    let r = rot2(f.theta);
+    let gate = params.floor_gate_px;
+    let inliers: Vec<&Track> = tracks
+        .iter()
+        .filter(|tr| transfer_error(&td, &r, &f.w, tr).is_some_and(|e| e < gate))
+        .collect();
+    if inliers.len() < 3 {
+        return None;
+    }
+    let fit_under = |td: &TopDown| -> Option<Vector2<f64>> {
+        let (mut a, mut b, mut wt) = (Vec::new(), Vec::new(), Vec::new());
+        for tr in &inliers {
+            let (Some(qi), Some(qj)) = (td.to_q(&tr.0), td.to_q(&tr.1)) else {
+                return None;
+            };
+            wt.push(q_weight(&qi).min(q_weight(&qj)));
+            a.push(qi);
+            b.push(qj);
+        }
+        fit_rigid2(&a, &b, &wt).map(|(_, w)| w)
+    };
+    let w0 = fit_under(&td)?;
+    let mut j = nalgebra::Matrix2::zeros();
+    for (col, axis) in [Vector3::x(), Vector3::y()].iter().enumerate() {
+        let turn = nalgebra::Rotation3::new(axis * TILT_STEP);
+        let w = fit_under(&TopDown::new(k, &(turn.matrix() * h.r_g)))?;
+        j.set_column(col, &((w - w0) / TILT_STEP));
+    }
+    Some(j)
+}
+
+/// A supported pair's motion cue with what [`super::cue_history`] needs to
+/// follow the vertical (`heading`: the history's heading accumulator).
+pub fn stored_cue(
+    h: &Hypothesis,
+    pair: &PairObs,
+    f: &FloorMotion,
+    k: &Intrinsics,
+    params: &AlignParams,
+    heading: f64,
+) -> super::cue_history::StoredCue {
+    let m_w = h.motion_to_world(&pair.motion);
+    super::cue_history::StoredCue {
+        theta: f.theta,
+        t: m_w.translation(),
+        w: f.w,
+        jacobian: floor_tilt_jacobian(h, &pair.tracks, f, k, params)
+            .unwrap_or_else(nalgebra::Matrix2::zeros),
+        weight: cue_weight(h, f, params),
+        r_g: h.r_g,
+        heading,
+    }
+}
+
 /// Adds a supported pair's floor motion to a hypothesis' normal equations.
 pub fn add_to_normal(
     normal: &mut MotionCueNormal,
@@ -606,4 +682,83 @@ pub fn hypothesis_distance(a: &Hypothesis, b: &Hypothesis) -> (f64, f64, f64) {
     let dist = (a.o - b.o).norm();
     let dh = (a.d - b.d).abs() / a.d.max(b.d).max(1e-9);
     (ang, dist, dh)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::align::motion_cue::transfer_error;
+    use nalgebra::{Point2, Rotation3};
+
+    /// Noise-free floor tracks of a grid of pixels whose above-view points
+    /// (under `td`) move by `(theta, w)`.
+    fn floor_tracks(td: &TopDown, k: &Intrinsics, theta: f64, w: Vector2<f64>) -> Vec<Track> {
+        let r = rot2(theta);
+        let mut out = Vec::new();
+        for i in 0..24 {
+            for j in 0..10 {
+                let px = Point2::new(60.0 + 75.0 * f64::from(i), 620.0 + 45.0 * f64::from(j));
+                let Some(pj) = td.to_q(&px).and_then(|q| td.to_px(&(r * q + w))) else {
+                    continue;
+                };
+                if pj.x >= 0.0
+                    && pj.y >= 0.0
+                    && pj.x < f64::from(k.width)
+                    && pj.y < f64::from(k.height)
+                {
+                    out.push((px, pj));
+                }
+            }
+        }
+        out
+    }
+
+    /// A top-down view tilted by 0.3 deg measures the floor's motion a few
+    /// percent off; the tilt Jacobian, applied to the tilt back to the true
+    /// view, recovers nearly all of it (what `CueHistory` relies on).
+    #[test]
+    fn the_tilt_jacobian_corrects_a_wrong_vertical() {
+        let k = Intrinsics::paper_dataset();
+        let tilt = 22f64.to_radians();
+        let down = Vector3::new(0.03, tilt.cos(), tilt.sin());
+        let r_true = crate::vision::topdown::TopDown::from_vertical(&k, &down)
+            .expect("vertical")
+            .r_g;
+        let (theta, w) = (-12f64.to_radians(), Vector2::new(0.06, -0.05));
+        let tracks = floor_tracks(&TopDown::new(&k, &r_true), &k, theta, w);
+        assert!(tracks.len() > 100, "{}", tracks.len());
+        let params = AlignParams::default();
+        for axis in [Vector3::x(), Vector3::y(), Vector3::new(0.6, -0.8, 0.0)] {
+            let off = Rotation3::new(axis * 0.3f64.to_radians());
+            let h = Hypothesis {
+                d: 0.9,
+                phi: 0.0,
+                o: Vector2::zeros(),
+                mirrored: false,
+                r_g: off.matrix() * r_true,
+            };
+            let td = h.topdown(&k);
+            let gates = [25.0, 9.0, 3.0];
+            let f = fit_floor_motion_adaptive(&td, &tracks, theta, w, &gates).expect("fits");
+            let j = floor_tilt_jacobian(&h, &tracks, &f, &k, &params).expect("jacobian");
+            let back = Rotation3::from_matrix_unchecked(r_true * h.r_g.transpose()).scaled_axis();
+            let corrected = f.w + j * Vector2::new(back.x, back.y);
+            let (before, after) = (
+                (f.w - w).norm() / w.norm(),
+                (corrected - w).norm() / w.norm(),
+            );
+            println!("axis {axis:?}: relative error {before:.4} -> {after:.6}");
+            assert!(before > 0.005, "the tilt must matter: {before}");
+            assert!(after < 0.1 * before, "axis {axis:?}: {before} -> {after}");
+            // The inliers it used are the floor fit's.
+            let r = rot2(f.theta);
+            let used = tracks
+                .iter()
+                .filter(|t| {
+                    transfer_error(&td, &r, &f.w, t).is_some_and(|e| e < params.floor_gate_px)
+                })
+                .count();
+            assert!(used >= tracks.len() * 9 / 10, "{used} of {}", tracks.len());
+        }
+    }
 }

@@ -6,13 +6,14 @@
 //! confidence, a state and an epoch. A bump (the camera moved on the robot)
 //! shows as the best failing new pairs and a newly generated one winning.
 
+use super::cue_history::CueHistory;
 use super::extrinsic::Hypothesis;
 use super::gate::{self, ConfirmReason, Uncertainty3};
-use super::motion_cue::PairCue;
+use super::motion_cue::{FloorMotion, PairCue};
 use super::params::AlignParams;
 use super::ransac::{
     add_to_normal, assess, assess_tracking, generate, hypothesis_distance, solve_normal,
-    GenerateError, PairObs, PairVerdict,
+    stored_cue, GenerateError, PairObs, PairVerdict,
 };
 use super::refine::{refine, BoundaryObservation, RefineParams};
 use super::similarity::MotionCueNormal;
@@ -146,6 +147,13 @@ pub struct TrackedHypothesis {
     /// itself again after a failure ([`FitRecord`]).
     #[serde(default)]
     pub fit: FitRecord,
+    /// Its motion-cue pairs with the verticals they were measured under,
+    /// from which `normal` is rebuilt as the vertical moves
+    /// ([`CueHistory`]). Not persisted: a hypothesis read back without it
+    /// keeps `normal` as it is (the restored prior gets one from its
+    /// evidence).
+    #[serde(skip)]
+    pub history: Option<CueHistory>,
 }
 
 /// How closely a hypothesis' supporting pairs fit it, kept to tell a
@@ -273,6 +281,27 @@ impl TrackedHypothesis {
             .all(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > sep)
         {
             self.turns.push(p);
+        }
+    }
+
+    /// The part of its evidence's vertical error no correction follows
+    /// (rad, [`CueHistory::uncorrected_offset`]).
+    fn evidence_vertical_offset(&self) -> f64 {
+        self.history
+            .as_ref()
+            .map_or(0.0, |h| h.uncorrected_offset(&self.hypothesis.r_g))
+    }
+
+    /// Adds a supported pair's cue to its evidence: kept in its history
+    /// (and the normal equations rebuilt from it), else added directly.
+    fn add_cue(&mut self, pair: &PairObs, f: &FloorMotion, k: &Intrinsics, params: &AlignParams) {
+        match &mut self.history {
+            Some(hist) => {
+                let cue = stored_cue(&self.hypothesis, pair, f, k, params, hist.heading());
+                hist.push(cue, &self.hypothesis.r_g);
+                self.normal = hist.normal(&self.hypothesis.r_g);
+            }
+            None => add_to_normal(&mut self.normal, &self.hypothesis, pair, f, params),
         }
     }
 
@@ -613,6 +642,7 @@ impl Aligner {
             "alignment: prior restored (evidence_pairs: motion-cue pairs its refits build on)"
         );
         self.prior_id = Some(id);
+        let r_g = h.r_g;
         self.hyps.push(TrackedHypothesis {
             id,
             hypothesis: h,
@@ -629,6 +659,9 @@ impl Aligner {
             vertical_sd: None,
             turns: Vec::new(),
             fit: FitRecord::default(),
+            // The restored evidence was measured under (about) the prior's
+            // vertical: it was saved with it.
+            history: Some(CueHistory::new(normal, &r_g)),
         });
         self
     }
@@ -757,6 +790,16 @@ impl Aligner {
             let (h, alpha) = t.hypothesis.with_r_g(target);
             t.hypothesis = h;
             t.normal.rotate_heading(alpha);
+            // Its pairs re-expressed under the new vertical. The hypothesis
+            // is refitted to them with the next pair that supports it:
+            // refitted here, before the pair is judged, a young hypothesis'
+            // few pairs swung it by degrees (`fusion/tests/align_tracking.rs`,
+            // the bump of seed 912: 0.6 to 2.8 deg, where its next pair,
+            // judged first, brings it to 0.15 deg).
+            if let Some(hist) = &mut t.history {
+                hist.rotate_heading(alpha);
+                t.normal = hist.normal(&t.hypothesis.r_g);
+            }
             t.r_g_count = t.r_g_count.saturating_add(1);
         }
 
@@ -782,7 +825,7 @@ impl Aligner {
                 t.support *= decay;
                 if a.supported {
                     if let Some(f) = &a.floor {
-                        add_to_normal(&mut t.normal, &t.hypothesis, &pair, f, &self.params);
+                        t.add_cue(&pair, f, &self.k, &self.params);
                         if t.normal.pairs >= 2 {
                             if let Some(h) = solve_normal(&t.hypothesis, &t.normal, &self.params) {
                                 t.hypothesis = h;
@@ -986,6 +1029,9 @@ impl Aligner {
             }
             let mut normal = g.normal;
             let mut h = g.hypothesis;
+            // The minimal pairs' evidence is its base; the other pairs are
+            // kept to follow the vertical.
+            let mut history = CueHistory::new(g.normal, &h.r_g);
             let mut support = g.assess_a.epipolar.ratio() * decay
                 + g.assess_b.epipolar.ratio() * decay.powi(age(b));
             let mut supported = 2;
@@ -1003,6 +1049,7 @@ impl Aligner {
                 vertical_sd: input_vertical_sd,
                 turns: Vec::new(),
                 fit: FitRecord::default(),
+                history: None,
             };
             turns.note_turn(partner, &self.params);
             turns.note_turn(b, &self.params);
@@ -1016,6 +1063,8 @@ impl Aligner {
                     turns.note_turn(p, &self.params);
                     if let Some(f) = &a.floor {
                         add_to_normal(&mut normal, &h, p, f, &self.params);
+                        let cue = stored_cue(&h, p, f, &self.k, &self.params, 0.0);
+                        history.push(cue, &h.r_g);
                     }
                     support += a.epipolar.ratio() * decay.powi(age(p));
                     supported += 1;
@@ -1041,6 +1090,7 @@ impl Aligner {
                     vertical_sd: input_vertical_sd,
                     turns: turns.turns,
                     fit: FitRecord::default(),
+                    history: Some(history),
                 },
                 its,
             )));
@@ -1079,6 +1129,7 @@ impl Aligner {
                     k.fit.suspect |= dropped.fit.suspect;
                     if dropped.normal.pairs > k.normal.pairs {
                         k.normal = dropped.normal;
+                        k.history = dropped.history;
                     }
                     for p in &dropped.turns {
                         let sep = p_sep;
@@ -1260,7 +1311,8 @@ impl Aligner {
         // Before the vertical has a spread (three measurements), its
         // uncertainty is unbounded.
         let vertical = t.vertical_sd(p).unwrap_or(f64::INFINITY);
-        let sigma3 = gate::uncertainty(&t.hypothesis, &t.normal, vertical, p);
+        let evidence = vertical.hypot(t.evidence_vertical_offset());
+        let sigma3 = gate::uncertainty(&t.hypothesis, &t.normal, vertical, evidence, p);
         let undecided = self.params.handedness == super::params::HandednessMode::Auto
             && self.hyps.iter().any(|r| {
                 r.id != t.id

@@ -2,7 +2,7 @@
 //! keyframe as `layoutctl run` does, score every keyframe against the truth.
 
 use super::generate::{headings, Draw};
-use super::score::{alignment_error, score_draw, DrawScore, KeyframeScore};
+use super::score::{alignment_error, error_parts, score_draw, DrawScore, KeyframeScore};
 use super::SweepOptions;
 use crate::simulator::{SimError, Simulator};
 use layoutd_dataset::parse_scan;
@@ -143,6 +143,14 @@ pub fn run_draw(draw: &Draw, opts: &SweepOptions) -> Result<DrawResult, SimError
             usable: st.usable,
             handedness_right: st.best.as_ref().map(|b| b.mirrored == mirrored),
             error: st.best.as_ref().map(|b| alignment_error(b, &truth)),
+            error_parts: st.best.as_ref().map(|b| error_parts(b, &truth)),
+            sigma3_parts: st.sigma3.map(|u| {
+                [
+                    u.heading.to_degrees(),
+                    u.vertical.to_degrees(),
+                    u.evidence_vertical.to_degrees(),
+                ]
+            }),
             sigma3: opts
                 .uncertainty
                 .map_or_else(|| reported_sigma3(st), |f| f(st)),

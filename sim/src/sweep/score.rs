@@ -60,6 +60,34 @@ pub fn alignment_error(h: &Hypothesis, truth: &Extrinsic) -> [f64; 3] {
     ]
 }
 
+/// The error split for diagnostics (not scored): the signed heading error of
+/// the camera's optical axis on the floor (deg), the angle between the two
+/// verticals in the camera frame (deg), and the horizontal position error
+/// along and across the true optical axis's floor direction (m), and the
+/// signed height error (m, ours minus the truth).
+pub fn error_parts(h: &Hypothesis, truth: &Extrinsic) -> [f64; 5] {
+    let ours = h.camera_pose_in_lidar();
+    let t = &truth.t_lidar_cam;
+    let up = nalgebra::Vector3::z();
+    let vertical = (t.rotation.inverse() * up)
+        .angle(&(ours.rotation.inverse() * up))
+        .to_degrees();
+    let axis = nalgebra::Vector3::z();
+    let (ft, fo) = (t.rotation * axis, ours.rotation * axis);
+    let (ht, ho) = (ft.y.atan2(ft.x), fo.y.atan2(fo.x));
+    let heading = nalgebra::Rotation2::new(ho - ht).angle().to_degrees();
+    let e = ours.translation.vector.xy() - t.translation.vector.xy();
+    let fwd = nalgebra::Vector2::new(ht.cos(), ht.sin());
+    let left = nalgebra::Vector2::new(-fwd.y, fwd.x);
+    [
+        heading,
+        vertical,
+        e.dot(&fwd),
+        e.dot(&left),
+        h.d - truth.camera_height,
+    ]
+}
+
 /// Whether every part of `e` is at most the bound's.
 pub fn within(e: &[f64; 3], bound: &[f64; 3]) -> bool {
     e.iter().zip(bound).all(|(v, b)| *v <= *b)
@@ -82,6 +110,13 @@ pub struct KeyframeScore {
     pub handedness_right: Option<bool>,
     /// Error of the best hypothesis (see [`alignment_error`]).
     pub error: Option<[f64; 3]>,
+    /// [`error_parts`] of the best hypothesis (diagnostics).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error_parts: Option<[f64; 5]>,
+    /// The reported 3 sigma's heading and vertical shares, and that of the
+    /// verticals its evidence was measured under (deg).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sigma3_parts: Option<[f64; 3]>,
     /// The 3-sigma bounds the status reports for rotation (deg), position
     /// (m) and height (m), when it reports any.
     pub sigma3: Option<[f64; 3]>,
@@ -289,6 +324,8 @@ mod tests {
             usable,
             handedness_right: Some(right),
             error: Some(e),
+            error_parts: None,
+            sigma3_parts: None,
             sigma3: None,
             tracks: 0,
             best_pair: None,
