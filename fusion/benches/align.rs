@@ -15,7 +15,7 @@ mod align_common;
 
 fn scene(tracks: usize) -> align_common::Scene {
     let mut cfg = align_common::GenConfig::new(42);
-    cfg.keyframes = 12;
+    cfg.keyframes = 24;
     cfg.tracks = tracks;
     cfg.min_turn_deg = 8.0;
     cfg.clutter_segments = 170;
@@ -81,22 +81,31 @@ fn bench(c: &mut Criterion) {
                 )
             },
         );
-        // Tracking: ten keyframes pushed, the eleventh is steady state.
-        let mut al = Aligner::new(params.clone(), sc.k);
-        for kf in &sc.keyframes[..10] {
-            al.push(kf.input.clone());
+        // Tracking: at least ten keyframes pushed, up to the first that is
+        // usable; the next one is steady state. The gate is open: this
+        // synthetic scene's heading stays above the default 0.8 deg at 3
+        // sigma for its 24 keyframes, and the cost measured is that of a
+        // tracked keyframe, whatever made it usable.
+        let mut al = Aligner::new(align_common::gate_open(), sc.k);
+        let mut next = 0;
+        while next + 1 < sc.keyframes.len() {
+            let st = al.push(sc.keyframes[next].input.clone());
+            next += 1;
+            if next >= 10 && st.state == layoutd_fusion::align::AlignmentState::Tracking {
+                break;
+            }
         }
-        let st = al.clone().push(sc.keyframes[10].input.clone());
+        let st = al.clone().push(sc.keyframes[next].input.clone());
         assert_eq!(
             st.state,
             layoutd_fusion::align::AlignmentState::Tracking,
-            "the bench scene aligns"
+            "the bench scene aligns (keyframe {next})"
         );
         c.bench_function(
             &format!("align/push_tracking/{tracks}_tracks_400_pts_{nseg}_segs"),
             |b| {
                 b.iter_batched(
-                    || (al.clone(), sc.keyframes[10].input.clone()),
+                    || (al.clone(), sc.keyframes[next].input.clone()),
                     |(mut a, input)| a.push(input),
                     BatchSize::SmallInput,
                 )
