@@ -170,8 +170,9 @@ pub struct AlignParams {
     /// error of the verticals the evidence was measured under, added to the
     /// position's variance (`(k d sigma_vertical)^2`): the same tilt of the
     /// top-down view that scales the floor motion moves the fitted camera
-    /// along its optical axis, about `cot(depression)` times the height's
-    /// error (measured on the sweep's draws 24 and 87, docs/results.md §11).
+    /// along its optical axis by about twice the height's error (1-3 times
+    /// on the sweep's draws 24, 30 and 87; 2.5 and 4 gave the same share
+    /// inside the 3 sigma, docs/results.md §11).
     pub position_vertical_coupling: f64,
     /// A hypothesis that was usable stays usable while its 3 sigma is within
     /// this many times the `usable_*_3sigma` tolerances (1: no hysteresis).
