@@ -609,15 +609,11 @@ fn two_halves_end_in_one_map() {
         unmatched.abs(),
     );
     assert!(first_localized <= 3, "localised within three keyframes");
-    // What holds today (docs/results.md §15): most walls are the same to
-    // the millimetre; a restored wall is not refitted with what the second
-    // half saw of it (design.md §10.4), so the 5 cm target is not met for
-    // every wall.
+    // Every wall within 5 cm (docs/results.md §15): the restored walls are
+    // refitted with what the second half saw, and the second half tracks
+    // against the map it grows (docs/design.md §10.4).
     assert!(median <= 0.01, "median wall offset {median:.3} m");
-    assert!(
-        within >= 0.7 * length,
-        "only {within:.1} m of {length:.1} m of walls within 5 cm"
-    );
+    assert!(worst <= 0.05, "worst wall offset {worst:.3} m");
     assert!(
         unmatched <= 0.05 * length,
         "{unmatched:.1} m of {length:.1} m of walls have no counterpart"

@@ -513,14 +513,14 @@ impl EngineLoop {
     /// The map to save now (see [`MapKeeper::persisted`]).
     fn persisted_map(&self) -> Option<layoutd_fusion::map::SavedMap> {
         let engine = self.pipeline.engine();
-        let walls = engine.state().walls;
+        let walls = engine.wall_map();
         let mirrored = self.pipeline.alignment().map(|h| h.mirrored);
         // After a loop closure the keyframes are where the pose graph put
         // them, not where they were published (docs/design.md §8.4).
         let graph = engine.loops().graph();
         let corrected = (!graph.loops().is_empty()).then(|| graph.poses());
         self.map
-            .persisted(&walls, self.last_plan.as_ref(), mirrored, corrected)
+            .persisted(walls, self.last_plan.as_ref(), mirrored, corrected)
     }
 
     fn snapshot(&self) -> DaemonState {

@@ -34,7 +34,7 @@ use layoutd_fusion::map::raster::occupancy;
 use layoutd_fusion::map::reloc::{RelocOutcome, RelocParams, Relocaliser};
 use layoutd_fusion::map::SavedMap;
 use layoutd_ipc::LocalizationState;
-use nalgebra::{Isometry3, Matrix3, Point2, Translation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point2, Translation3, UnitQuaternion, Vector3};
 
 use super::convert::MapFrame;
 
@@ -140,11 +140,12 @@ pub struct MapKeeper {
     session_keyframes: SavedMap,
     /// Keyframes added to the restored map while localised (map frame).
     added: Vec<Se2>,
-    /// The walls seen while localised, each keyframe's at its own
-    /// localised pose (map frame): what grows the restored map. Mapping
-    /// the session's wall map with one transform instead would rotate what
-    /// was seen early by however far the session odometry turned against
-    /// the map since.
+    /// The restored map's walls, continued with the walls seen while
+    /// localised, each keyframe's at its own localised pose (map frame): a
+    /// restored wall is refitted with them from its saved moments as the
+    /// uninterrupted run would have refitted it. Mapping the session's wall
+    /// map with one transform instead would rotate what was seen early by
+    /// however far the session odometry turned against the map since.
     localised_walls: WallMap,
     last_event: Option<MapEvent>,
 }
@@ -170,6 +171,10 @@ impl MapKeeper {
         } else {
             LocalizationState::Session
         };
+        let localised_walls = restored.as_ref().map_or_else(
+            || WallMap::new(WallMapParams::default()),
+            |m| WallMap::restore(WallMapParams::default(), &m.walls, &m.wall_fits),
+        );
         Self {
             restored,
             reloc,
@@ -183,7 +188,7 @@ impl MapKeeper {
             unexplained: 0,
             session_keyframes: SavedMap::new(session.map_id),
             added: Vec::new(),
-            localised_walls: WallMap::new(WallMapParams::default()),
+            localised_walls,
             last_event: None,
         }
     }
@@ -236,7 +241,17 @@ impl MapKeeper {
         if let Some(t) = self.t_map_session {
             // Track: follow the drift, notice when the map stops explaining.
             let predicted = t.compose(&map_pose);
-            match reloc.refine(points, &predicted) {
+            // Tracked against the map as this session has grown it: a scan's
+            // points on structure the restored map lacks then meet the walls
+            // they are, not the nearest restored one (which pulled a session
+            // 4 deg off over 5 m; docs/results.md §15).
+            let grown: Vec<Segment2> = self
+                .localised_walls
+                .walls()
+                .iter()
+                .map(|w| w.segment)
+                .collect();
+            match reloc.refine_with(&grown, points, &predicted) {
                 Some((pose, inliers)) if inliers >= LOST_INLIERS => {
                     let step = (pose.x - predicted.x).hypot(pose.y - predicted.y);
                     if step <= TRACK_MAX_STEP
@@ -371,15 +386,15 @@ impl MapKeeper {
         self.last_event = None;
     }
 
-    /// The map to save: the restored one (with the keyframes added while
-    /// localised in it), or else the session's own, built from the engine's
-    /// `walls` and the last floor plan (`plan`, world frame, and whether
-    /// it was un-mirrored), with `corrected` as its keyframe poses when loop
-    /// closure has corrected them since they were published (map frame as
-    /// measured). `None` when there is nothing yet.
+    /// The map to save: the restored one (with the keyframes and walls
+    /// added while localised in it), or else the session's own, built from
+    /// the engine's `walls` and the last floor plan (`plan`, world frame, and
+    /// whether it was un-mirrored), with `corrected` as its keyframe poses
+    /// when loop closure has corrected them since they were published (map
+    /// frame as measured). `None` when there is nothing yet.
     pub fn persisted(
         &self,
-        walls: &[(u32, Segment2)],
+        walls: &WallMap,
         plan: Option<&(FloorPlan, bool)>,
         mirrored: Option<bool>,
         corrected: Option<&[Se2]>,
@@ -389,23 +404,14 @@ impl MapKeeper {
             for k in &self.added {
                 m.push_keyframe(*k);
             }
-            // Localised: what this session saw of the walls, in the map's
-            // frame, grows the map (one map across restarts).
-            if !self.localised_walls.walls().is_empty() {
-                let seen: Vec<Segment2> = self
-                    .localised_walls
-                    .walls()
-                    .iter()
-                    .map(|w| w.segment)
-                    .collect();
-                grow_walls(&mut m.walls, &seen);
-            } else if let Some(t) = &self.t_map_session {
-                let seen: Vec<Segment2> = walls.iter().map(|(_, w)| w.transformed(t)).collect();
-                grow_walls(&mut m.walls, &seen);
-            }
+            // What this session saw of the walls while localised, in the
+            // map's frame, has been merged into the restored walls (one map
+            // across restarts); unchanged when it never localised.
+            m.walls = wall_segments(&self.localised_walls);
+            m.wall_fits = self.localised_walls.fits();
             return Some(m);
         }
-        if walls.is_empty() {
+        if walls.walls().is_empty() {
             return None;
         }
         let mut m = self.session_keyframes.clone();
@@ -418,7 +424,8 @@ impl MapKeeper {
             m.keyframes_seen = seen.max(poses.len() as u64);
         }
         m.mirrored = mirrored;
-        m.walls = walls.to_vec();
+        m.walls = wall_segments(walls);
+        m.wall_fits = walls.fits();
         if let Some((p, plan_mirrored)) = plan {
             // Back to the map frame as measured (mirroring is an involution).
             let back = |q: &Point2<f64>| {
@@ -475,58 +482,9 @@ fn add_localised(walls: &mut WallMap, keyframe: usize, map_pose: &Se2, points: &
     walls.insert(map_pose, &lines, keyframe);
 }
 
-/// A session wall within this distance (m) of a map wall's line at both
-/// ends, and this angle (rad), is the same wall seen again.
-const SAME_WALL_DISTANCE: f64 = 0.1;
-const SAME_WALL_ANGLE: f64 = 0.09;
-/// ... when the two overlap along it, or leave a gap of at most this (m).
-const SAME_WALL_GAP: f64 = 0.3;
-
-/// Grows `map` (walls in the map frame, with ids) with `seen` (this
-/// session's walls, mapped into the same frame): a seen wall that lies on a
-/// map wall (within [`SAME_WALL_DISTANCE`] and [`SAME_WALL_ANGLE`], and
-/// overlapping it or within [`SAME_WALL_GAP`] of its end) extends that wall
-/// along its line to cover both; any other is added with a new id. The map's
-/// walls are never moved sideways or shortened: what was mapped stays as
-/// mapped, a restart only adds what the robot saw beyond it.
-pub fn grow_walls(map: &mut Vec<(u32, Segment2)>, seen: &[Segment2]) {
-    let mut next_id = map.iter().map(|(id, _)| *id).max().map_or(1, |m| m + 1);
-    for s in seen {
-        if s.length() <= f64::EPSILON {
-            continue;
-        }
-        let same = map.iter_mut().find(|(_, w)| {
-            let len = w.length();
-            if len <= f64::EPSILON {
-                return false;
-            }
-            let d = w.direction();
-            let n = Vector2::new(-d.y, d.x);
-            let off = |p: &Point2<f64>| (p - w.a).dot(&n).abs();
-            let cos = d.dot(&s.direction()).abs().min(1.0);
-            if cos.acos() > SAME_WALL_ANGLE
-                || off(&s.a) > SAME_WALL_DISTANCE
-                || off(&s.b) > SAME_WALL_DISTANCE
-            {
-                return false;
-            }
-            let (ta, tb) = ((s.a - w.a).dot(&d), (s.b - w.a).dot(&d));
-            ta.max(tb) >= -SAME_WALL_GAP && ta.min(tb) <= len + SAME_WALL_GAP
-        });
-        match same {
-            Some((_, w)) => {
-                let d = w.direction();
-                let len = w.length();
-                let (ta, tb) = ((s.a - w.a).dot(&d), (s.b - w.a).dot(&d));
-                let (lo, hi) = (ta.min(tb).min(0.0), ta.max(tb).max(len));
-                *w = Segment2::new(w.a + d * lo, w.a + d * hi);
-            }
-            None => {
-                map.push((next_id, *s));
-                next_id += 1;
-            }
-        }
-    }
+/// A wall map's walls as a saved map keeps them: id and extent.
+fn wall_segments(walls: &WallMap) -> Vec<(u32, Segment2)> {
+    walls.walls().iter().map(|w| (w.id, w.segment)).collect()
 }
 
 /// A floor plan moved by `t` (world frames).
@@ -663,6 +621,11 @@ pub fn export(
 mod tests {
     use super::*;
 
+    /// A wall map holding `walls` (as restored from a map without fits).
+    fn walls_of(walls: &[(u32, Segment2)]) -> WallMap {
+        WallMap::restore(WallMapParams::default(), walls, &[])
+    }
+
     fn room() -> Vec<(u32, Segment2)> {
         let v = [
             (0.0, 0.0),
@@ -741,7 +704,7 @@ mod tests {
         let e = k.observe(step, &scan(&room(), &start.compose(&step)), true);
         assert_eq!(e, None);
         let m = k
-            .persisted(&[], None, None, None)
+            .persisted(&walls_of(&[]), None, None, None)
             .expect("the restored map");
         assert_eq!(m.map_id, 0x5eed);
         assert_eq!(m.keyframes.len(), 2);
@@ -780,7 +743,7 @@ mod tests {
         assert_eq!(k.frame().localization, LocalizationState::Session);
         assert!(k.localise_at(Se2::identity(), false).is_err());
         let m = k
-            .persisted(&room(), None, Some(false), None)
+            .persisted(&walls_of(&room()), None, Some(false), None)
             .expect("session map");
         assert_eq!(m.map_id, k.frame().map_id);
         assert_eq!(m.keyframes.len(), 4);
@@ -810,7 +773,7 @@ mod tests {
         let next = Se2::new(4.0, 1.0, 0.0);
         let _ = k.observe(start.inverse().compose(&next), &scan(&world, &next), true);
         let m = k
-            .persisted(&[], None, None, None)
+            .persisted(&walls_of(&[]), None, None, None)
             .expect("the restored map");
         assert_eq!(m.map_id, 0x5eed);
         assert_eq!(m.walls.len(), before.len() + 1, "{:?}", m.walls);
@@ -821,7 +784,8 @@ mod tests {
             w1.b.x > 6.8 && w1.b.x < 7.05 && w1.b.y.abs() < 0.02,
             "extended: {w1:?}"
         );
-        // What was mapped is not moved.
+        // The other walls, seen again where they were mapped, stay there
+        // (refitted with the new observations, which agree).
         for (id, w) in &before[1..] {
             let now = m.walls.iter().find(|(i, _)| i == id).expect("kept").1;
             assert!(
@@ -846,7 +810,7 @@ mod tests {
         saved.walls = room();
         let k = MapKeeper::new(Some(saved));
         let m = k
-            .persisted(&walls, None, None, None)
+            .persisted(&walls_of(&walls), None, None, None)
             .expect("the restored map");
         assert_eq!(m.walls, room());
     }

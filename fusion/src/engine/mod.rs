@@ -429,6 +429,11 @@ impl KeyframeEngine {
         self.aligner.status()
     }
 
+    /// The wall map (what a saved map's walls and their fits come from).
+    pub fn wall_map(&self) -> &WallMap {
+        &self.walls
+    }
+
     /// What a restart needs: the alignment and the map.
     pub fn state(&self) -> EngineState {
         EngineState {

@@ -22,6 +22,7 @@ use super::lines::LineSegment;
 use super::normals::symmetric_eigen2;
 use crate::geometry::{Se2, Segment2};
 use nalgebra::{Matrix2, Point2, Vector2};
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// The largest wall id: ids are the walls' segmentation labels, and the
@@ -81,7 +82,97 @@ pub struct Wall {
     second: Matrix2<f64>,
 }
 
+/// What a wall's line is fitted from: the length-weighted moments of every
+/// segment merged into it. A saved map keeps them (docs/design.md §10.4) so
+/// that a wall restored after a restart is refitted with what the next
+/// session sees exactly as if the map had never been saved; a segment alone
+/// would weigh a wall seen by a hundred keyframes like one seen once.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WallFit {
+    /// The wall's id.
+    pub id: u32,
+    /// Metres of segment merged into it (the moments' total weight).
+    pub weight: f64,
+    /// Length-weighted mean point (m, map frame).
+    pub mean: [f64; 2],
+    /// Length-weighted covariance about `mean`: xx, xy, yy (m^2).
+    pub cov: [f64; 3],
+    /// Unit normal, from the observed free space into the wall.
+    pub normal: [f64; 2],
+    /// Segments merged into it.
+    pub support: u32,
+}
+
+impl WallFit {
+    /// The fit of a wall known only by its segment (a map saved before the
+    /// fits were): one observation of its length, the normal on the right of
+    /// `a -> b` (the side [`Wall`]'s refit puts it).
+    pub fn of_segment(id: u32, s: &Segment2) -> WallFit {
+        let len = s.length().max(1e-6);
+        let m = (s.a.coords + s.b.coords) * 0.5;
+        let d = s.b - s.a;
+        let c = d * d.transpose() / 12.0;
+        let u = d / len;
+        WallFit {
+            id,
+            weight: len,
+            mean: [m.x, m.y],
+            cov: [c[(0, 0)], c[(0, 1)], c[(1, 1)]],
+            normal: [u.y, -u.x],
+            support: 1,
+        }
+    }
+
+    /// All numbers finite, a positive weight and a unit normal.
+    pub fn is_valid(&self) -> bool {
+        let finite = self.weight.is_finite()
+            && self
+                .mean
+                .iter()
+                .chain(&self.cov)
+                .chain(&self.normal)
+                .all(|v| v.is_finite());
+        let n = self.normal[0].hypot(self.normal[1]);
+        finite && self.weight > 0.0 && (n - 1.0).abs() < 1e-3
+    }
+}
+
 impl Wall {
+    /// The moments this wall was fitted from.
+    pub fn fit(&self) -> WallFit {
+        let mean = self.sum / self.weight;
+        let cov = self.second / self.weight - mean * mean.transpose();
+        WallFit {
+            id: self.id,
+            weight: self.weight,
+            mean: [mean.x, mean.y],
+            cov: [cov[(0, 0)], cov[(0, 1)], cov[(1, 1)]],
+            normal: [self.normal.x, self.normal.y],
+            support: self.support,
+        }
+    }
+
+    /// A wall as saved: its extent and the moments it was fitted from (the
+    /// line is not refitted here, so a restored wall is the saved one until
+    /// a segment joins it).
+    fn restored(segment: Segment2, fit: &WallFit) -> Wall {
+        let mean = Vector2::new(fit.mean[0], fit.mean[1]);
+        let cov = Matrix2::new(fit.cov[0], fit.cov[1], fit.cov[1], fit.cov[2]);
+        let normal = Vector2::new(fit.normal[0], fit.normal[1]).normalize();
+        Wall {
+            id: fit.id,
+            segment,
+            normal,
+            offset: normal.dot(&segment.a.coords.lerp(&segment.b.coords, 0.5)),
+            support: fit.support.max(1),
+            first_keyframe: 0,
+            last_keyframe: 0,
+            weight: fit.weight,
+            sum: mean * fit.weight,
+            second: (cov + mean * mean.transpose()) * fit.weight,
+        }
+    }
+
     fn from_segment(id: u32, l: &LineSegment, keyframe: usize) -> Self {
         let mut w = Wall {
             id,
@@ -189,6 +280,39 @@ impl WallMap {
             next_id: 1,
             aliases: BTreeMap::new(),
         }
+    }
+
+    /// A map continued from saved walls (`walls`: id and extent) and the
+    /// moments they were fitted from (`fits`, by id; a wall without one is
+    /// taken as one observation of its segment, [`WallFit::of_segment`]).
+    /// New walls get ids above the saved ones.
+    pub fn restore(params: WallMapParams, walls: &[(u32, Segment2)], fits: &[WallFit]) -> Self {
+        let by_id: BTreeMap<u32, &WallFit> = fits.iter().map(|f| (f.id, f)).collect();
+        let mut restored: Vec<Wall> = walls
+            .iter()
+            .filter(|(_, s)| s.length() > f64::EPSILON)
+            .map(|(id, s)| {
+                let fit = by_id
+                    .get(id)
+                    .filter(|f| f.is_valid())
+                    .map_or_else(|| WallFit::of_segment(*id, s), |f| **f);
+                Wall::restored(*s, &WallFit { id: *id, ..fit })
+            })
+            .collect();
+        restored.sort_by_key(|w| w.id);
+        restored.dedup_by_key(|w| w.id);
+        let next_id = restored.last().map_or(1, |w| w.id + 1);
+        Self {
+            params,
+            walls: restored,
+            next_id,
+            aliases: BTreeMap::new(),
+        }
+    }
+
+    /// Every wall's fit (what a saved map keeps beside the segments).
+    pub fn fits(&self) -> Vec<WallFit> {
+        self.walls.iter().map(Wall::fit).collect()
     }
 
     /// Retired ids still resolving to a surviving wall.
@@ -391,6 +515,52 @@ mod tests {
             assert_eq!(m.resolve(*id), Some(1), "id {id} of keyframe {k}");
         }
         assert!((m.walls()[0].segment.length() - 2001.0).abs() < 0.1);
+    }
+
+    #[test]
+    fn a_restored_wall_is_refitted_as_if_never_saved() {
+        // One wall seen slightly differently by 30 keyframes, then by 30
+        // more from another side: the map saved after the first 30 and
+        // restored must end as the map that ran through.
+        let n = (0.0, 1.0);
+        let seen = |k: usize| {
+            let tilt = 0.01 * ((k % 7) as f64 - 3.0);
+            let x0 = if k < 30 { 0.0 } else { 3.0 };
+            line((x0, 2.0 - tilt), (x0 + 3.0, 2.0 + tilt), n)
+        };
+        let mut whole = WallMap::new(WallMapParams::default());
+        for k in 0..60 {
+            whole.insert(&Se2::identity(), &[seen(k)], k);
+        }
+        let mut first = WallMap::new(WallMapParams::default());
+        for k in 0..30 {
+            first.insert(&Se2::identity(), &[seen(k)], k);
+        }
+        let segments: Vec<(u32, Segment2)> =
+            first.walls().iter().map(|w| (w.id, w.segment)).collect();
+        let mut restored = WallMap::restore(WallMapParams::default(), &segments, &first.fits());
+        assert_eq!(restored.walls()[0].segment, first.walls()[0].segment);
+        for k in 30..60 {
+            restored.insert(&Se2::identity(), &[seen(k)], k);
+        }
+        let (a, b) = (&whole.walls()[0], &restored.walls()[0]);
+        assert_eq!(restored.walls().len(), 1);
+        assert_eq!((a.id, a.support), (b.id, b.support));
+        assert!((a.segment.a - b.segment.a).norm() < 1e-9, "{a:?} {b:?}");
+        assert!((a.segment.b - b.segment.b).norm() < 1e-9, "{a:?} {b:?}");
+        // Without the fit the saved wall counts as one observation: the
+        // new ones outweigh it.
+        let legacy = WallMap::restore(WallMapParams::default(), &segments, &[]);
+        assert_eq!(legacy.walls()[0].support, 1);
+        assert!(
+            legacy.walls()[0].normal.y > 0.999,
+            "{:?}",
+            legacy.walls()[0]
+        );
+        // A new wall's id is above the restored ones.
+        let mut more = restored.clone();
+        let id = more.insert(&Se2::identity(), &[line((0.0, 5.0), (2.0, 5.0), n)], 60);
+        assert_eq!(id, vec![2]);
     }
 
     #[test]

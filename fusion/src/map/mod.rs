@@ -14,6 +14,7 @@ pub mod reloc;
 
 use crate::engine::StateError;
 use crate::geometry::{Se2, Segment2};
+use crate::lidar::wall_map::WallFit;
 use crate::pipeline::MAX_MAP_EXTENT_M;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
@@ -47,6 +48,12 @@ pub struct SavedMap {
     /// Every wall of the wall map (furniture faces included: all of it is
     /// structure a scan can be matched against): id and segment, map frame.
     pub walls: Vec<(u32, Segment2)>,
+    /// The moments each of `walls` was fitted from, by id, so that a
+    /// restored wall is refitted with new observations as if never saved
+    /// (maps written before them have none: each wall then counts as one
+    /// observation of its segment).
+    #[serde(default)]
+    pub wall_fits: Vec<WallFit>,
     /// The floor plan's walls (the outline's, docs/design.md §7.2): id and
     /// segment, map frame; what an export draws.
     pub plan_walls: Vec<(u32, Segment2)>,
@@ -111,6 +118,7 @@ impl SavedMap {
             map_id: map_id.max(1),
             mirrored: None,
             walls: Vec::new(),
+            wall_fits: Vec::new(),
             plan_walls: Vec::new(),
             corners: Vec::new(),
             region: Vec::new(),
@@ -127,6 +135,7 @@ impl SavedMap {
         }
         for (what, n, max) in [
             ("walls", self.walls.len(), MAX_SAVED_WALLS),
+            ("wall_fits", self.wall_fits.len(), MAX_SAVED_WALLS),
             ("plan_walls", self.plan_walls.len(), MAX_SAVED_WALLS),
             ("region", self.region.len(), MAX_SAVED_REGION),
             ("corners", self.corners.len(), MAX_SAVED_REGION),
@@ -142,6 +151,19 @@ impl SavedMap {
         for (i, (id, s)) in self.walls.iter().enumerate() {
             check_point(format!("map.walls[{i}].a (wall {id})"), &s.a)?;
             check_point(format!("map.walls[{i}].b (wall {id})"), &s.b)?;
+        }
+        for (i, f) in self.wall_fits.iter().enumerate() {
+            if !f.is_valid() {
+                return Err(invalid(
+                    format!("map.wall_fits[{i}] (wall {})", f.id),
+                    "not finite numbers, a weight that is not positive or a normal that is \
+                     not a unit vector",
+                ));
+            }
+            check_point(
+                format!("map.wall_fits[{i}].mean (wall {})", f.id),
+                &Point2::new(f.mean[0], f.mean[1]),
+            )?;
         }
         for (i, (id, s)) in self.plan_walls.iter().enumerate() {
             check_point(format!("map.plan_walls[{i}].a (wall {id})"), &s.a)?;
@@ -258,6 +280,23 @@ mod tests {
         m.region = vec![Point2::new(0.0, 0.0), Point2::new(1e9, 0.0)];
         let e = m.validate().expect_err("far").to_string();
         assert!(e.starts_with("map.region[1]"), "{e}");
+        let mut m = SavedMap::new(7);
+        let s = Segment2::new(Point2::new(0.0, 0.0), Point2::new(2.0, 0.0));
+        m.walls = vec![(3, s)];
+        m.wall_fits = vec![WallFit::of_segment(3, &s)];
+        assert!(m.validate().is_ok());
+        m.wall_fits[0].weight = -1.0;
+        let e = m.validate().expect_err("weight").to_string();
+        assert!(e.starts_with("map.wall_fits[0] (wall 3)"), "{e}");
+        m.wall_fits[0] = WallFit::of_segment(3, &s);
+        m.wall_fits[0].mean[1] = 1e9;
+        let e = m.validate().expect_err("far").to_string();
+        assert!(e.starts_with("map.wall_fits[0].mean (wall 3)"), "{e}");
+        // A map saved before the fits reads (none).
+        let mut json: serde_json::Value = serde_json::to_value(SavedMap::new(7)).expect("json");
+        json.as_object_mut().expect("object").remove("wall_fits");
+        let old: SavedMap = serde_json::from_value(json).expect("without fits");
+        assert!(old.wall_fits.is_empty());
         let json = serde_json::to_string(&SavedMap::new(0xabc)).expect("json");
         assert!(json.contains("\"map_id\":\"0000000000000abc\""), "{json}");
         let bad = json.replace("0000000000000abc", "xyz");

@@ -509,6 +509,17 @@ impl Relocaliser {
     /// (within `inlier_distance`, widened on the first iterations). Returns
     /// the pose and the share of points on a wall.
     pub fn refine(&self, points: &[Point2<f64>], start: &Se2) -> Option<(Se2, f64)> {
+        self.refine_with(&self.walls, points, start)
+    }
+
+    /// [`Self::refine`] against other walls than the map's (the map as a
+    /// session has grown it), with this map's tuning.
+    pub fn refine_with(
+        &self,
+        walls: &[Segment2],
+        points: &[Point2<f64>],
+        start: &Se2,
+    ) -> Option<(Se2, f64)> {
         let pts = {
             let mut p = self.params.clone();
             p.max_points = p.max_points.max(400);
@@ -520,7 +531,7 @@ impl Relocaliser {
             }
             .sample(points)
         };
-        if pts.is_empty() || self.walls.is_empty() {
+        if pts.is_empty() || walls.is_empty() {
             return None;
         }
         let mut pose = *start;
@@ -533,7 +544,7 @@ impl Relocaliser {
             let mut used = 0usize;
             for p in &pts {
                 let q = pose.apply(*p);
-                let Some((seg, d)) = self.nearest_wall(q, gate) else {
+                let Some((seg, d)) = nearest_wall(walls, q, gate) else {
                     continue;
                 };
                 let _ = d;
@@ -572,20 +583,9 @@ impl Relocaliser {
         }
         let on = pts
             .iter()
-            .filter(|p| self.nearest_wall(pose.apply(**p), base).is_some())
+            .filter(|p| nearest_wall(walls, pose.apply(**p), base).is_some())
             .count();
         Some((pose, on as f64 / pts.len() as f64))
-    }
-
-    fn nearest_wall(&self, q: Point2<f64>, gate: f64) -> Option<(Segment2, f64)> {
-        let mut best: Option<(Segment2, f64)> = None;
-        for s in &self.walls {
-            let d = s.distance_to(q);
-            if d <= gate && best.is_none_or(|b| d < b.1) {
-                best = Some((*s, d));
-            }
-        }
-        best
     }
 }
 
@@ -657,6 +657,18 @@ fn branch_and_bound(
         }
         kids.sort_by(|a, b| a.bound.total_cmp(&b.bound));
         stack.extend(kids);
+    }
+    best
+}
+
+/// The wall whose segment is nearest `q`, within `gate` (m).
+fn nearest_wall(walls: &[Segment2], q: Point2<f64>, gate: f64) -> Option<(Segment2, f64)> {
+    let mut best: Option<(Segment2, f64)> = None;
+    for s in walls {
+        let d = s.distance_to(q);
+        if d <= gate && best.is_none_or(|b| d < b.1) {
+            best = Some((*s, d));
+        }
     }
     best
 }
