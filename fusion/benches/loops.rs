@@ -8,6 +8,9 @@
 //! keyframes round a 5 x 3 m loop, 0.15 m apart, the odometry over-turning
 //! by 0.4 %, and a closure to the same place on an earlier lap every third
 //! keyframe after the first lap (about 600 loop edges), already optimised.
+//! Also the pruning at the bound (5000 nodes, docs/design.md §8.4): the same
+//! loop at 5000 keyframes, pruned to one node in three (the places) and the
+//! newest 200.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use layoutd_fusion::geometry::Se2;
@@ -130,5 +133,17 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+fn prune(c: &mut Criterion) {
+    let n = 5000;
+    let (base, _) = graph(n);
+    c.bench_function("loop_closure_prune_5000_keyframes", |b| {
+        b.iter_batched(
+            || base.clone(),
+            |mut g| black_box(g.prune(|i| i % 3 == 0 || i + 200 >= n).len()),
+            criterion::BatchSize::LargeInput,
+        )
+    });
+}
+
+criterion_group!(benches, bench, prune);
 criterion_main!(benches);

@@ -48,7 +48,8 @@ pub struct Outcome {
     pub doubled_walls: usize,
     /// Loop closures kept.
     pub closures: u64,
-    /// Closures whose measurement is off the truth.
+    /// Closures whose measurement was off the truth when made (0.2 m or
+    /// 3 deg).
     pub false_closures: usize,
     /// Attempts rejected as ambiguous.
     pub ambiguous: u64,
@@ -78,6 +79,18 @@ pub struct LoopRun {
 /// times with the LiDAR's angle scale error `angle_scale`, at `width` x
 /// `width * 9/16` pixels.
 pub fn run(name: &str, text: &str, laps: usize, angle_scale: f64, width: u32) -> LoopRun {
+    run_tuned(name, text, laps, angle_scale, width, |_| {})
+}
+
+/// [`run`] with the engines' parameters changed by `tune`.
+pub fn run_tuned(
+    name: &str,
+    text: &str,
+    laps: usize,
+    angle_scale: f64,
+    width: u32,
+    tune: impl Fn(&mut EngineParams),
+) -> LoopRun {
     let mut scenario = Scenario::from_toml_str(name, text).expect("scenario parses");
     if let Some(w) = scenario.spec.trajectory.waypoints.clone() {
         let mut all = w.clone();
@@ -91,6 +104,7 @@ pub fn run(name: &str, text: &str, laps: usize, angle_scale: f64, width: u32) ->
     let sim = Simulator::new(scenario).expect("simulator");
     let mut base = EngineParams::new(sim.intrinsics());
     base.segmentation_size = None;
+    tune(&mut base);
     let mut without = base.clone();
     without.loops.enabled = false;
     let with = base;
@@ -105,6 +119,7 @@ pub fn run(name: &str, text: &str, laps: usize, angle_scale: f64, width: u32) ->
     let mut last = [Se2::identity(); 2];
     let mut max_error = [0.0f64; 2];
     let mut closure_ms: [Vec<f64>; 2] = Default::default();
+    let mut false_closures = [0usize; 2];
     let mut travelled = 0.0;
     for kf in sim.keyframes() {
         let text = sim.scan_at(kf.scan_start_ns).to_dataset_text();
@@ -130,6 +145,19 @@ pub fn run(name: &str, text: &str, laps: usize, angle_scale: f64, width: u32) ->
             let out = engine.process(&tracked, Some(image), false, |_| pose_at = Instant::now());
             if matches!(engine.engine().loop_outcome(), LoopOutcome::Closed { .. }) {
                 closure_ms[e].push(pose_at.elapsed().as_secs_f64() * 1e3);
+                // Judged when made: a pruning later composes an edge whose
+                // end it removes with the odometry between, drift and all.
+                let graph = engine.engine().loops().graph();
+                if let Some(l) = graph.loops().last() {
+                    let (a, b) = (graph.id(l.from) as usize, graph.id(l.to) as usize);
+                    let true_motion = motion_between(&truth[a], &truth[b]);
+                    let m = l.measurement.motion;
+                    if (m.translation() - true_motion.translation()).norm() > 0.2
+                        || wrap_angle(m.theta - true_motion.theta).abs() > 3f64.to_radians()
+                    {
+                        false_closures[e] += 1;
+                    }
+                }
             }
             last[e] = out.pose.lidar_pose;
             let err = (out.pose.lidar_pose.translation() - t.translation()).norm();
@@ -147,18 +175,6 @@ pub fn run(name: &str, text: &str, laps: usize, angle_scale: f64, width: u32) ->
             .filter(|s| s.length() >= 0.5)
             .collect();
         let loops = engine.engine().loops();
-        let graph = loops.graph();
-        let false_closures = graph
-            .loops()
-            .iter()
-            .filter(|l| {
-                let (a, b) = (graph.id(l.from) as usize, graph.id(l.to) as usize);
-                let true_motion = motion_between(&truth[a], &truth[b]);
-                let m = l.measurement.motion;
-                (m.translation() - true_motion.translation()).norm() > 0.2
-                    || wrap_angle(m.theta - true_motion.theta).abs() > 3f64.to_radians()
-            })
-            .count();
         let stats = loops.stats();
         Outcome {
             end_error: (last[e].translation() - end.translation()).norm(),
@@ -167,7 +183,7 @@ pub fn run(name: &str, text: &str, laps: usize, angle_scale: f64, width: u32) ->
             walls: walls.len(),
             doubled_walls: doubled(&walls),
             closures: stats.closed,
-            false_closures,
+            false_closures: false_closures[e],
             ambiguous: stats.ambiguous,
             rebuilds: stats.rebuilds,
             kept: (loops.len(), loops.scans_kept()),
@@ -254,6 +270,34 @@ fn loop_closure_undoes_a_turn_gain_drift() {
     assert!(
         r.with.end_error <= 0.05,
         "end error with loop closure {:.3} m (without {:.3} m)",
+        r.with.end_error,
+        r.without.end_error
+    );
+    assert_eq!(r.with.doubled_walls, 0, "the wall map doubled");
+}
+
+/// The same drive with a graph far smaller than the run, so it is pruned to
+/// its places and recent keyframes again and again (docs/design.md §8.4):
+/// the closures go on and still undo the drift.
+#[test]
+fn a_pruned_graph_goes_on_closing() {
+    let r = run_tuned("soak_loop", SOAK_LOOP, 3, 0.004, 320, |p| {
+        p.loops.max_keyframes = 200;
+        p.loops.keep_recent = 60;
+    });
+    report(&r);
+    let (nodes, scans) = r.with.kept;
+    assert!(nodes <= 200, "{nodes} nodes kept of {}", r.keyframes);
+    assert!(
+        nodes < r.keyframes / 2,
+        "{nodes} nodes kept of {}",
+        r.keyframes
+    );
+    assert!(r.with.closures > 0, "no closure");
+    assert_eq!(r.with.false_closures, 0, "false closures");
+    assert!(
+        r.with.end_error <= 0.05,
+        "end error with a pruned graph {:.3} m (without closures {:.3} m; {scans} scans kept)",
         r.with.end_error,
         r.without.end_error
     );

@@ -688,6 +688,7 @@ impl KeyframeEngine {
             .as_ref()
             .filter(|_| self.params.planar.enabled)
             .and_then(|s| s.prev_pose);
+        let prunes = self.loops.prunes();
         self.loop_outcome = self.loops.add(
             kf.id,
             &self.uncorrected_pose,
@@ -695,6 +696,10 @@ impl KeyframeEngine {
             &lines,
             kf.points,
         );
+        if self.loops.prunes() != prunes && self.rebuild.is_some() {
+            // The graph's indices changed under the rebuild: start it again.
+            self.rebuild = Some(MapRebuild::new(&self.params));
+        }
         if let LoopOutcome::Closed { rebuild: true, .. } = self.loop_outcome {
             let params = &self.params;
             self.rebuild.get_or_insert_with(|| MapRebuild::new(params));

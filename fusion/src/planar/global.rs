@@ -130,6 +130,98 @@ impl GlobalGraph {
         }
     }
 
+    /// Removes every node that `keep` does not hold (node 0, the gauge, is
+    /// always kept), so a long-lived graph stays bounded. The odometry edges
+    /// across a removed run are composed into one, its covariance propagated
+    /// to first order; a loop edge whose end is removed moves to the kept
+    /// node before it (the older end) or after it (the newer end), composed
+    /// with the odometry between, and is dropped when both ends meet. The
+    /// poses of the kept nodes do not change, and with them neither does
+    /// what an optimisation finds: the composed edges carry what the removed
+    /// ones said about the kept nodes (exactly for the chain, to first order
+    /// for a moved loop end). Returns the old index of each kept node.
+    /// The ends of a moved loop edge never meet: the older end moves back,
+    /// the newer one forward; one with no kept node after it is dropped.
+    pub fn prune(&mut self, keep: impl Fn(usize) -> bool) -> Vec<usize> {
+        let n = self.poses.len();
+        let kept: Vec<usize> = (0..n).filter(|&i| i == 0 || keep(i)).collect();
+        if kept.len() == n {
+            return kept;
+        }
+        // new index of each kept node; for each old node the kept node at or
+        // before it, and at or after it.
+        let mut new_index = vec![usize::MAX; n];
+        for (k, &i) in kept.iter().enumerate() {
+            new_index[i] = k;
+        }
+        let mut before = vec![0usize; n];
+        let mut last = 0;
+        for i in 0..n {
+            if new_index[i] != usize::MAX {
+                last = i;
+            }
+            before[i] = last;
+        }
+        let mut after = vec![None; n];
+        let mut next = None;
+        for i in (0..n).rev() {
+            if new_index[i] != usize::MAX {
+                next = Some(i);
+            }
+            after[i] = next;
+        }
+        let chain = |from: usize, to: usize| self.chain(from, to);
+        let mut odometry = Vec::with_capacity(kept.len().saturating_sub(1));
+        for w in kept.windows(2) {
+            odometry.push(chain(w[0], w[1]));
+        }
+        let mut loops = Vec::with_capacity(self.loops.len());
+        for e in &self.loops {
+            let (mut from, mut to, mut m) = (e.from, e.to, e.measurement);
+            if new_index[from] == usize::MAX {
+                // m = p_to^-1 p_from, so p_to^-1 p_a = m * (p_from^-1 p_a).
+                let a = before[from];
+                m = compose_estimates(&m, &chain(a, from));
+                from = a;
+            }
+            if new_index[to] == usize::MAX {
+                let Some(b) = after[to] else { continue };
+                // p_b^-1 p_from = (p_b^-1 p_to) m = m_(to -> b) * m.
+                m = compose_estimates(&chain(to, b), &m);
+                to = b;
+            }
+            // `from <= e.from < e.to <= to`: the ends never meet.
+            loops.push(LoopEdge {
+                from: new_index[from],
+                to: new_index[to],
+                measurement: m,
+            });
+        }
+        self.ids = kept.iter().map(|&i| self.ids[i]).collect();
+        self.poses = kept.iter().map(|&i| self.poses[i]).collect();
+        self.odometry = odometry;
+        self.loops = loops;
+        kept
+    }
+
+    /// The odometry from node `from` to node `to` (`from <= to`) composed:
+    /// `p_to^-1 p_from` with its information.
+    fn chain(&self, from: usize, to: usize) -> MotionEstimate {
+        let mut acc = MotionEstimate {
+            motion: Se2::identity(),
+            information: Matrix3::identity() * 1e12,
+        };
+        for i in from..to {
+            acc = if i == from {
+                self.odometry[i]
+            } else {
+                // m_(from -> i+1) = m_(i -> i+1) * m_(from -> i).
+                compose_estimates(&self.odometry[i], &acc)
+            };
+        }
+        acc
+    }
+
     /// `r^T I r` of a loop edge at the current poses.
     pub fn loop_chi2(&self, edge: &LoopEdge) -> f64 {
         let (r, _, _) = edge_terms(
@@ -357,6 +449,46 @@ impl System {
     }
 }
 
+/// `a * b` (motions in [`edge_terms`]' convention, `t = t_a + R_a t_b`,
+/// `theta = theta_a + theta_b`) with the covariance propagated to first order
+/// from independent errors of `a` and `b`.
+fn compose_estimates(a: &MotionEstimate, b: &MotionEstimate) -> MotionEstimate {
+    let (s, c) = a.motion.theta.sin_cos();
+    let rtb = nalgebra::Vector2::new(
+        c * b.motion.x - s * b.motion.y,
+        s * b.motion.x + c * b.motion.y,
+    );
+    #[rustfmt::skip]
+    let ja = Matrix3::new(
+        1.0, 0.0, -rtb.y,
+        0.0, 1.0, rtb.x,
+        0.0, 0.0, 1.0,
+    );
+    #[rustfmt::skip]
+    let jb = Matrix3::new(
+        c, -s, 0.0,
+        s, c, 0.0,
+        0.0, 0.0, 1.0,
+    );
+    let cov = ja * covariance(a) * ja.transpose() + jb * covariance(b) * jb.transpose();
+    MotionEstimate {
+        motion: a.motion.compose(&b.motion),
+        information: information(&cov),
+    }
+}
+
+fn covariance(m: &MotionEstimate) -> Matrix3<f64> {
+    m.information
+        .try_inverse()
+        .unwrap_or_else(|| Matrix3::identity() * 1e6)
+}
+
+fn information(cov: &Matrix3<f64>) -> Matrix3<f64> {
+    let sym = (cov + cov.transpose()) * 0.5;
+    sym.try_inverse()
+        .unwrap_or_else(|| Matrix3::identity() * 1e-6)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -424,6 +556,78 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst < 0.6 * end_before, "{worst} vs {end_before}");
         assert!(r.cg_iterations <= 10 * r.iterations, "{r:?}");
+    }
+
+    /// Two laps of a drifted square with closures between them: the graph
+    /// pruned to every third node (some loop ends among the removed) finds
+    /// the kept nodes where the full graph does.
+    #[test]
+    fn a_pruned_graph_finds_what_the_full_one_does() {
+        let mut truth = vec![Se2::identity()];
+        let mut odo = vec![Se2::identity()];
+        for k in 1..=80 {
+            let turn = if k % 10 == 0 {
+                std::f64::consts::FRAC_PI_2
+            } else {
+                0.0
+            };
+            truth.push(truth[k - 1].compose(&Se2::new(0.2, 0.0, turn)));
+            odo.push(odo[k - 1].compose(&Se2::new(0.2, 0.01 * (k % 3) as f64, turn * 1.03)));
+        }
+        let mut full = GlobalGraph::new();
+        for k in 0..=80 {
+            let motion = if k == 0 {
+                Se2::identity()
+            } else {
+                motion_between(&odo[k - 1], &odo[k])
+            };
+            let information = info(0.01 + 0.02 * 0.2, 0.002 + 0.02 * motion.theta.abs());
+            full.push(
+                k as u64,
+                odo[k],
+                MotionEstimate {
+                    motion,
+                    information,
+                },
+            );
+        }
+        for (a, b) in [(1, 41), (5, 45), (17, 57), (25, 65), (0, 80)] {
+            assert!(full.add_loop(LoopEdge {
+                from: a,
+                to: b,
+                measurement: MotionEstimate {
+                    motion: motion_between(&truth[a], &truth[b]),
+                    information: info(0.02, 0.3f64.to_radians()),
+                },
+            }));
+        }
+        let mut pruned = full.clone();
+        let kept = pruned.prune(|i| i % 3 == 0 || i > 75);
+        assert_eq!(pruned.len(), kept.len());
+        assert_eq!(pruned.loops().len(), 5);
+        // Pruning moves nothing; a chain's composed motion is exact.
+        for (k, &i) in kept.iter().enumerate() {
+            assert_eq!(pruned.pose(k), full.pose(i));
+            assert_eq!(pruned.id(k), i as u64);
+        }
+        let chain = pruned.odometry[1].motion;
+        let direct = motion_between(&odo[3], &odo[6]);
+        assert!((chain.translation() - direct.translation()).norm() < 1e-12);
+        assert!((chain.theta - direct.theta).abs() < 1e-12);
+        full.optimize(20, 1e-10);
+        pruned.optimize(20, 1e-10);
+        let (mut worst, mut worst_angle) = (0.0f64, 0.0f64);
+        for (k, &i) in kept.iter().enumerate() {
+            worst = worst.max((pruned.pose(k).translation() - full.pose(i).translation()).norm());
+            worst_angle = worst_angle
+                .max(crate::geometry::wrap_angle(pruned.pose(k).theta - full.pose(i).theta).abs());
+        }
+        let end = (full.pose(80).translation() - truth[80].translation()).norm();
+        assert!(end < 0.05, "the full graph closes: {end}");
+        assert!(
+            worst < 0.005 && worst_angle < 0.05f64.to_radians(),
+            "{worst} m, {worst_angle} rad"
+        );
     }
 
     /// The conjugate-gradient step equals a dense solve of the same system.

@@ -70,8 +70,13 @@ pub struct LoopParams {
     /// The map is rebuilt when a keyframe moved more than this (m) since
     /// it went into the map.
     pub rebuild_distance: f64,
-    /// Keyframes kept (the closer stops beyond, and says so).
+    /// Nodes the graph holds before it is pruned to the keyframes whose
+    /// scan is kept, the first and the newest `keep_recent`; when even that
+    /// leaves this many, the closer stops and says so.
     pub max_keyframes: usize,
+    /// The newest keyframes a pruning keeps (more than `min_separation`:
+    /// the next closures' newer ends lie among them).
+    pub keep_recent: usize,
     /// Points kept per keyframe (evenly), for the map rebuild.
     pub max_points: usize,
     /// A keyframe's scan (lines and points) is kept only when no kept one
@@ -110,6 +115,7 @@ impl Default for LoopParams {
             max_loop_chi2: 16.27,
             rebuild_distance: 0.03,
             max_keyframes: 5000,
+            keep_recent: 200,
             max_points: 720,
             store_distance: 0.15,
             store_angle: 20f64.to_radians(),
@@ -213,6 +219,7 @@ pub struct LoopCloser {
     last_attempt: Option<u64>,
     stats: LoopStats,
     full_logged: bool,
+    prunes: u64,
 }
 
 impl LoopCloser {
@@ -227,6 +234,7 @@ impl LoopCloser {
             last_attempt: None,
             stats: LoopStats::default(),
             full_logged: false,
+            prunes: 0,
         }
     }
 
@@ -323,10 +331,14 @@ impl LoopCloser {
             return LoopOutcome::NotDue;
         }
         if self.graph.len() >= self.params.max_keyframes {
+            self.prune();
+        }
+        if self.graph.len() >= self.params.max_keyframes {
             if !self.full_logged {
                 tracing::warn!(
                     keyframes = self.graph.len(),
-                    "loop closure stops: max_keyframes reached"
+                    "loop closure stops: max_keyframes reached with every node a place \
+                     or recent"
                 );
                 self.full_logged = true;
             }
@@ -391,6 +403,39 @@ impl LoopCloser {
             self.correction = self.graph.pose(k).compose(&fused.inverse());
         }
         outcome
+    }
+
+    /// Keeps the graph bounded: every node that is not a kept scan, not the
+    /// first and not among the newest [`LoopParams::keep_recent`] goes (its
+    /// odometry composed into its neighbours', [`GlobalGraph::prune`]). The
+    /// scans of new places are what a closure and a rebuild need, and they
+    /// grow with the space covered, not the time driven; a rebuild then
+    /// draws the path between the kept nodes.
+    fn prune(&mut self) {
+        let n = self.graph.len();
+        let recent = n.saturating_sub(self.params.keep_recent);
+        let before = n;
+        let kept = self
+            .graph
+            .prune(|i| i >= recent || self.store.get(i).is_some_and(|s| s.scan));
+        let mut old = std::mem::take(&mut self.store)
+            .into_iter()
+            .map(Some)
+            .collect::<Vec<_>>();
+        self.store = kept.iter().filter_map(|&i| old[i].take()).collect();
+        self.prunes += 1;
+        tracing::info!(
+            before,
+            after = self.graph.len(),
+            loops = self.graph.loops().len(),
+            "loop closure: pose graph pruned to its places and recent keyframes"
+        );
+    }
+
+    /// How many times the graph was pruned (its indices then change: a map
+    /// rebuild in progress starts again).
+    pub fn prunes(&self) -> u64 {
+        self.prunes
     }
 
     fn attempt(&mut self, id: u64, points: &[Point2<f64>]) -> LoopOutcome {
