@@ -751,7 +751,7 @@ mod tests {
 
     /// A restart that sees more than the map had: a wall seen further
     /// along is extended, a new wall is added with a new id, the walls seen
-    /// again are left where they were mapped.
+    /// again where they were mapped are refitted and stay there.
     #[test]
     fn a_restored_map_grows_with_what_the_session_saw() {
         // The saved map knew wall 1 (y = 0) only up to x = 5; the room also
