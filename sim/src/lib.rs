@@ -18,6 +18,7 @@ pub mod camera;
 pub mod dataset;
 pub mod lidar;
 mod noise;
+pub mod probe;
 pub mod rig;
 pub mod scenario;
 pub mod simulator;

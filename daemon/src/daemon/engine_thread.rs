@@ -556,20 +556,23 @@ impl EngineLoop {
         let t0 = std::time::Instant::now();
         let mut pose_ms = 0.0;
         let stale_lidar = self.stale_bits & STALE_LIDAR != 0;
-        let map_frame = self.frame;
-        // Localised: poses move from the session's frame into the map's.
-        let to_map = self
-            .map
-            .world_transform(self.pipeline.alignment().is_some_and(|h| h.mirrored));
+        let mirrored = self.pipeline.alignment().is_some_and(|h| h.mirrored);
         let yielding = self.config.daemon.yielding;
         let lockstep = out.acks.enabled();
         let mut waiting = 0;
+        let map = &mut self.map;
+        let points = &c.keyframe.points;
         let report = self.pipeline.process_then(&c.keyframe, frame, labels, |p| {
+            // Whether the map still explains this keyframe decides the frame
+            // its pose is published in (docs/design.md §10.4).
+            map.check(p.map_pose, points);
+            let map_frame = map.frame();
             pose_ms = t0.elapsed().as_secs_f64() * 1e3;
             log_events(&p.events);
             let mut m = pose_message_of(p, stale_lidar, map_frame);
-            if let Some(t) = &to_map {
-                localise_message(&mut m, t);
+            // Localised: poses move from the session's frame into the map's.
+            if let Some(t) = map.world_transform(mirrored) {
+                localise_message(&mut m, &t);
             }
             if let Err(e) = out.pose.publish(&m) {
                 tracing::warn!("cannot publish the pose: {e}");

@@ -136,6 +136,9 @@ pub struct MapKeeper {
     since_attempt: u64,
     /// Keyframes since the map stopped explaining the scans (0: it does).
     unexplained: u64,
+    /// What [`Self::check`] found of the keyframe [`Self::observe`] is
+    /// given next (`None`: not checked).
+    checked: Option<bool>,
     /// Keyframe poses of this session: session frame.
     session_keyframes: SavedMap,
     /// Keyframes added to the restored map while localised (map frame).
@@ -186,6 +189,7 @@ impl MapKeeper {
             attempts: 0,
             since_attempt: 0,
             unexplained: 0,
+            checked: None,
             session_keyframes: SavedMap::new(session.map_id),
             added: Vec::new(),
             localised_walls,
@@ -195,16 +199,26 @@ impl MapKeeper {
 
     /// The frame poses and layouts are published in now.
     pub fn frame(&self) -> MapFrame {
-        match (&self.restored, self.t_map_session) {
+        match (&self.restored, self.localised()) {
             (Some(m), Some(_)) => MapFrame {
                 map_id: m.map_id,
                 localization: LocalizationState::Localized,
+            },
+            (Some(_), None) if self.t_map_session.is_some() => MapFrame {
+                // Lost while localised: the session frame until found again.
+                map_id: self.session.map_id,
+                localization: LocalizationState::Localizing,
             },
             _ => MapFrame {
                 map_id: self.session.map_id,
                 localization: self.state,
             },
         }
+    }
+
+    /// `T_map_session` while the map explains the scans.
+    fn localised(&self) -> Option<Se2> {
+        self.t_map_session.filter(|_| self.unexplained == 0)
     }
 
     /// The restored map's id, if one was restored (and not cleared).
@@ -220,18 +234,68 @@ impl MapKeeper {
     /// The published frame's transform from the session's world frame
     /// (un-mirrored by `mirrored`), `None` while not localised.
     pub fn world_transform(&self, mirrored: bool) -> Option<Se2> {
-        self.t_map_session.map(|t| unmirror_se2(&t, mirrored))
+        self.localised().map(|t| unmirror_se2(&t, mirrored))
     }
 
-    /// One keyframe after its pose was published: `map_pose` the session
-    /// pose as measured, `points` its scan (LiDAR frame). `may_attempt`:
-    /// the engine is not behind (an attempt costs tens of ms).
+    /// One keyframe before its pose is published (`map_pose` the session
+    /// pose as measured, `points` its scan, LiDAR frame): while localised,
+    /// refines it against the map and decides whether the map still
+    /// explains it. One it does not is published in the session frame as
+    /// `localizing` (a robot carried elsewhere must not publish its old
+    /// frame as `localized`); [`Self::observe`] then looks for it. About a
+    /// millisecond (one refinement); a no-op when not localised.
+    pub fn check(&mut self, map_pose: Se2, points: &[Point2<f64>]) {
+        self.checked = None;
+        let (Some(reloc), Some(t)) = (self.reloc.as_ref(), self.t_map_session) else {
+            return;
+        };
+        // Tracked against the map as this session has grown it: a scan's
+        // points on structure the restored map lacks then meet the walls
+        // they are, not the nearest restored one (which pulled a session
+        // 4 deg off over 5 m; docs/results.md §15). Explained: most points
+        // on walls after a correction the odometry's drift allows. Tried
+        // while lost too (a scan hidden by people for a keyframe).
+        let predicted = t.compose(&map_pose);
+        let grown: Vec<Segment2> = self
+            .localised_walls
+            .walls()
+            .iter()
+            .map(|w| w.segment)
+            .collect();
+        let explained = match reloc.refine_with(&grown, points, &predicted) {
+            Some((pose, inliers)) if inliers >= LOST_INLIERS => {
+                let step = (pose.x - predicted.x).hypot(pose.y - predicted.y);
+                let ok = step <= TRACK_MAX_STEP
+                    && wrap_angle(pose.theta - predicted.theta).abs() <= TRACK_MAX_TURN;
+                if ok {
+                    self.t_map_session = Some(pose.compose(&map_pose.inverse()));
+                }
+                ok
+            }
+            _ => false,
+        };
+        if explained {
+            self.unexplained = 0;
+        } else if self.unexplained == 0 {
+            self.unexplained = 1;
+        }
+        self.checked = Some(explained);
+    }
+
+    /// One keyframe after its pose was published (the same `map_pose` and
+    /// `points` as [`Self::check`], which runs first; without it the check
+    /// is made here). `may_attempt`: the engine is not behind (an attempt
+    /// costs tens of ms).
     pub fn observe(
         &mut self,
         map_pose: Se2,
         points: &[Point2<f64>],
         may_attempt: bool,
     ) -> Option<MapEvent> {
+        if self.checked.is_none() {
+            self.check(map_pose, points);
+        }
+        let explained = self.checked.take();
         self.session_keyframes.push_keyframe(map_pose);
         self.recent.push_back((map_pose, points.to_vec()));
         while self.recent.len() > RELOC_KEYFRAMES {
@@ -239,64 +303,58 @@ impl MapKeeper {
         }
         let reloc = self.reloc.as_ref()?;
         if let Some(t) = self.t_map_session {
-            // Track: follow the drift, notice when the map stops explaining.
-            let predicted = t.compose(&map_pose);
-            // Tracked against the map as this session has grown it: a scan's
-            // points on structure the restored map lacks then meet the walls
-            // they are, not the nearest restored one (which pulled a session
-            // 4 deg off over 5 m; docs/results.md §15).
-            let grown: Vec<Segment2> = self
-                .localised_walls
-                .walls()
-                .iter()
-                .map(|w| w.segment)
-                .collect();
-            match reloc.refine_with(&grown, points, &predicted) {
-                Some((pose, inliers)) if inliers >= LOST_INLIERS => {
-                    let step = (pose.x - predicted.x).hypot(pose.y - predicted.y);
-                    if step <= TRACK_MAX_STEP
-                        && wrap_angle(pose.theta - predicted.theta).abs() <= TRACK_MAX_TURN
-                    {
-                        self.t_map_session = Some(pose.compose(&map_pose.inverse()));
-                    }
-                    self.unexplained = 0;
+            let map_now = t.compose(&map_pose);
+            match explained {
+                Some(true) => {
+                    add_localised(
+                        &mut self.localised_walls,
+                        self.added.len(),
+                        &map_now,
+                        points,
+                    );
+                    self.added.push(map_now);
+                    return None;
                 }
                 _ => {
-                    // The scans before do not go with this one (the robot
-                    // may have been carried): attempts use it alone.
-                    self.unexplained += 1;
-                    while self.recent.len() > 1 {
-                        self.recent.pop_front();
+                    if self.unexplained == 1 {
+                        // The scans before do not go with this one (the
+                        // robot may have been carried): attempts start from
+                        // it, then join the next ones by the odometry.
+                        while self.recent.len() > 1 {
+                            self.recent.pop_front();
+                        }
                     }
+                    self.added.push(map_now);
                 }
             }
-            let map_now = self.t_map_session.unwrap_or(t).compose(&map_pose);
-            if self.unexplained == 0 {
-                add_localised(
-                    &mut self.localised_walls,
-                    self.added.len(),
-                    &map_now,
-                    points,
-                );
-            }
-            self.added.push(map_now);
-            if self.unexplained == 0 || !may_attempt || self.unexplained % RETRY_EVERY != 1 {
+            let lost = self.unexplained;
+            self.unexplained += 1;
+            // An attempt at each of the first keyframes after the loss, then
+            // every RETRY_EVERY-th.
+            let due = lost <= RELOC_KEYFRAMES as u64 || lost.is_multiple_of(RETRY_EVERY);
+            if !may_attempt || !due {
                 return None;
             }
-            // Carried elsewhere? Only a unique answer away from here moves.
-            let out = reloc.localise(points);
-            if let RelocOutcome::Localized(m) = out {
-                let far = (m.pose.x - map_now.x).hypot(m.pose.y - map_now.y) > MOVED_DISTANCE
-                    || wrap_angle(m.pose.theta - map_now.theta).abs() > MOVED_ANGLE;
-                if far {
-                    self.t_map_session = Some(m.pose.compose(&map_pose.inverse()));
-                    self.unexplained = 0;
-                    let e = MapEvent::Moved { pose: m.pose };
-                    self.last_event = Some(e.clone());
-                    return Some(e);
+            let out = reloc.localise(&self.stacked());
+            let RelocOutcome::Localized(m) = out else {
+                return None;
+            };
+            let far = (m.pose.x - map_now.x).hypot(m.pose.y - map_now.y) > MOVED_DISTANCE
+                || wrap_angle(m.pose.theta - map_now.theta).abs() > MOVED_ANGLE;
+            self.t_map_session = Some(m.pose.compose(&map_pose.inverse()));
+            self.unexplained = 0;
+            add_localised(&mut self.localised_walls, self.added.len(), &m.pose, points);
+            let e = if far {
+                MapEvent::Moved { pose: m.pose }
+            } else {
+                MapEvent::Localized {
+                    pose: m.pose,
+                    score: m.score,
+                    from_guess: false,
                 }
-            }
-            return None;
+            };
+            self.last_event = Some(e.clone());
+            return Some(e);
         }
         self.since_attempt += 1;
         let due = self.guess.is_some()
