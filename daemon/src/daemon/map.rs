@@ -304,27 +304,24 @@ impl MapKeeper {
         let reloc = self.reloc.as_ref()?;
         if let Some(t) = self.t_map_session {
             let map_now = t.compose(&map_pose);
-            match explained {
-                Some(true) => {
-                    add_localised(
-                        &mut self.localised_walls,
-                        self.added.len(),
-                        &map_now,
-                        points,
-                    );
-                    self.added.push(map_now);
-                    return None;
-                }
-                _ => {
-                    if self.unexplained == 1 {
-                        // The scans before do not go with this one (the
-                        // robot may have been carried): attempts start from
-                        // it, then join the next ones by the odometry.
-                        while self.recent.len() > 1 {
-                            self.recent.pop_front();
-                        }
-                    }
-                    self.added.push(map_now);
+            if explained == Some(true) {
+                add_localised(
+                    &mut self.localised_walls,
+                    self.added.len(),
+                    &map_now,
+                    points,
+                );
+                self.added.push(map_now);
+                return None;
+            }
+            // Lost: the keyframe is not added to the map (its pose in the
+            // map is unknown).
+            if self.unexplained == 1 {
+                // The scans before do not go with this one (the robot may
+                // have been carried): attempts start from it, then join the
+                // next ones by the odometry.
+                while self.recent.len() > 1 {
+                    self.recent.pop_front();
                 }
             }
             let lost = self.unexplained;
@@ -344,6 +341,7 @@ impl MapKeeper {
             self.t_map_session = Some(m.pose.compose(&map_pose.inverse()));
             self.unexplained = 0;
             add_localised(&mut self.localised_walls, self.added.len(), &m.pose, points);
+            self.added.push(m.pose);
             let e = if far {
                 MapEvent::Moved { pose: m.pose }
             } else {

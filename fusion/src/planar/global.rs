@@ -170,10 +170,9 @@ impl GlobalGraph {
             }
             after[i] = next;
         }
-        let chain = |from: usize, to: usize| self.chain(from, to);
         let mut odometry = Vec::with_capacity(kept.len().saturating_sub(1));
         for w in kept.windows(2) {
-            odometry.push(chain(w[0], w[1]));
+            odometry.push(self.chain(w[0], w[1]));
         }
         let mut loops = Vec::with_capacity(self.loops.len());
         for e in &self.loops {
@@ -181,13 +180,13 @@ impl GlobalGraph {
             if new_index[from] == usize::MAX {
                 // m = p_to^-1 p_from, so p_to^-1 p_a = m * (p_from^-1 p_a).
                 let a = before[from];
-                m = compose_estimates(&m, &chain(a, from));
+                m = compose_estimates(&m, &self.chain(a, from));
                 from = a;
             }
             if new_index[to] == usize::MAX {
                 let Some(b) = after[to] else { continue };
                 // p_b^-1 p_from = (p_b^-1 p_to) m = m_(to -> b) * m.
-                m = compose_estimates(&chain(to, b), &m);
+                m = compose_estimates(&self.chain(to, b), &m);
                 to = b;
             }
             // `from <= e.from < e.to <= to`: the ends never meet.
