@@ -124,6 +124,38 @@ fn main() -> ExitCode {
                     rows.iter().map(|(k, x, y)| (*k, (x / (*k).max(1) as f64 * 100.0).round() / 100.0, (y / (*k).max(1) as f64 * 100.0).round() / 100.0)).collect::<Vec<_>>()
                 );
             }
+            // The same pair tracked again with the true floor homography as
+            // the prior: what the tracker gives where the prior is exact.
+            if let Some(pi) = prev_pose {
+                let pj = sim.t_world_cam_at(kf.frame_ns);
+                let r_ji = pj.rotation.inverse() * pi.rotation;
+                let t_ji = pj.rotation.inverse() * (pi.translation.vector - pj.translation.vector);
+                let n_i = pi.rotation.inverse() * Vector3::new(0.0, 0.0, -1.0);
+                let d_i = pi.translation.vector.z;
+                let h_true = intr.k()
+                    * (r_ji.to_rotation_matrix().matrix() + t_ji * n_i.transpose() / d_i)
+                    * intr.k_inv();
+                let with_truth: Vec<(Point2<f64>, Point2<f64>)> = fe
+                    .track(p, &f, Some(&h_true))
+                    .iter()
+                    .filter(|t| t.is_ok())
+                    .map(|t| {
+                        (
+                            Point2::new(f64::from(t.p_i.x), f64::from(t.p_i.y)),
+                            Point2::new(f64::from(t.p_j.x), f64::from(t.p_j.y)),
+                        )
+                    })
+                    .collect();
+                floor += &match floor_normal(&with_truth, &intr, &params.floor) {
+                    Ok(e) => format!(
+                        " | true prior: {} tracks, {} inl, err {:.2}",
+                        with_truth.len(),
+                        e.support,
+                        err(&e.direction)
+                    ),
+                    Err(e) => format!(" | true prior: {} tracks: {e}", with_truth.len()),
+                };
+            }
             let _ = fe.observe_floor_motion(&tracks);
         }
         println!(

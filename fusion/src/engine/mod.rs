@@ -41,6 +41,7 @@ use crate::planar::{
     LoopCloser, LoopOutcome, LoopParams, OdometryKeyframe, PlanarParams, PlanarStep, PlanarTracker,
     VisionInput,
 };
+use crate::vision::floor_motion::FloorMotionPrior;
 use crate::vision::frontend::{Features, Frame, FrontEnd, FrontEndParams};
 use crate::vision::topdown::floor_homography;
 use crate::vision::GrayView;
@@ -304,6 +305,9 @@ pub struct KeyframeEngine {
     loop_outcome: LoopOutcome,
     /// A map rebuild after a loop closure, in progress.
     rebuild: Option<MapRebuild>,
+    /// The floor's motion in the top-down view: the KLT's prior before an
+    /// alignment predicts it.
+    floor_motion: FloorMotionPrior,
 }
 
 /// A wall map and free space being rebuilt from the corrected keyframes.
@@ -351,6 +355,7 @@ impl KeyframeEngine {
             uncorrected_pose: Se2::identity(),
             loop_outcome: LoopOutcome::NotDue,
             rebuild: None,
+            floor_motion: FloorMotionPrior::new(),
         }
     }
 
@@ -488,28 +493,51 @@ impl KeyframeEngine {
         // view accumulated before this frame (this frame's vanishing point
         // moves it by hundredths of a degree), so the KLT need not wait for
         // the line detector.
-        let prior = self.prev.as_ref().and_then(|prev| {
+        let lidar_motion = self.prev.as_ref().map(|prev| {
             let predicted = if planar {
                 self.planar.predict(&kf.pose, &kf.pose_information)
             } else {
                 None
             };
-            match predicted {
-                Some(m) => self.floor_prior(&Se2::identity(), &m.inverse()),
-                None => self.floor_prior(&prev.pose, &kf.pose),
-            }
+            predicted.unwrap_or_else(|| crate::lidar::motion_between(&prev.pose, &kf.pose))
         });
+        // Without an alignment to predict the floor, its motion in the
+        // top-down view from the earlier pairs (`vision::floor_motion`).
+        let view = self.front_end.top_down();
+        let aligned_prior = lidar_motion.and_then(|m| self.floor_prior(&m));
+        let floor_motion_prior = match (&view, &lidar_motion) {
+            (Some(td), Some(m)) => self.floor_motion.predict(td, m),
+            _ => None,
+        };
+        let prior = aligned_prior.or(floor_motion_prior);
         // The segments of this frame (its vanishing point) on a second
         // thread while the KLT tracks the previous keyframe into its
         // pyramid, the two sharing the KLT's features: the results do not
         // depend on the threads. Its corners are only the next keyframe's
         // KLT's: detected after the pose (`complete_keyframe`).
-        let (segments, klt) = self.front_end.segments_and_track(
+        let (segments, mut klt) = self.front_end.segments_and_track(
             &pyramid,
             self.prev.as_ref().map(|p| &p.frame),
             prior.as_ref(),
             self.params.parallel_front_end,
         );
+        // An alignment that no longer predicts the floor (the camera was
+        // knocked, the hypothesis is wrong) starves the tracker: where it
+        // kept under a quarter of the features, the floor's own motion is
+        // tried too and the pair keeps whichever tracked more.
+        if let (Some(prev), Some(alt), Some(tracks)) = (
+            self.prev.as_ref(),
+            floor_motion_prior.filter(|_| aligned_prior.is_some()),
+            klt.as_ref(),
+        ) {
+            let ok = tracks.iter().filter(|t| t.is_ok()).count();
+            if 4 * ok < prev.frame.corners.len() {
+                let retried = self.front_end.track_into(&prev.frame, &pyramid, Some(&alt));
+                if retried.iter().filter(|t| t.is_ok()).count() > ok {
+                    klt = Some(retried);
+                }
+            }
+        }
         let features = Features {
             corners: Vec::new(),
             segments,
@@ -546,7 +574,11 @@ impl KeyframeEngine {
             // the walls give no vanishing point (docs/design.md §6.1). A pair
             // without one (a turn in place, too few floor tracks) adds
             // nothing, which is not an error.
-            let _ = self.front_end.observe_floor_motion(&pairs);
+            if let Ok((_, plane)) = self.front_end.observe_floor_motion(&pairs) {
+                if let (Some(td), Some(m)) = (&view, &lidar_motion) {
+                    self.floor_motion.observe(&plane.h_px, td, m);
+                }
+            }
             if let Some(td) = self.front_end.top_down() {
                 tracks = pairs.len();
                 pair = Some((pairs, td.r_g));
@@ -775,13 +807,12 @@ impl KeyframeEngine {
     /// point is `x_l = d M p_g + o_l` with `M = S R_phi D` and `o_l = S o`
     /// (`S` mirrors a mirrored LiDAR, `D` turns the top-down view of a proper
     /// `R_g` into the view from above; see [`crate::align`]).
-    fn floor_prior(&self, prev: &Se2, cur: &Se2) -> Option<Matrix3<f64>> {
+    fn floor_prior(&self, motion: &Se2) -> Option<Matrix3<f64>> {
         // A hypothesis being confirmed (or a restored prior awaiting
         // confirmation) already predicts the floor: without it the pairs
         // that are to confirm it track worse. It is only a starting point.
         let h = self.aligner.prediction()?;
         let td = self.front_end.top_down()?;
-        let motion = crate::lidar::motion_between(prev, cur);
         let s = if h.mirrored {
             Matrix2::new(1.0, 0.0, 0.0, -1.0)
         } else {

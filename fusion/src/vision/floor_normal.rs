@@ -28,6 +28,9 @@ pub struct FloorNormalParams {
     pub iterations: usize,
     /// Inlier threshold on the transfer error, level-0 pixels.
     pub inlier_px: f64,
+    /// The inlier threshold the fit is narrowed to around the plane found,
+    /// level-0 pixels.
+    pub refine_px: f64,
     /// Fewest inlier tracks for a floor homography.
     pub min_inliers: usize,
     /// Fewest inliers as a share of the tracks: the floor must be the
@@ -49,6 +52,7 @@ impl Default for FloorNormalParams {
         Self {
             iterations: 300,
             inlier_px: 1.5,
+            refine_px: 0.5,
             min_inliers: 40,
             min_inlier_share: 0.3,
             min_parallax: 0.03,
@@ -104,6 +108,27 @@ pub fn floor_normal(
     intr: &Intrinsics,
     params: &FloorNormalParams,
 ) -> Result<VerticalEstimate, FloorNormalError> {
+    floor_plane(tracks, intr, params).map(|p| p.normal)
+}
+
+/// The floor plane of one keyframe pair: its normal and the homography it
+/// was decomposed from.
+#[derive(Debug, Clone)]
+pub struct FloorPlane {
+    /// The normal, as [`floor_normal`] gives it.
+    pub normal: VerticalEstimate,
+    /// The floor homography, level-0 pixels of the previous keyframe to
+    /// pixels of this one: what the next pair's KLT prior is learned from
+    /// ([`super::floor_motion`]).
+    pub h_px: Matrix3<f64>,
+}
+
+/// [`floor_normal`] with the homography.
+pub fn floor_plane(
+    tracks: &[(Point2<f64>, Point2<f64>)],
+    intr: &Intrinsics,
+    params: &FloorNormalParams,
+) -> Result<FloorPlane, FloorNormalError> {
     let needed = params.min_inliers.max(8);
     if tracks.len() < needed {
         return Err(FloorNormalError::TooFewTracks {
@@ -167,18 +192,49 @@ pub fn floor_normal(
             None => break,
         }
     }
+    // Narrowed towards `refine_px` around the plane found: the tracks of
+    // floor texture fit it to a few tenths of a pixel, while those of wall
+    // texture just above the floor line, shadows and edges pass the coarse
+    // threshold a pixel off and tilt the normal by tenths of a degree. Each
+    // step keeps the model it starts from (a tight threshold alone would
+    // let RANSAC settle on a wrong plane of a few close tracks).
+    let mut step = params.inlier_px;
+    while step > params.refine_px {
+        step = (step * 0.7).max(params.refine_px);
+        let s2 = step / intr.fx.max(1.0);
+        let s2 = s2 * s2;
+        let narrow: Vec<_> = pts
+            .iter()
+            .copied()
+            .filter(|p| transfer2(&h, p) < s2)
+            .collect();
+        if narrow.len() < needed || 2 * narrow.len() < inliers.len() {
+            break;
+        }
+        match dlt(&narrow) {
+            Some(r) => {
+                h = r;
+                inliers = narrow;
+            }
+            None => break,
+        }
+    }
     let (normal, parallax) = decompose_floor_normal(&h, &inliers, params)?;
     // The normal's standard error: the transfer residual over the parallax,
     // shrunk by the root of the inliers (each constrains the plane once).
     let rms = (inliers.iter().map(|p| transfer2(&h, p)).sum::<f64>() / inliers.len() as f64).sqrt();
     let sd_deg = (rms / parallax / (inliers.len() as f64).sqrt()).to_degrees();
-    Ok(VerticalEstimate {
-        direction: normal,
-        vp: intr.k() * normal,
-        inliers: Vec::new(),
-        support: inliers.len() as f64,
-        rms_deg: (rms / parallax).to_degrees(),
-        sd_deg,
+    let h_px = intr.k() * h * kinv;
+    Ok(FloorPlane {
+        normal: VerticalEstimate {
+            direction: normal,
+            vp: intr.k() * normal,
+            inliers: Vec::new(),
+            support: inliers.len() as f64,
+            rms_deg: (rms / parallax).to_degrees(),
+            sd_deg,
+        },
+        h_px,
     })
 }
 

@@ -9,7 +9,7 @@ use nalgebra::{Matrix3, Point2, Vector3};
 use thiserror::Error;
 
 use super::corners::{self, CornerParams};
-use super::floor_normal::{floor_normal, FloorNormalError, FloorNormalParams};
+use super::floor_normal::{floor_plane, FloorNormalError, FloorNormalParams, FloorPlane};
 use super::image::GrayView;
 use super::klt::{self, KltParams, Track};
 use super::lines::{self, LineParams, LineSegment};
@@ -97,6 +97,19 @@ pub struct Frame {
     pub vp_update: Option<VpUpdate>,
 }
 
+/// The least standard error of the floor's vertical, degrees: what is left
+/// of a common bias of the pairs' normals. Their mean error over a run's
+/// pairs on the simulator is 0.02-0.05 deg (`sim/examples/frontend_diag.rs`);
+/// the spread itself is not a floor (a rocking robot's normals really move
+/// from pair to pair, and their mean is the mount's).
+pub const FLOOR_BIAS_DEG: f64 = 0.05;
+
+/// The floor's accumulator gates at this many times its normals' spread
+/// (within 0.5 deg and `floor_gate_deg`): one pair's normal is precise to a
+/// tenth of a degree, so a knock of a degree is a change of the mount, not
+/// a sample to average ([`VpParams::gate_sigmas`]).
+pub const FLOOR_GATE_SIGMAS: f64 = 4.0;
+
 /// Features per unit of KLT work shared between the two threads of
 /// [`FrontEnd::features_and_track`]: small enough to balance, large enough
 /// that taking one costs nothing.
@@ -134,6 +147,7 @@ impl FrontEnd {
         let acc = VpAccumulator::new(params.vp.clone());
         let floor = VpAccumulator::new(VpParams {
             gate_deg: params.floor_gate_deg,
+            gate_sigmas: Some(FLOOR_GATE_SIGMAS),
             ..params.vp.clone()
         });
         Self {
@@ -404,17 +418,19 @@ impl FrontEnd {
 
     /// The floor's motion between the previous keyframe and this one (KLT
     /// pixel pairs): one floor normal into its accumulator. Call after
-    /// [`Self::finish`] of this frame.
+    /// [`Self::finish`] of this frame. Returns what the normal did to the
+    /// accumulator and the floor plane it came from (its homography is the
+    /// next pair's KLT prior, [`super::floor_motion`]).
     pub fn observe_floor_motion(
         &mut self,
         tracks: &[(Point2<f64>, Point2<f64>)],
-    ) -> Result<VpUpdate, FloorNormalError> {
-        let e = floor_normal(tracks, &self.intr, &self.params.floor)?;
-        let u = self.floor.push(&e);
+    ) -> Result<(VpUpdate, FloorPlane), FloorNormalError> {
+        let plane = floor_plane(tracks, &self.intr, &self.params.floor)?;
+        let u = self.floor.push(&plane.normal);
         if u == VpUpdate::Changed {
             self.floor_changed_at = Some(self.frames);
         }
-        Ok(u)
+        Ok((u, plane))
     }
 
     /// Whether the vanishing points are the vertical now: they have an
@@ -433,33 +449,64 @@ impl FrontEnd {
         }
     }
 
-    /// The vertical direction (camera frame, towards the floor): the
-    /// accumulated vanishing points, or the floor's normals where the walls
-    /// have stopped giving vanishing points (docs/design.md §6.1).
-    pub fn vertical(&self) -> Option<Vector3<f64>> {
-        if self.vp_current() {
-            self.acc.direction()
+    /// The vertical direction (camera frame, towards the floor) and its
+    /// standard error, degrees: the accumulated vanishing points and the
+    /// floor's normals, each with its own precision (docs/design.md §6.1).
+    ///
+    /// Where both are current and agree within three combined standard
+    /// errors they are averaged by inverse variance. Where they disagree,
+    /// one of them carries a bias its own spread does not show (vanishing
+    /// points of a few texture streaks that are not plumb, a floor that is
+    /// not the dominant plane), and the more precise one is kept alone: a
+    /// vertical from a blend of two contradicting ones would be right for
+    /// neither. The floor's error is its normals' standard error, at least
+    /// [`FLOOR_BIAS_DEG`].
+    fn vertical_and_error(&self) -> Option<(Vector3<f64>, f64)> {
+        const MIN_SE_DEG: f64 = 0.01;
+        let vp = if self.vp_current() {
+            self.acc
+                .direction()
+                .map(|d| (d, self.acc.standard_error_deg().unwrap_or(f64::INFINITY)))
         } else {
-            self.floor.direction().or(self.acc.direction())
+            None
+        };
+        let floor = self.floor.direction().map(|d| {
+            let se = self.floor.standard_error_deg().unwrap_or(f64::INFINITY);
+            (d, se.max(FLOOR_BIAS_DEG))
+        });
+        match (vp, floor) {
+            (Some((dv, sv)), Some((df, sf))) => {
+                let (sv, sf) = (sv.max(MIN_SE_DEG), sf.max(MIN_SE_DEG));
+                if angle_deg(&dv, &df) <= 3.0 * sv.hypot(sf) && sv.is_finite() && sf.is_finite() {
+                    let (wv, wf) = (sv.powi(-2), sf.powi(-2));
+                    let d = (dv * wv + df * wf).try_normalize(1e-12)?;
+                    Some((d, (wv + wf).sqrt().recip()))
+                } else if sv <= sf {
+                    Some((dv, sv))
+                } else {
+                    Some((df, sf))
+                }
+            }
+            (Some(v), None) => Some(v),
+            (None, Some(f)) => Some(f),
+            (None, None) => self
+                .acc
+                .direction()
+                .map(|d| (d, self.acc.standard_error_deg().unwrap_or(f64::INFINITY))),
         }
     }
 
-    /// The standard error of [`Self::vertical`], degrees, from the
-    /// accumulator it comes from. The floor's normals are not averaged
-    /// down: on the simulator their pair-to-pair spread (0.3-0.6 deg) comes
-    /// with a common bias of the same size (the KLT's tracks of a floor
-    /// seen at a slant), so their error is taken as their spread itself,
-    /// not the spread over the root of their number. The alignment's gate
-    /// (docs/design.md §6.8) then waits for the vanishing points before it
-    /// trusts the rotation to tenths of a degree.
+    /// The vertical direction (camera frame, towards the floor): see
+    /// [`Self::vertical_and_error`].
+    pub fn vertical(&self) -> Option<Vector3<f64>> {
+        self.vertical_and_error().map(|(d, _)| d)
+    }
+
+    /// The standard error of [`Self::vertical`], degrees.
     pub fn vertical_standard_error_deg(&self) -> Option<f64> {
-        if self.vp_current() {
-            self.acc.standard_error_deg()
-        } else if self.floor.direction().is_some() {
-            self.floor.spread_deg()
-        } else {
-            self.acc.standard_error_deg()
-        }
+        self.vertical_and_error()
+            .map(|(_, se)| se)
+            .filter(|se| se.is_finite())
     }
 
     /// R_g and H_g (eq. 1) from the vertical direction.

@@ -8,6 +8,7 @@
 //! Images come in as raw 8-bit gray buffers ([`GrayView`]); there is no I/O.
 
 pub mod corners;
+pub mod floor_motion;
 pub mod floor_normal;
 pub mod frontend;
 pub mod image;

@@ -81,6 +81,15 @@ pub struct VpParams {
     /// Accumulator: a frame farther than this from the running estimate is
     /// not averaged in, degrees.
     pub gate_deg: f64,
+    /// Accumulator: with `Some(k)`, the gate narrows to `k` times the
+    /// frames' spread once [`GATE_ADAPT_FRAMES`] are in (never below
+    /// `min_gate_deg`, never above `gate_deg`). Frames precise to a tenth
+    /// of a degree would average a knock of one or two degrees in, inside a
+    /// fixed gate, and a window of hundreds of frames would then hold the
+    /// old mount's vertical long after the knock.
+    pub gate_sigmas: Option<f64>,
+    /// Accumulator: the narrowest adaptive gate, degrees.
+    pub min_gate_deg: f64,
     /// Accumulator: this many consecutive gated-out frames that agree with each
     /// other declare a change of the camera mount (a bump).
     pub change_frames: usize,
@@ -128,6 +137,8 @@ impl Default for VpParams {
             max_tilt_deg: 45.0,
             prior_deg: 5.0,
             gate_deg: 1.0,
+            gate_sigmas: None,
+            min_gate_deg: 0.5,
             change_frames: 3,
             window: 200,
             horizontal_min_length: 40.0,
@@ -770,6 +781,10 @@ pub enum VpUpdate {
     Changed,
 }
 
+/// Frames in an accumulator before an adaptive gate narrows
+/// ([`VpParams::gate_sigmas`]): enough for the spread to mean something.
+pub const GATE_ADAPT_FRAMES: usize = 10;
+
 /// Running robust estimate of the vertical direction across frames.
 ///
 /// Frames within `gate_deg` of the estimate are averaged in (weighted by
@@ -822,7 +837,7 @@ impl VpAccumulator {
         let v = towards_floor(e.direction.normalize());
         let k = self.params.change_frames.max(1);
         if let Some(cur) = self.estimate {
-            if angle_deg(&cur, &v) <= self.params.gate_deg {
+            if angle_deg(&cur, &v) <= self.gate_deg() {
                 self.pending.clear();
                 self.samples.push_back((v, w));
                 while self.samples.len() > self.params.window.max(1) {
@@ -856,7 +871,7 @@ impl VpAccumulator {
     /// the gate with their own mean (indices into `pending`), the newest
     /// frame among them.
     fn consensus(&self, k: usize) -> Option<Vec<usize>> {
-        let gate = self.params.gate_deg;
+        let gate = self.gate_deg();
         let newest = self.pending.len().checked_sub(1)?;
         let mut best: Option<Vec<usize>> = None;
         for (c, _) in self.pending.iter() {
@@ -876,6 +891,20 @@ impl VpAccumulator {
             }
         }
         best
+    }
+
+    /// The gate in force, degrees (see [`VpParams::gate_sigmas`]).
+    pub fn gate_deg(&self) -> f64 {
+        match self.params.gate_sigmas {
+            Some(k) if self.samples.len() >= GATE_ADAPT_FRAMES => {
+                let spread = self.spread_deg().unwrap_or(self.params.gate_deg);
+                (k * spread).clamp(
+                    self.params.min_gate_deg.min(self.params.gate_deg),
+                    self.params.gate_deg,
+                )
+            }
+            _ => self.params.gate_deg,
+        }
     }
 
     /// The current vertical direction (camera frame, towards the floor).
@@ -967,6 +996,36 @@ mod tests {
         assert_eq!(acc.push(&est(b)), VpUpdate::Changed);
         assert!(angle_deg(&acc.direction().expect("set"), &b) < 1e-9);
         assert_eq!(acc.changes(), 1);
+    }
+
+    #[test]
+    fn an_adaptive_gate_declares_a_knock_below_the_fixed_gate() {
+        let params = VpParams {
+            gate_deg: 2.0,
+            gate_sigmas: Some(4.0),
+            ..VpParams::default()
+        };
+        let mut acc = VpAccumulator::new(params);
+        let a = Vector3::new(0.0, 0.9, 0.3).normalize();
+        let tilt = |v: Vector3<f64>, deg: f64| {
+            nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), deg.to_radians()) * v
+        };
+        for k in 0..40 {
+            acc.push(&est(tilt(a, 0.1 * ((k % 3) as f64 - 1.0))));
+        }
+        // Frames 0.1 deg apart: the gate is at its floor.
+        assert!((acc.gate_deg() - 0.5).abs() < 1e-9, "{}", acc.gate_deg());
+        // A pair 0.4 deg off is still averaged in.
+        assert_eq!(acc.push(&est(tilt(a, 0.4))), VpUpdate::Accepted);
+        // Knocked by 1.5 deg, inside the fixed gate: a change after three
+        // frames, not an average of the two mounts.
+        let b = tilt(a, 1.5);
+        assert_eq!(acc.push(&est(b)), VpUpdate::Rejected);
+        assert_eq!(acc.push(&est(b)), VpUpdate::Rejected);
+        assert_eq!(acc.push(&est(b)), VpUpdate::Changed);
+        assert!(angle_deg(&acc.direction().expect("set"), &b) < 1e-9);
+        // A fresh estimate has the fixed gate until its spread is known.
+        assert_eq!(acc.gate_deg(), 2.0);
     }
 
     #[test]

@@ -42,7 +42,11 @@ pub struct KltParams {
     pub min_eigen: f32,
     /// Forward-backward round-trip error above which a track is rejected, pixels.
     pub fb_threshold: f32,
-    /// Subtract the patch means before comparing (robust to exposure changes).
+    /// Subtract the patch means before comparing (robust to exposure
+    /// changes). Without it, a gain change of a tenth between keyframes
+    /// (auto-exposure) loses most tracks of a low-contrast floor and moves
+    /// the others by 0.3-0.6 px, which tilted each pair's floor normal by
+    /// 0.2-1.5 deg (`sim/examples/frontend_diag.rs`, docs/design.md §5.2).
     pub bias_compensation: bool,
     /// With a prior, the template is sampled through the prior's local affine
     /// shape on the finest `affine_levels` levels (once per level; coarser
@@ -59,7 +63,7 @@ impl Default for KltParams {
             epsilon: 0.03,
             min_eigen: 0.3,
             fb_threshold: 1.0,
-            bias_compensation: false,
+            bias_compensation: true,
             affine_levels: 5,
         }
     }
