@@ -4,11 +4,26 @@
 //! `cargo run --release -p layoutd-sim --example frontend_diag -- SCENARIO [N [WIDTH]]`
 use layoutd_fusion::vision::floor_normal::floor_normal;
 use layoutd_fusion::vision::frontend::{FrontEnd, FrontEndParams};
+use layoutd_fusion::vision::klt::Track;
 use layoutd_fusion::vision::vanishing::angle_deg;
 use layoutd_fusion::vision::GrayView;
 use layoutd_sim::{Scenario, Simulator};
 use nalgebra::{Point2, Vector3};
 use std::process::ExitCode;
+
+/// The tracks that passed every check, as pixel pairs (keyframe i, j).
+fn pixel_pairs(tracks: &[Track]) -> Vec<(Point2<f64>, Point2<f64>)> {
+    tracks
+        .iter()
+        .filter(|t| t.is_ok())
+        .map(|t| {
+            (
+                Point2::new(f64::from(t.p_i.x), f64::from(t.p_i.y)),
+                Point2::new(f64::from(t.p_j.x), f64::from(t.p_j.y)),
+            )
+        })
+        .collect()
+}
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -57,17 +72,7 @@ fn main() -> ExitCode {
         let err = |d: &Vector3<f64>| angle_deg(d, &down);
         let mut floor = String::from("-");
         if let Some(p) = &prev {
-            let tracks: Vec<(Point2<f64>, Point2<f64>)> = fe
-                .track(p, &f, None)
-                .iter()
-                .filter(|t| t.is_ok())
-                .map(|t| {
-                    (
-                        Point2::new(f64::from(t.p_i.x), f64::from(t.p_i.y)),
-                        Point2::new(f64::from(t.p_j.x), f64::from(t.p_j.y)),
-                    )
-                })
-                .collect();
+            let tracks = pixel_pairs(&fe.track(p, &f, None));
             floor = match floor_normal(&tracks, &intr, &params.floor) {
                 Ok(e) => format!(
                     "{} tracks, {} inl, err {:.2} (prev {:.2}) sd {:.2}",
@@ -135,17 +140,7 @@ fn main() -> ExitCode {
                 let h_true = intr.k()
                     * (r_ji.to_rotation_matrix().matrix() + t_ji * n_i.transpose() / d_i)
                     * intr.k_inv();
-                let with_truth: Vec<(Point2<f64>, Point2<f64>)> = fe
-                    .track(p, &f, Some(&h_true))
-                    .iter()
-                    .filter(|t| t.is_ok())
-                    .map(|t| {
-                        (
-                            Point2::new(f64::from(t.p_i.x), f64::from(t.p_i.y)),
-                            Point2::new(f64::from(t.p_j.x), f64::from(t.p_j.y)),
-                        )
-                    })
-                    .collect();
+                let with_truth = pixel_pairs(&fe.track(p, &f, Some(&h_true)));
                 floor += &match floor_normal(&with_truth, &intr, &params.floor) {
                     Ok(e) => format!(
                         " | true prior: {} tracks, {} inl, err {:.2}",
