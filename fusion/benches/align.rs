@@ -1,10 +1,15 @@
 //! One keyframe through the alignment (docs/design.md §6) at realistic
 //! sizes: 1000 (and 300) KLT tracks, 400 LiDAR points, about 200 segments.
 //! - `generate`: RANSAC (25 iterations, both handednesses) + local refit.
+//! - `joint`: generation from 10 pairs at once (`align::joint`), each
+//!   pair's floor found without a hypothesis for both handednesses (the
+//!   worst case: the tracker keeps those of earlier keyframes).
 //! - `push_searching`: the tracker's keyframe with generation, evaluation,
 //!   update, merge/expire and refinement over the recent boundaries.
 //! - `push_tracking`: a steady-state keyframe (evaluation, update, refinement).
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use layoutd_fusion::align::extrinsic::unmirror_se2;
+use layoutd_fusion::align::joint::{floor_motion_from_turn, generate_joint};
 use layoutd_fusion::align::ransac::{generate, PairObs};
 use layoutd_fusion::align::{AlignParams, Aligner};
 use rand::SeedableRng;
@@ -59,6 +64,26 @@ fn bench(c: &mut Criterion) {
         let (pa, pb) = (&pairs[first], &pairs[first + 1]);
         c.bench_function(&format!("align/generate/{tracks}_tracks"), |b| {
             b.iter(|| generate(pa, pb, &pb.r_g, &sc.k, &params, &mut rng).is_ok())
+        });
+        let pool: Vec<&PairObs> = pairs[..10].iter().collect();
+        let r_g = pool[9].r_g;
+        c.bench_function(&format!("align/joint/10_pairs_{tracks}_tracks"), |b| {
+            b.iter(|| {
+                let mut found = 0;
+                for mirrored in [false, true] {
+                    let floors: Vec<_> = pool
+                        .iter()
+                        .map(|p| {
+                            let theta = unmirror_se2(&p.motion, mirrored).theta;
+                            floor_motion_from_turn(p, &r_g, theta, &sc.k, &params, &mut rng)
+                        })
+                        .collect();
+                    found += usize::from(
+                        generate_joint(&pool, &floors, &r_g, mirrored, &sc.k, &params).is_ok(),
+                    );
+                }
+                found
+            })
         });
         // Searching: the keyframe that generates the first hypothesis.
         let kf_gen = first + 2;

@@ -338,6 +338,7 @@ fn tracker_keeps_a_sliding_odometry_on_the_camera_scale() {
             tracks: &scene_tracks,
             hypothesis: &r.h,
             intrinsics: &r.k,
+            free_space: None,
         });
         let step = tracker.step(
             &OdometryKeyframe {

@@ -30,6 +30,11 @@ fn value<T: std::str::FromStr>(args: &[String], i: usize, name: &str) -> Result<
 }
 
 fn main() -> ExitCode {
+    // `RUST_LOG=layoutd_fusion=debug` shows the engine's reasoning on stderr.
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut n = 100usize;
     let mut seed = 1u64;

@@ -40,7 +40,9 @@
 pub mod cue_history;
 pub mod epipolar;
 pub mod extrinsic;
+pub mod free_space;
 pub mod gate;
+pub mod joint;
 pub mod motion_cue;
 pub mod params;
 pub mod ransac;

@@ -198,6 +198,11 @@ pub struct AlignParams {
     /// This many consecutive supporting pairs that do not fit cleanly make a
     /// hypothesis suspect as a failure does.
     pub dirty_run_suspect: u32,
+    /// Generation from all the pairs since the break (`align::joint`) forms
+    /// a hypothesis only once their normal equations bound its 3-sigma
+    /// position and height within this many times the usable tolerances:
+    /// it waits for informative motion rather than guessing.
+    pub joint_max_sigma_factor: f64,
     /// RNG seed (runs are deterministic).
     pub seed: u64,
 }
@@ -253,6 +258,7 @@ impl Default for AlignParams {
             clean_floor_w_error: 0.03,
             clean_floor_turn_error: 0.1f64.to_radians(),
             dirty_run_suspect: 3,
+            joint_max_sigma_factor: 4.0,
             seed: 0x001a_700d,
         }
     }

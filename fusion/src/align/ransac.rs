@@ -15,9 +15,13 @@ use super::topdown::TopDown;
 use super::Track;
 use crate::camera::Intrinsics;
 use crate::geometry::{wrap_angle, Se2};
-use nalgebra::{Matrix3, Vector2, Vector3, Vector4};
+use nalgebra::{Matrix3, Point2, Vector2, Vector3, Vector4};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
+use std::sync::Arc;
+
+use super::free_space::RangeProfile;
 
 /// One keyframe pair as the alignment sees it.
 #[derive(Debug, Clone)]
@@ -34,6 +38,9 @@ pub struct PairObs {
     pub weights: Vec<f64>,
     /// `R_g` reported with the later keyframe.
     pub r_g: Matrix3<f64>,
+    /// The earlier keyframe's LiDAR ranges: what of the floor it saw
+    /// ([`super::free_space`]); `None` without a scan.
+    pub free_space: Option<Arc<RangeProfile>>,
 }
 
 impl PairObs {
@@ -59,12 +66,50 @@ impl PairObs {
             norm,
             weights,
             r_g,
+            free_space: None,
         }
+    }
+
+    /// The pair with the earlier keyframe's LiDAR ranges.
+    pub fn with_free_space(mut self, free_space: Option<Arc<RangeProfile>>) -> Self {
+        self.free_space = free_space;
+        self
     }
 
     /// Absolute rotation of the pair (rad).
     pub fn rotation(&self) -> f64 {
         self.motion.theta.abs()
+    }
+
+    /// Of `tracks` (this pair's, possibly with the later ends turned), those
+    /// that may be on the floor under `h` in the view `td`: whose floor
+    /// point in the earlier keyframe lies inside the free space its LiDAR
+    /// saw. All of them without a scan; a track above the horizon is left
+    /// to the floor fit, which drops it.
+    pub fn floor_candidates<'a>(
+        &self,
+        h: &Hypothesis,
+        td: &TopDown,
+        tracks: &'a [Track],
+    ) -> Cow<'a, [Track]> {
+        let Some(fs) = &self.free_space else {
+            return Cow::Borrowed(tracks);
+        };
+        // `floor_to_world` and the mirror, with the rotation computed once.
+        let r = rot2(h.phi) * h.d;
+        let flip = if h.mirrored { -1.0 } else { 1.0 };
+        Cow::Owned(
+            tracks
+                .iter()
+                .filter(|t| {
+                    td.to_q(&t.0).is_none_or(|q| {
+                        let x = r * q + h.o;
+                        fs.admits(&Point2::new(x.x, flip * x.y))
+                    })
+                })
+                .copied()
+                .collect(),
+        )
     }
 }
 
@@ -77,6 +122,11 @@ pub struct Assessment {
     pub floor: Option<FloorMotion>,
     /// Both tests passed.
     pub supported: bool,
+    /// The pair shows too little floor to test the hypothesis' floor motion
+    /// (fewer than `min_floor_inliers` tracks may be on the floor under
+    /// it: the camera sees only wall), and its tracks pass the epipolar
+    /// test: it neither supports nor contradicts it.
+    pub no_floor: bool,
     /// The numbers the decision was made on.
     pub verdict: PairVerdict,
 }
@@ -122,7 +172,7 @@ pub struct PairVerdict {
 }
 
 /// The floor must turn like the LiDAR (within this, rad) for support.
-const MAX_FLOOR_TURN_DIFF: f64 = 0.035;
+pub(crate) const MAX_FLOOR_TURN_DIFF: f64 = 0.035;
 
 /// A loose-gate floor fit whose turn differs from the LiDAR's by more than
 /// this (rad; five times the LiDAR's noise per pair) was pulled by tracks
@@ -253,12 +303,15 @@ fn assess_with_tilt(
     // floor into the refit would let the hypothesis confirm itself (on
     // the paper's scenes it moved the heading by 1.4 deg and cost 1-2 %
     // of segmentation).
-    let (plain, plain_retried, plain_loose) = fit(&pair.tracks);
+    // Only tracks whose floor point lies where the LiDAR saw floor: a wall
+    // read as floor lies beyond the wall.
+    let candidates = pair.floor_candidates(h, &td, &pair.tracks);
+    let (plain, plain_retried, plain_loose) = fit(&candidates);
     let plain_ok = plain.is_some_and(|f| floor_test(&f));
     let (floor, retried, loose_floor, floor_ok) = if plain_ok || !tilted {
         (plain, plain_retried, plain_loose, plain_ok)
     } else {
-        let (f, r, l) = fit(tracks);
+        let (f, r, l) = fit(&pair.floor_candidates(h, &td, tracks));
         if f.is_some_and(|f| floor_test(&f)) {
             (f, r, l, true)
         } else {
@@ -306,10 +359,20 @@ fn assess_with_tilt(
         loose_floor,
         tilt: [tilt.x, tilt.y, tilt.z],
     };
+    // Counted only for a pair that does not support the hypothesis.
+    let no_floor = !supported
+        && epipolar.ratio() >= params.min_inlier_ratio
+        && candidates
+            .iter()
+            .filter(|t| td.to_q(&t.0).is_some() && td.to_q(&t.1).is_some())
+            .take(params.min_floor_inliers)
+            .count()
+            < params.min_floor_inliers;
     Assessment {
         epipolar,
         floor: floor.filter(|_| plain_ok),
         supported,
+        no_floor,
         verdict,
     }
 }
@@ -385,8 +448,14 @@ pub fn stored_cue(
         theta: f.theta,
         t: m_w.translation(),
         w: f.w,
-        jacobian: floor_tilt_jacobian(h, &pair.tracks, f, k, params)
-            .unwrap_or_else(nalgebra::Matrix2::zeros),
+        jacobian: floor_tilt_jacobian(
+            h,
+            &pair.floor_candidates(h, &h.topdown(k), &pair.tracks),
+            f,
+            k,
+            params,
+        )
+        .unwrap_or_else(nalgebra::Matrix2::zeros),
         weight: cue_weight(h, f, params),
         r_g: h.r_g,
         heading,
@@ -660,7 +729,8 @@ fn refit_schedule(
         for p in pairs {
             let m_w = h.motion_to_world(&p.motion);
             let w0 = h.predicted_w(&m_w);
-            let f = fit_floor_motion_adaptive(&td, &p.tracks, m_w.theta, w0, gates)?;
+            let tracks = p.floor_candidates(&h, &td, &p.tracks);
+            let f = fit_floor_motion_adaptive(&td, &tracks, m_w.theta, w0, gates)?;
             if f.inliers < params.min_floor_inliers.min(8) {
                 return None;
             }

@@ -9,6 +9,7 @@
 use super::cue_history::CueHistory;
 use super::extrinsic::Hypothesis;
 use super::gate::{self, ConfirmReason, Uncertainty3};
+use super::joint::{floor_motion_from_turn, generate_joint, JointError};
 use super::motion_cue::{FloorMotion, PairCue};
 use super::params::AlignParams;
 use super::ransac::{
@@ -24,7 +25,10 @@ use nalgebra::{Matrix3, Point2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+
+use super::free_space::RangeProfile;
 
 /// What the alignment is doing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -93,6 +97,11 @@ pub struct KeyframeInput {
     /// `None`: the gate uses the scatter of the `R_g` measurements.
     #[serde(default)]
     pub vertical_sd: Option<f64>,
+    /// The previous keyframe's LiDAR ranges: the free space this pair's
+    /// floor tracks must lie in ([`super::free_space`]). `None`: no such
+    /// check.
+    #[serde(skip)]
+    pub free_space: Option<Arc<RangeProfile>>,
 }
 
 impl KeyframeInput {
@@ -105,6 +114,7 @@ impl KeyframeInput {
             r_g,
             boundary: None,
             vertical_sd: None,
+            free_space: None,
         }
     }
 }
@@ -253,6 +263,11 @@ impl FitRecord {
 }
 
 /// Angle (rad) between the verticals (third rows) of two `R_g`.
+/// A window pair's floor motion found without a hypothesis is found again
+/// once the vertical has moved this far (rad) from the one it was found
+/// under.
+const JOINT_REFIT_ANGLE: f64 = 0.2 * std::f64::consts::PI / 180.0;
+
 fn vertical_angle(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
     let (a, b) = (a.row(2), b.row(2));
     (a.dot(&b) / (a.norm() * b.norm()).max(1e-12))
@@ -538,6 +553,10 @@ pub struct Aligner {
     boundaries: VecDeque<(u64, BoundaryInput)>,
     /// Id of the hypothesis restored from a saved state, if any.
     prior_id: Option<u64>,
+    /// The window pairs' floor motions found without a hypothesis
+    /// ([`super::joint`]), by pair index: the vertical they were found
+    /// under, and one per handedness (upright, mirrored).
+    joint_floors: BTreeMap<u64, (Matrix3<f64>, [Option<FloorMotion>; 2])>,
 }
 
 impl Aligner {
@@ -563,6 +582,7 @@ impl Aligner {
             status: AlignmentStatus::default(),
             boundaries: VecDeque::new(),
             prior_id: None,
+            joint_floors: BTreeMap::new(),
         }
     }
 
@@ -747,7 +767,8 @@ impl Aligner {
             input.r_g,
             &self.k,
             &self.params,
-        );
+        )
+        .with_free_space(input.free_space);
         let has_data = !pair.tracks.is_empty();
         let decay = self.params.support_decay;
 
@@ -820,8 +841,30 @@ impl Aligner {
                 };
                 if Some(t.id) == self.best_id {
                     best_pair = Some(a.verdict);
+                    let v = &a.verdict;
+                    tracing::debug!(
+                        keyframe = self.keyframe,
+                        id = t.id,
+                        supported = a.supported,
+                        floor_ok = v.floor_ok,
+                        floor = format!("{}/{}", v.floor_inliers, v.floor_usable),
+                        turn_diff_deg = v.floor_turn_diff.to_degrees(),
+                        w_error = v.floor_w_error,
+                        epipolar = v.epipolar_ratio,
+                        rotation_deg = v.rotation.to_degrees(),
+                        "alignment: the best on this pair"
+                    );
                 }
                 t.last_ratio = a.epipolar.ratio();
+                if a.no_floor {
+                    // The camera sees no floor under it: no evidence either
+                    // way. Where it is the best's, the pair does not count
+                    // towards losing the alignment nor asks for a new one.
+                    if Some(t.id) == self.best_id {
+                        any_supported = true;
+                    }
+                    continue;
+                }
                 t.support *= decay;
                 if a.supported {
                     if let Some(f) = &a.floor {
@@ -896,11 +939,35 @@ impl Aligner {
                     // A hypothesis generated here explains this pair.
                     any_supported = true;
                 }
-                Ok(None) => {}
-                Err((e, its)) => {
-                    iterations = its;
-                    tracing::debug!(keyframe = self.keyframe, error = %e, "alignment: no hypothesis generated");
-                    generation_error = Some(e.to_string());
+                minimal => {
+                    // No two pairs made a minimal sample: all the pairs
+                    // since the break, jointly.
+                    let minimal_error = match minimal {
+                        Err((e, its)) => {
+                            iterations = its;
+                            Some(e.to_string())
+                        }
+                        _ => None,
+                    };
+                    match self.try_generate_joint(&pair, input.vertical_sd) {
+                        Ok(found) => {
+                            tracing::info!(
+                                keyframe = self.keyframe,
+                                hypotheses = found.len(),
+                                "alignment: hypothesis from all the pairs since the break"
+                            );
+                            self.hyps.extend(found);
+                            any_supported = true;
+                        }
+                        Err(e) => {
+                            let e = match minimal_error {
+                                Some(m) => format!("{m}; {e}"),
+                                None => e.to_string(),
+                            };
+                            tracing::debug!(keyframe = self.keyframe, error = %e, "alignment: no hypothesis generated");
+                            generation_error = Some(e);
+                        }
+                    }
                 }
             }
         }
@@ -1098,6 +1165,96 @@ impl Aligner {
         match last_err {
             Some(e) => Err(e),
             None => Ok(None),
+        }
+    }
+
+    /// Generates from all the pairs after the break at once
+    /// ([`super::joint`]): one hypothesis per handedness the pairs bound
+    /// and support (both, where both do: the gate then waits for the pairs
+    /// to tell them apart).
+    fn try_generate_joint(
+        &mut self,
+        pair: &PairObs,
+        input_vertical_sd: Option<f64>,
+    ) -> Result<Vec<TrackedHypothesis>, JointError> {
+        let brk = self.break_index;
+        let r_g = pair.r_g;
+        let mut pool: Vec<&PairObs> = self.window.iter().filter(|p| p.index > brk).collect();
+        pool.push(pair);
+        self.joint_floors
+            .retain(|i, _| pool.iter().any(|p| p.index == *i));
+        for p in &pool {
+            let fresh = self
+                .joint_floors
+                .get(&p.index)
+                .is_some_and(|(rg, _)| vertical_angle(rg, &r_g) < JOINT_REFIT_ANGLE);
+            if fresh {
+                continue;
+            }
+            let mut floors = [None, None];
+            for &m in self.params.handedness.candidates() {
+                let theta = super::extrinsic::unmirror_se2(&p.motion, m).theta;
+                floors[usize::from(m)] =
+                    floor_motion_from_turn(p, &r_g, theta, &self.k, &self.params, &mut self.rng);
+            }
+            self.joint_floors.insert(p.index, (r_g, floors));
+        }
+        let decay = self.params.support_decay;
+        let mut found = Vec::new();
+        let mut last_err = None;
+        for &m in self.params.handedness.candidates() {
+            let floors: Vec<Option<FloorMotion>> = pool
+                .iter()
+                .map(|p| {
+                    self.joint_floors
+                        .get(&p.index)
+                        .and_then(|(_, f)| f[usize::from(m)])
+                })
+                .collect();
+            let (h, normal, used) =
+                match generate_joint(&pool, &floors, &r_g, m, &self.k, &self.params) {
+                    Ok(g) => g,
+                    Err(e) => {
+                        last_err = Some(e);
+                        continue;
+                    }
+                };
+            let h = solve_normal(&h, &normal, &self.params).unwrap_or(h);
+            let mut t = TrackedHypothesis {
+                id: self.next_id,
+                hypothesis: h.clone(),
+                normal,
+                support: 0.0,
+                last_ratio: 0.0,
+                failures: 0,
+                supported_pairs: used.len() as u64,
+                born: pair.index,
+                r_g_count: 1,
+                r_g_sq: 0.0,
+                vertical_sd: input_vertical_sd,
+                turns: Vec::new(),
+                fit: FitRecord::default(),
+                history: Some(CueHistory::new(normal, &h.r_g)),
+            };
+            for &i in &used {
+                let a = assess(&h, pool[i], &self.k, &self.params);
+                let age = (pair.index - pool[i].index) as i32;
+                t.support += a.epipolar.ratio() * decay.powi(age);
+                t.note_turn(pool[i], &self.params);
+                if pool[i].index == pair.index {
+                    t.last_ratio = a.epipolar.ratio();
+                }
+            }
+            self.next_id += 1;
+            found.push(t);
+        }
+        match (found.is_empty(), last_err) {
+            (true, Some(e)) => Err(e),
+            (true, None) => Err(JointError::TooFewPairs {
+                floors: 0,
+                turning: 0,
+            }),
+            (false, _) => Ok(found),
         }
     }
 

@@ -267,6 +267,9 @@ pub struct KeyframeOutput {
 struct PrevKeyframe {
     pose: Se2,
     frame: Frame,
+    /// Its LiDAR points: the free space the next pair's floor tracks must
+    /// lie in (`align::free_space`).
+    points: Vec<Point2<f64>>,
     /// Its corners (what the next keyframe's KLT tracks) are still to be
     /// detected: [`KeyframeEngine::complete_keyframe`] does it after the
     /// pose is out, `process_pose` before the next KLT at the latest.
@@ -588,12 +591,19 @@ impl KeyframeEngine {
         // with the ICP motion by information, refined over the window.
         let mut information = kf.pose_information;
         let mut aligner_motion = self.prev.as_ref().map(|p| (p.pose, kf.pose));
+        // What of the floor the previous keyframe's LiDAR saw: floor tracks
+        // are taken only inside it (`align::free_space`).
+        let free_space = self
+            .prev
+            .as_ref()
+            .and_then(|p| align::free_space::RangeProfile::from_points(&p.points));
         if planar {
             let vision = match (&aligner_motion, &pair, &aligned) {
                 (Some(_), Some((tracks, _)), Some(h)) => Some(VisionInput {
                     tracks,
                     hypothesis: h,
                     intrinsics: &self.params.intrinsics,
+                    free_space: free_space.as_ref(),
                 }),
                 _ => None,
             };
@@ -626,6 +636,7 @@ impl KeyframeEngine {
         let t_localised = Instant::now();
         if let (Some((pairs, r_g)), Some((from, to))) = (pair, aligner_motion) {
             let mut input = KeyframeInput::from_poses(&from, &to, pairs, r_g);
+            input.free_space = free_space.map(std::sync::Arc::new);
             // The vertical's own uncertainty, for the usability gate.
             input.vertical_sd = self
                 .front_end
@@ -654,6 +665,7 @@ impl KeyframeEngine {
         self.prev = Some(PrevKeyframe {
             pose: kf.pose,
             frame,
+            points: kf.points.to_vec(),
             corners_pending: true,
         });
         self.keyframes += 1;

@@ -8,7 +8,7 @@
 
 use super::fuse::{deflate_degenerate, fuse, motion_information_from_pose};
 use super::graph::{EdgeKind, PoseGraph};
-use super::visual::{visual_motion, VisualError, VisualMotion};
+use super::visual::{visual_motion_in, VisualError, VisualMotion};
 use super::{MotionEstimate, PlanarParams};
 use crate::align::{Hypothesis, Track};
 use crate::camera::Intrinsics;
@@ -27,6 +27,9 @@ pub struct VisionInput<'a> {
     pub hypothesis: &'a Hypothesis,
     /// Camera intrinsics.
     pub intrinsics: &'a Intrinsics,
+    /// The previous keyframe's LiDAR ranges (`crate::align::free_space`):
+    /// only tracks inside them are taken for floor.
+    pub free_space: Option<&'a crate::align::free_space::RangeProfile>,
 }
 
 /// One keyframe as the odometry reported it.
@@ -188,12 +191,13 @@ impl PlanarTracker {
             information,
         };
         let visual = vision.map(|v| {
-            visual_motion(
+            visual_motion_in(
                 v.tracks,
                 v.hypothesis,
                 v.intrinsics,
                 Some(&icp.motion),
                 &self.params.visual,
+                v.free_space,
             )
         });
         let (mut fused, mut chi2, mut used) = (icp, None, false);

@@ -26,6 +26,7 @@
 
 use super::MotionEstimate;
 use crate::align::extrinsic::{rot2, unmirror_se2};
+use crate::align::free_space::RangeProfile;
 use crate::align::motion_cue::fit_rigid2;
 use crate::align::{Hypothesis, Track};
 use crate::camera::Intrinsics;
@@ -226,6 +227,21 @@ pub fn visual_motion(
     prior: Option<&Se2>,
     params: &VisualParams,
 ) -> Result<VisualMotion, VisualError> {
+    visual_motion_in(tracks, h, k, prior, params, None)
+}
+
+/// [`visual_motion`] from the tracks whose floor point in the earlier
+/// keyframe lies inside the free space its LiDAR saw (`free_space`, of
+/// that keyframe's scan; `crate::align::free_space`): a wall read as floor
+/// lies beyond the wall, and in a corridor the walls fill the view.
+pub fn visual_motion_in(
+    tracks: &[Track],
+    h: &Hypothesis,
+    k: &Intrinsics,
+    prior: Option<&Se2>,
+    params: &VisualParams,
+    free_space: Option<&RangeProfile>,
+) -> Result<VisualMotion, VisualError> {
     let td = h.topdown(k);
     let min_row = params.top_rows_fraction * f64::from(k.height);
     let max_q = params.max_floor_distance / h.d.max(1e-6);
@@ -241,6 +257,11 @@ pub fn visual_motion(
         .filter(|(_, t)| usable_end(&t.0) && usable_end(&t.1))
         .filter_map(|(idx, t)| {
             let (xi, ci) = floor_point(&td, h, &t.0)?;
+            if let Some(fs) = free_space {
+                if !fs.admits(&h.lidar_to_world(Point2::new(xi.x, xi.y))) {
+                    return None;
+                }
+            }
             let (xj, cj) = floor_point(&td, h, &t.1)?;
             Some(Cand {
                 idx,

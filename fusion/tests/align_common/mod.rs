@@ -5,6 +5,7 @@
 //! boundary segments (with clutter), optional bump and mirrored LiDAR.
 #![allow(dead_code)]
 
+use layoutd_fusion::align::free_space::RangeProfile;
 use layoutd_fusion::align::rransac::BoundaryInput;
 use layoutd_fusion::align::{AlignParams, Hypothesis, KeyframeInput, Track};
 use layoutd_fusion::camera::Intrinsics;
@@ -426,6 +427,10 @@ pub fn generate(cfg: &GenConfig) -> Scene {
             // The usability gate takes the vertical's uncertainty from the
             // scatter of these R_g (independent draws of `r_g_noise_deg`).
             vertical_sd: None,
+            free_space: keyframes
+                .last()
+                .and_then(|k: &Keyframe| RangeProfile::from_points(&k.lidar_points))
+                .map(std::sync::Arc::new),
         };
         keyframes.push(Keyframe {
             pose,
