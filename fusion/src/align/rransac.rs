@@ -262,12 +262,12 @@ impl FitRecord {
     }
 }
 
-/// Angle (rad) between the verticals (third rows) of two `R_g`.
 /// A window pair's floor motion found without a hypothesis is found again
 /// once the vertical has moved this far (rad) from the one it was found
 /// under.
 const JOINT_REFIT_ANGLE: f64 = 0.2 * std::f64::consts::PI / 180.0;
 
+/// Angle (rad) between the verticals (third rows) of two `R_g`.
 fn vertical_angle(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
     let (a, b) = (a.row(2), b.row(2));
     (a.dot(&b) / (a.norm() * b.norm()).max(1e-12))
