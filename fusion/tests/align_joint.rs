@@ -5,7 +5,7 @@
 
 mod align_common;
 
-use align_common::{generate, pose_error, GenConfig};
+use align_common::{generate, pair_obs, pose_error, scene_pairs, GenConfig};
 use layoutd_fusion::align::extrinsic::unmirror_se2;
 use layoutd_fusion::align::joint::{floor_motion_from_turn, generate_joint};
 use layoutd_fusion::align::ransac::PairObs;
@@ -27,20 +27,7 @@ fn the_pairs_together_give_the_mount_and_its_handedness() {
         cfg.r_g_negative_det = seed % 4 >= 2;
         let scene = generate(&cfg);
         let k = scene.k;
-        let pairs: Vec<PairObs> = scene.keyframes[1..]
-            .iter()
-            .enumerate()
-            .map(|(i, kf)| {
-                PairObs::new(
-                    i as u64 + 1,
-                    kf.input.lidar_motion_from_prev,
-                    kf.input.tracks.clone(),
-                    kf.input.r_g,
-                    &k,
-                    &params,
-                )
-            })
-            .collect();
+        let pairs = scene_pairs(&scene, &params);
         let pool: Vec<&PairObs> = pairs.iter().collect();
         let r_g = pairs.last().expect("pairs").r_g;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -110,18 +97,7 @@ fn turns_about_one_centre_give_no_hypothesis() {
     // The same pair's tracks, as if the robot turned on the spot at the
     // same place again and again.
     let kf = &scene.keyframes[2];
-    let pairs: Vec<PairObs> = (1..6)
-        .map(|i| {
-            PairObs::new(
-                i,
-                kf.input.lidar_motion_from_prev,
-                kf.input.tracks.clone(),
-                kf.input.r_g,
-                &k,
-                &params,
-            )
-        })
-        .collect();
+    let pairs: Vec<PairObs> = (1..6).map(|i| pair_obs(i, kf, &k, &params)).collect();
     let pool: Vec<&PairObs> = pairs.iter().collect();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let floors: Vec<_> = pool

@@ -4,7 +4,7 @@
 
 mod align_common;
 
-use align_common::{generate, pose_error, GenConfig};
+use align_common::{generate, pose_error, scene_pairs, GenConfig};
 use layoutd_fusion::align::ransac::{
     cue_snr, generate as ransac, hypothesis_distance, local_refit, GenerateError, PairObs,
 };
@@ -28,20 +28,7 @@ fn first_correct_hypothesis_within_the_budget_in_95_percent_of_generations() {
         cfg.r_g_negative_det = seed % 4 >= 2;
         let scene = generate(&cfg);
         let k = scene.k;
-        let pairs: Vec<PairObs> = scene.keyframes[1..]
-            .iter()
-            .enumerate()
-            .map(|(i, kf)| {
-                PairObs::new(
-                    i as u64 + 1,
-                    kf.input.lidar_motion_from_prev,
-                    kf.input.tracks.clone(),
-                    kf.input.r_g,
-                    &k,
-                    &params,
-                )
-            })
-            .collect();
+        let pairs = scene_pairs(&scene, &params);
         // As the tracker does: the latest pair with the best-conditioned earlier one.
         let b = &pairs[3];
         let a = pairs[..3]

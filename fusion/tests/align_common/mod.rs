@@ -6,6 +6,7 @@
 #![allow(dead_code)]
 
 use layoutd_fusion::align::free_space::RangeProfile;
+use layoutd_fusion::align::ransac::PairObs;
 use layoutd_fusion::align::rransac::BoundaryInput;
 use layoutd_fusion::align::{AlignParams, Hypothesis, KeyframeInput, Track};
 use layoutd_fusion::camera::Intrinsics;
@@ -476,4 +477,25 @@ pub fn gate_open() -> AlignParams {
         min_distinct_turns: 0,
         ..AlignParams::default()
     }
+}
+
+/// A keyframe's pair as the alignment sees it, numbered `index`.
+pub fn pair_obs(index: u64, kf: &Keyframe, k: &Intrinsics, params: &AlignParams) -> PairObs {
+    PairObs::new(
+        index,
+        kf.input.lidar_motion_from_prev,
+        kf.input.tracks.clone(),
+        kf.input.r_g,
+        k,
+        params,
+    )
+}
+
+/// The pairs of a scene's keyframes after the first, numbered from 1.
+pub fn scene_pairs(scene: &Scene, params: &AlignParams) -> Vec<PairObs> {
+    scene.keyframes[1..]
+        .iter()
+        .enumerate()
+        .map(|(i, kf)| pair_obs(i as u64 + 1, kf, &scene.k, params))
+        .collect()
 }
