@@ -5,6 +5,7 @@
 use layoutd_fusion::vision::floor_normal::floor_normal;
 use layoutd_fusion::vision::frontend::{FrontEnd, FrontEndParams};
 use layoutd_fusion::vision::klt::Track;
+use layoutd_fusion::vision::turn_axis::{turn_axis, TurnAxisParams};
 use layoutd_fusion::vision::vanishing::angle_deg;
 use layoutd_fusion::vision::GrayView;
 use layoutd_sim::{Scenario, Simulator};
@@ -149,6 +150,21 @@ fn main() -> ExitCode {
                         err(&e.direction)
                     ),
                     Err(e) => format!(" | true prior: {} tracks: {e}", with_truth.len()),
+                };
+            }
+            // The turn's axis, with the true turn as the LiDAR's.
+            if let Some(pi) = prev_pose {
+                let pj = sim.t_world_cam_at(kf.frame_ns);
+                let turn = (pj.rotation.inverse() * pi.rotation).angle();
+                floor += &match turn_axis(&tracks, &intr, turn, &TurnAxisParams::default()) {
+                    Ok(a) => format!(
+                        " | turn {:.1}: {} inl, err {:.3} sd {:.3}",
+                        turn.to_degrees(),
+                        a.vertical.support,
+                        err(&a.vertical.direction),
+                        a.vertical.sd_deg
+                    ),
+                    Err(e) => format!(" | turn: {e}"),
                 };
             }
             let _ = fe.observe_floor_motion(&tracks);

@@ -206,3 +206,34 @@ fn a_knocked_alignment_is_not_usable_again_on_loose_pairs() {
         assert_eq!(r.score.false_valid, 0, "{name}: {bad:?}");
     }
 }
+
+/// Sweep draw 14 (`level_concrete`): a camera 0.7 deg from level before
+/// concrete walls. The walls give no vanishing point and the floor is too
+/// far for its homography, so before the turns' axes (docs/design.md §6.1)
+/// the draw never had a vertical, a top-down view or a hypothesis. The
+/// axes of its first turn's pairs give the vertical, and the alignment is
+/// within tolerance within the sweep's 10 keyframes of that turn.
+#[test]
+fn a_level_camera_before_concrete_aligns_from_its_turns() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/scenarios/level_concrete.toml");
+    let opts = SweepOptions {
+        generate: GenerateOptions::default(),
+        out: None,
+        progress: false,
+        uncertainty: None,
+    };
+    let scenario = Scenario::from_toml_file(&path).expect("scenario");
+    let r = sweep::run_scenario(scenario, &opts).expect("runs");
+    println!(
+        "level_concrete: first turn {}, aligned at {:?}, usable {}",
+        r.score.first_turn, r.score.aligned_at, r.score.usable
+    );
+    assert_eq!(r.score.false_valid, 0, "{:?}", r.score.false_valid_at);
+    assert!(
+        r.score.aligned_within_10,
+        "{:?}",
+        r.score.keyframes_to_align
+    );
+    assert_eq!(r.score.handedness_right, Some(true));
+}

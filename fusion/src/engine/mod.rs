@@ -582,6 +582,11 @@ impl KeyframeEngine {
                     self.floor_motion.observe(&plane.h_px, td, m);
                 }
             }
+            // The axis of the same pair's turn: the vertical whatever the
+            // camera sees, where the LiDAR turned enough to observe it.
+            if let Some(m) = &lidar_motion {
+                let _ = self.front_end.observe_turn(&pairs, m.theta);
+            }
             if let Some(td) = self.front_end.top_down() {
                 tracks = pairs.len();
                 pair = Some((pairs, td.r_g));

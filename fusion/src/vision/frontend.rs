@@ -15,6 +15,7 @@ use super::klt::{self, KltParams, Track};
 use super::lines::{self, LineParams, LineSegment};
 use super::pyramid::Pyramid;
 use super::topdown::TopDown;
+use super::turn_axis::{turn_axis, TurnAxis, TurnAxisError, TurnAxisParams};
 use super::vanishing::{
     angle_deg, estimate_vertical_vp, estimate_vertical_vp_joint, split_vertical_global,
     VerticalEstimate, VpAccumulator, VpError, VpParams, VpUpdate,
@@ -40,8 +41,10 @@ pub struct FrontEndParams {
     pub floor: FloorNormalParams,
     /// The floor's normals are accumulated with this gate, degrees: one
     /// pair's normal is a few tenths of a degree less precise than a
-    /// frame's vanishing point.
+    /// frame's vanishing point. The turns' axes use the same gate.
     pub floor_gate_deg: f64,
+    /// The vertical from the axis of a turn (docs/design.md §6.1).
+    pub turn: TurnAxisParams,
 }
 
 impl Default for FrontEndParams {
@@ -55,6 +58,7 @@ impl Default for FrontEndParams {
             vp: VpParams::default(),
             floor: FloorNormalParams::default(),
             floor_gate_deg: 2.0,
+            turn: TurnAxisParams::default(),
         }
     }
 }
@@ -132,13 +136,32 @@ pub struct FrontEnd {
     acc: VpAccumulator,
     /// The floor's normals, one per keyframe pair.
     floor: VpAccumulator,
+    /// The turns' axes, one per turning keyframe pair.
+    turn: VpAccumulator,
     /// Frames finished.
     frames: u64,
-    /// The frame whose vanishing point the accumulator last accepted.
-    vp_accepted_at: Option<u64>,
-    /// The frame at which the floor's normals last declared a change of
-    /// the mount.
-    floor_changed_at: Option<u64>,
+    /// When each source of the vertical last accepted a sample and last
+    /// declared a change of the mount, by [`Source`].
+    events: [SourceEvents; 3],
+}
+
+/// The three sources of the vertical (docs/design.md §6.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Source {
+    /// The vanishing points of the walls' vertical edges.
+    Vp = 0,
+    /// The floor's homography.
+    Floor = 1,
+    /// The axes of the robot's turns.
+    Turn = 2,
+}
+
+/// The frames at which a source last took a sample in and last declared a
+/// change of the mount.
+#[derive(Debug, Clone, Copy, Default)]
+struct SourceEvents {
+    accepted_at: Option<u64>,
+    changed_at: Option<u64>,
 }
 
 impl FrontEnd {
@@ -150,14 +173,15 @@ impl FrontEnd {
             gate_sigmas: Some(FLOOR_GATE_SIGMAS),
             ..params.vp.clone()
         });
+        let turn = floor.clone();
         Self {
             intr,
             params,
             acc,
             floor,
+            turn,
             frames: 0,
-            vp_accepted_at: None,
-            floor_changed_at: None,
+            events: [SourceEvents::default(); 3],
         }
     }
 
@@ -263,9 +287,7 @@ impl FrontEnd {
         let (vertical_estimate, vertical_error, vp_update) = match result {
             Ok(e) => {
                 let u = self.acc.push(&e);
-                if u != VpUpdate::Rejected {
-                    self.vp_accepted_at = Some(self.frames);
-                }
+                self.record(Source::Vp, u);
                 (Some(e), None, Some(u))
             }
             Err(e) => (None, Some(e), None),
@@ -427,73 +449,120 @@ impl FrontEnd {
     ) -> Result<(VpUpdate, FloorPlane), FloorNormalError> {
         let plane = floor_plane(tracks, &self.intr, &self.params.floor)?;
         let u = self.floor.push(&plane.normal);
-        if u == VpUpdate::Changed {
-            self.floor_changed_at = Some(self.frames);
-        }
+        self.record(Source::Floor, u);
         Ok((u, plane))
     }
 
-    /// Whether the vanishing points are the vertical now: they have an
-    /// estimate and the floor has not seen the mount change since the
-    /// vanishing points last agreed. Vanishing points that merely stop (a
-    /// stretch of plain wall) keep their far more precise estimate; a knock
-    /// the remaining edges cannot confirm hands over to the floor.
-    fn vp_current(&self) -> bool {
-        if self.acc.direction().is_none() {
-            return false;
+    /// The axis of the camera's rotation between the previous keyframe and
+    /// this one (KLT pixel pairs), over which the LiDAR turned by
+    /// `lidar_turn_rad`: one vertical into the turns' accumulator
+    /// ([`super::turn_axis`]). Call after [`Self::finish`] of this frame.
+    pub fn observe_turn(
+        &mut self,
+        tracks: &[(Point2<f64>, Point2<f64>)],
+        lidar_turn_rad: f64,
+    ) -> Result<(VpUpdate, TurnAxis), TurnAxisError> {
+        let axis = turn_axis(tracks, &self.intr, lidar_turn_rad, &self.params.turn)?;
+        let u = self.turn.push(&axis.vertical);
+        self.record(Source::Turn, u);
+        Ok((u, axis))
+    }
+
+    /// Notes what a sample did to a source's accumulator.
+    fn record(&mut self, source: Source, u: VpUpdate) {
+        let e = &mut self.events[source as usize];
+        if u != VpUpdate::Rejected {
+            e.accepted_at = Some(self.frames);
         }
-        match (self.floor_changed_at, self.vp_accepted_at) {
-            (Some(changed), Some(accepted)) => accepted >= changed,
-            (Some(_), None) => false,
-            (None, _) => true,
+        if u == VpUpdate::Changed {
+            e.changed_at = Some(self.frames);
         }
     }
 
+    /// Whether a source's estimate is the vertical now: it has one, and
+    /// neither the floor nor the turns have seen the mount change since
+    /// the source last took a sample in. A source that merely stops (the
+    /// vanishing points on a stretch of plain wall, the turns on a
+    /// straight) keeps its estimate; a knock it cannot confirm hands over
+    /// to the sources that saw it. The vanishing points' own changes stale
+    /// nothing: a chance consensus of edges is likelier than a floor's or
+    /// a turn's.
+    fn current(&self, source: Source) -> bool {
+        let acc = match source {
+            Source::Vp => &self.acc,
+            Source::Floor => &self.floor,
+            Source::Turn => &self.turn,
+        };
+        if acc.direction().is_none() {
+            return false;
+        }
+        let accepted = self.events[source as usize].accepted_at;
+        [Source::Floor, Source::Turn]
+            .into_iter()
+            .filter(|&o| o != source)
+            .all(|o| match (self.events[o as usize].changed_at, accepted) {
+                (Some(changed), Some(accepted)) => accepted >= changed,
+                (Some(_), None) => false,
+                (None, _) => true,
+            })
+    }
+
     /// The vertical direction (camera frame, towards the floor) and its
-    /// standard error, degrees: the accumulated vanishing points and the
-    /// floor's normals, each with its own precision (docs/design.md §6.1).
+    /// standard error, degrees: the accumulated vanishing points, the
+    /// floor's normals and the turns' axes, each with its own precision
+    /// (docs/design.md §6.1).
     ///
-    /// Where both are current and agree within three combined standard
-    /// errors they are averaged by inverse variance. Where they disagree,
-    /// one of them carries a bias its own spread does not show (vanishing
-    /// points of a few texture streaks that are not plumb, a floor that is
-    /// not the dominant plane), and the more precise one is kept alone: a
-    /// vertical from a blend of two contradicting ones would be right for
-    /// neither. The floor's error is its normals' standard error, at least
-    /// [`FLOOR_BIAS_DEG`].
+    /// The most precise current source is the reference; the others that
+    /// agree with it within three combined standard errors are averaged
+    /// in by inverse variance. One that disagrees carries a bias its own
+    /// spread does not show (vanishing points of a few texture streaks that
+    /// are not plumb, a floor that is not the dominant plane), and is left
+    /// out: a vertical from a blend of contradicting ones would be right
+    /// for none. The floor's and the turns' errors are their standard
+    /// errors, at least [`FLOOR_BIAS_DEG`].
     fn vertical_and_error(&self) -> Option<(Vector3<f64>, f64)> {
         const MIN_SE_DEG: f64 = 0.01;
-        let vp = if self.vp_current() {
-            self.acc
-                .direction()
-                .map(|d| (d, self.acc.standard_error_deg().unwrap_or(f64::INFINITY)))
-        } else {
-            None
+        let se = |acc: &VpAccumulator, floor: f64| {
+            acc.standard_error_deg()
+                .unwrap_or(f64::INFINITY)
+                .max(floor)
+                .max(MIN_SE_DEG)
         };
-        let floor = self.floor.direction().map(|d| {
-            let se = self.floor.standard_error_deg().unwrap_or(f64::INFINITY);
-            (d, se.max(FLOOR_BIAS_DEG))
-        });
-        match (vp, floor) {
-            (Some((dv, sv)), Some((df, sf))) => {
-                let (sv, sf) = (sv.max(MIN_SE_DEG), sf.max(MIN_SE_DEG));
-                if angle_deg(&dv, &df) <= 3.0 * sv.hypot(sf) && sv.is_finite() && sf.is_finite() {
-                    let (wv, wf) = (sv.powi(-2), sf.powi(-2));
-                    let d = (dv * wv + df * wf).try_normalize(1e-12)?;
-                    Some((d, (wv + wf).sqrt().recip()))
-                } else if sv <= sf {
-                    Some((dv, sv))
-                } else {
-                    Some((df, sf))
-                }
-            }
-            (Some(v), None) => Some(v),
-            (None, Some(f)) => Some(f),
-            (None, None) => self
+        let mut sources: Vec<(Vector3<f64>, f64)> = [
+            (Source::Vp, &self.acc, MIN_SE_DEG),
+            (Source::Floor, &self.floor, FLOOR_BIAS_DEG),
+            (Source::Turn, &self.turn, FLOOR_BIAS_DEG),
+        ]
+        .into_iter()
+        .filter(|(s, _, _)| self.current(*s))
+        .filter_map(|(_, acc, floor)| acc.direction().map(|d| (d, se(acc, floor))))
+        .collect();
+        if sources.is_empty() {
+            return self
                 .acc
                 .direction()
-                .map(|d| (d, self.acc.standard_error_deg().unwrap_or(f64::INFINITY))),
+                .map(|d| (d, self.acc.standard_error_deg().unwrap_or(f64::INFINITY)));
         }
+        // Stable: among equally (im)precise sources the vanishing points
+        // come first, then the floor.
+        sources.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let (dr, sr) = sources[0];
+        if !sr.is_finite() {
+            return Some((dr, sr));
+        }
+        let mut sum = Vector3::zeros();
+        let mut info = 0.0;
+        for (d, sd) in &sources {
+            if !sd.is_finite() || angle_deg(d, &dr) > 3.0 * sr.hypot(*sd) {
+                continue;
+            }
+            let d = if d.dot(&dr) < 0.0 { -d } else { *d };
+            let w = sd.powi(-2);
+            sum += d * w;
+            info += w;
+        }
+        let d = sum.try_normalize(1e-12)?;
+        Some((d, info.sqrt().recip()))
     }
 
     /// The vertical direction (camera frame, towards the floor): see
@@ -518,6 +587,11 @@ impl FrontEnd {
     /// The floor normals' accumulator.
     pub fn floor_accumulator(&self) -> &VpAccumulator {
         &self.floor
+    }
+
+    /// The turns' axes' accumulator.
+    pub fn turn_accumulator(&self) -> &VpAccumulator {
+        &self.turn
     }
 
     /// The accumulator (frames, spread, detected changes).

@@ -16,6 +16,7 @@ pub mod klt;
 pub mod lines;
 pub mod pyramid;
 pub mod topdown;
+pub mod turn_axis;
 pub mod vanishing;
 
 pub use frontend::{Frame, FrontEnd, FrontEndError, FrontEndParams};
