@@ -154,21 +154,14 @@ fn plane_basis(v: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
 }
 
 /// The translation direction (perpendicular to `v`) that best satisfies
-/// the weighted epipolar constraints of rotation `r`, in closed form: the
-/// smallest eigenvector of the 2x2 scatter of the constraints' normals.
-fn best_translation(
-    rays: &[(Vector3<f64>, Vector3<f64>)],
-    weights: Option<&[f64]>,
-    v: &Vector3<f64>,
-    r: &Rotation3<f64>,
-) -> Vector3<f64> {
+/// the epipolar constraints whose normals `R m_i x m_j` are `normals`, in
+/// closed form: the smallest eigenvector of their 2x2 scatter in the plane.
+fn best_translation(normals: &[Vector3<f64>], v: &Vector3<f64>) -> Vector3<f64> {
     let (f1, f2) = plane_basis(v);
     let mut m = Matrix2::zeros();
-    for (k, (mi, mj)) in rays.iter().enumerate() {
-        let a = (r * mi).cross(mj);
+    for a in normals {
         let b = nalgebra::Vector2::new(a.dot(&f1), a.dot(&f2));
-        let w = weights.map_or(1.0, |w| w[k]);
-        m += b * b.transpose() * w;
+        m += b * b.transpose();
     }
     let eig = SymmetricEigen::new(m);
     let k = eig.eigenvalues.imin();
@@ -246,6 +239,7 @@ pub fn turn_axis(
     let n = (span / step).ceil() as i64;
     let cos_max = params.max_tilt_deg.to_radians().cos();
     let mut best: Option<(f64, Base)> = None;
+    let mut normals = Vec::with_capacity(subset.len());
     for ia in -n..=n {
         for ic in -n..=n {
             let v = Vector3::new(ia as f64 * step, 1.0, ic as f64 * step).normalize();
@@ -254,9 +248,17 @@ pub fn turn_axis(
             }
             for s in [1.0, -1.0] {
                 let r = Rotation3::from_axis_angle(&Unit::new_unchecked(v), s * theta);
-                let t = best_translation(&subset, None, &v, &r);
-                let cost: f64 = residuals(&subset, r, t)
-                    .map(|e| (1.0 + e * e / c2).ln())
+                // The constraints' normals once, for the translation and
+                // the cost alike.
+                normals.clear();
+                normals.extend(subset.iter().map(|(mi, mj)| (r * mi).cross(mj)));
+                let t = best_translation(&normals, &v);
+                let cost: f64 = normals
+                    .iter()
+                    .map(|a| {
+                        let e = t.dot(a);
+                        (1.0 + e * e / c2).ln()
+                    })
                     .sum();
                 if best.as_ref().is_none_or(|(c, _)| cost < *c) {
                     best = Some((
