@@ -213,6 +213,9 @@ pub fn turn_axis(
     params: &TurnAxisParams,
 ) -> Result<TurnAxis, TurnAxisError> {
     let theta = lidar_turn_rad.abs();
+    if !theta.is_finite() {
+        return Err(TurnAxisError::Unobservable);
+    }
     if theta.to_degrees() < params.min_turn_deg {
         return Err(TurnAxisError::SmallTurn {
             deg: theta.to_degrees(),
@@ -226,7 +229,17 @@ pub fn turn_axis(
             needed,
         });
     }
-    let all = rays(tracks, intr);
+    // Only finite tracks (a non-finite one would poison the eigen solves).
+    let all: Vec<_> = rays(tracks, intr)
+        .into_iter()
+        .filter(|(a, b)| a.iter().chain(b.iter()).all(|x| x.is_finite()))
+        .collect();
+    if all.len() < needed {
+        return Err(TurnAxisError::TooFewTracks {
+            found: all.len(),
+            needed,
+        });
+    }
     let f = intr.fx.max(1.0);
 
     // Coarse: every vertical of the cone on a grid, both senses, with the
@@ -530,6 +543,13 @@ mod tests {
             turn_axis(&tracks, &intr(), 0.01, &TurnAxisParams::default()),
             Err(TurnAxisError::SmallTurn { .. })
         ));
+        // Tracks that are not numbers are errors, not a panic.
+        let bad = vec![(Point2::new(f64::NAN, 1.0), Point2::new(2.0, 3.0)); 100];
+        assert!(matches!(
+            turn_axis(&bad, &intr(), 0.1, &TurnAxisParams::default()),
+            Err(TurnAxisError::TooFewTracks { found: 0, .. })
+        ));
+        assert!(turn_axis(&bad, &intr(), f64::NAN, &TurnAxisParams::default()).is_err());
         // The images turn 10 deg, the LiDAR says 4.5: no axis.
         let tracks = scene(v, 0.1745, Vector3::new(0.05, 0.0, 0.02), 200, 0.3, 0, 9);
         let got = turn_axis(&tracks, &intr(), 0.0785, &TurnAxisParams::default());
