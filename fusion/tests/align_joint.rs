@@ -20,11 +20,7 @@ fn the_pairs_together_give_the_mount_and_its_handedness() {
     let (mut right, mut formed, mut wrong_preferred) = (0, 0, 0);
     let mut worst = (0.0f64, 0.0f64, 0.0f64);
     for seed in 0..n {
-        let mut cfg = GenConfig::new(7000 + seed);
-        cfg.keyframes = 7;
-        cfg.min_turn_deg = 3.5;
-        cfg.mirrored = seed % 2 == 1;
-        cfg.r_g_negative_det = seed % 4 >= 2;
+        let cfg = GenConfig::varied(7000 + seed, 7);
         let scene = generate(&cfg);
         let k = scene.k;
         let pairs = scene_pairs(&scene, &params);

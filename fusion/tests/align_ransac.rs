@@ -21,11 +21,7 @@ fn first_correct_hypothesis_within_the_budget_in_95_percent_of_generations() {
     let mut abs_err = Vec::new();
     let n = 200u64;
     for seed in 0..n {
-        let mut cfg = GenConfig::new(1000 + seed);
-        cfg.keyframes = 5;
-        cfg.min_turn_deg = 3.5;
-        cfg.mirrored = seed % 2 == 1;
-        cfg.r_g_negative_det = seed % 4 >= 2;
+        let cfg = GenConfig::varied(1000 + seed, 5);
         let scene = generate(&cfg);
         let k = scene.k;
         let pairs = scene_pairs(&scene, &params);

@@ -72,6 +72,21 @@ impl GenConfig {
             rocking_deg: 0.0,
         }
     }
+
+    /// A generation test's scene `seed`: `keyframes` keyframes whose pairs
+    /// turn at least 3.5 deg, the LiDAR's handedness and the sign of
+    /// `R_g`'s determinant alternating with the seed (odd seeds mirrored,
+    /// seeds 2 and 3 modulo 4 with the negative determinant), so a run over
+    /// consecutive seeds covers all four.
+    pub fn varied(seed: u64, keyframes: usize) -> Self {
+        Self {
+            keyframes,
+            min_turn_deg: 3.5,
+            mirrored: seed % 2 == 1,
+            r_g_negative_det: seed % 4 >= 2,
+            ..Self::new(seed)
+        }
+    }
 }
 
 /// The camera's true pose on the robot.
