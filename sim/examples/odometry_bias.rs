@@ -24,7 +24,10 @@
 //! fix (residuals through the nearest map point: 2.4 % short of every turn
 //! on `room`).
 //!
-//! `cargo run --release -p layoutd-sim --example odometry_bias [--scenario NAME]
+//! With `--verbose` it also prints each keyframe step's errors and the
+//! across-track error over spans of keyframes (`spans`).
+//!
+//! `cargo run --release -p layoutd-sim --example odometry_bias [--scenario NAME|FILE.toml]
 //! [--keyframes N] [--verbose] [--only SOURCE] [--variant SUBSTRING]`
 //! (about 5 s for `room`).
 
@@ -156,6 +159,53 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
+/// The error across the direction of travel of the motion over spans of 1,
+/// 2, 5 and 10 keyframes, and the lag-1 correlation of the keyframe steps'
+/// lateral errors `lat`: a step's motion is the difference of two keyframe
+/// poses, so where the poses' own errors dominate consecutive steps'
+/// errors correlate at about -0.5 and a span's error hardly grows with its
+/// length (docs/design.md §6.8).
+fn spans(est: &[Option<Se2>], truth: &[Se2], lat: &[f64]) {
+    for span in [1usize, 2, 5, 10] {
+        let (mut sq, mut len, mut dir, mut n, mut nd) = (0.0, 0.0, 0.0, 0usize, 0usize);
+        for k in span..est.len().min(truth.len()) {
+            let (Some(a), Some(b)) = (est[k - span], est[k]) else {
+                continue;
+            };
+            let e = a.inverse().compose(&b);
+            let t = truth[k - span].inverse().compose(&truth[k]);
+            let tn = t.x.hypot(t.y);
+            if tn < 1e-9 {
+                continue;
+            }
+            let across = ((e.x - t.x) * (-t.y) + (e.y - t.y) * t.x) / tn;
+            sq += across * across;
+            len += tn;
+            n += 1;
+            if tn > 0.02 {
+                dir += (across / tn).powi(2);
+                nd += 1;
+            }
+        }
+        let n1 = n.max(1) as f64;
+        println!(
+            "    span {span:2} kf: across-track error rms {:.2} mm over {:.0} mm on average, \
+             direction rms {:.3} deg",
+            (sq / n1).sqrt() * 1e3,
+            len / n1 * 1e3,
+            (dir / nd.max(1) as f64).sqrt().to_degrees()
+        );
+    }
+    let m = lat.len().max(1) as f64;
+    let mu = lat.iter().sum::<f64>() / m;
+    let c0: f64 = lat.iter().map(|x| (x - mu).powi(2)).sum();
+    let c1: f64 = lat.windows(2).map(|w| (w[0] - mu) * (w[1] - mu)).sum();
+    println!(
+        "    lag-1 correlation of the steps' lateral errors: {:.2}",
+        c1 / c0.max(1e-300)
+    );
+}
+
 fn evaluate(sim: &Simulator, returns: &[Vec<Return>], variant: &Variant, verbose: bool) -> Summary {
     let mut params = EngineParams::new(sim.intrinsics());
     (variant.tweak)(&mut params);
@@ -236,6 +286,9 @@ fn evaluate(sim: &Simulator, returns: &[Vec<Return>], variant: &Variant, verbose
             );
         }
     }
+    if verbose {
+        spans(&est, &truth, &lat);
+    }
     let last = est.iter().rposition(Option::is_some).unwrap_or(0);
     let end = match est[last] {
         Some(p) => {
@@ -300,7 +353,11 @@ fn main() {
         if only.as_deref().is_some_and(|o| o != src.name()) {
             continue;
         }
-        let mut scenario = Scenario::builtin(&name).expect("built-in scenario");
+        let mut scenario = if name.ends_with(".toml") {
+            Scenario::from_toml_file(std::path::Path::new(&name)).expect("scenario file")
+        } else {
+            Scenario::builtin(&name).expect("built-in scenario")
+        };
         if keyframes.is_some() {
             scenario.spec.trajectory.max_keyframes = keyframes;
         }

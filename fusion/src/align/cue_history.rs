@@ -17,8 +17,8 @@
 //! are folded into a fixed base at their latest correction.
 
 use super::extrinsic::rot2;
-use super::similarity::MotionCueNormal;
-use nalgebra::{Matrix2, Matrix3, Rotation3, Vector2, Vector3};
+use super::similarity::{split_rows, MotionCueNormal};
+use nalgebra::{Matrix2, Matrix3, Rotation3, Vector2, Vector3, Vector4};
 use std::collections::VecDeque;
 
 /// Pairs kept individually; older ones are folded into the base (their
@@ -34,9 +34,22 @@ pub const MAX_CUES: usize = 400;
 /// uncorrected and counted in [`CueHistory::uncorrected_offset`].
 pub const MAX_LINEAR_TILT: f64 = 0.5 * std::f64::consts::PI / 180.0;
 
+/// Chained pairs needed before their residuals' correlation is used.
+pub const MIN_CHAIN_PRODUCTS: usize = 10;
+/// The correlation used is the estimate's one-sided upper bound (towards
+/// zero) this many standard errors (`1 / sqrt(products)`) above it.
+pub const CORRELATION_CONFIDENCE_Z: f64 = 1.645;
+/// The strongest correlation used: -0.5 would be consecutive steps of
+/// poses whose errors are all independent, where the whitening degenerates.
+pub const MAX_NEGATIVE_CORRELATION: f64 = 0.45;
+
 /// One supported pair's motion cue and what it was measured under.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StoredCue {
+    /// The pair's later keyframe counter: a cue whose counter follows the
+    /// previous cue's shares its earlier keyframe with that cue's later one
+    /// (a chain, see [`CueHistory::normal`]).
+    pub index: u64,
     /// The LiDAR's turn in the world frame (rad).
     pub theta: f64,
     /// The LiDAR's translation in the world frame (m).
@@ -65,6 +78,71 @@ pub struct CueHistory {
     /// Sum of the heading turns of the above-view axes since the start
     /// ([`MotionCueNormal::rotate_heading`]).
     heading: f64,
+}
+
+/// A pair's two standardised equations (row, right-hand side), along and
+/// across its translation ([`split_rows`]).
+type Rows = [(Vector4<f64>, f64); 2];
+
+/// One pair's equations and its pair counter.
+type ChainEq = (u64, Rows);
+
+/// The previous pair's whitened equations in a chain
+/// ([`CueHistory::normal`]).
+#[derive(Clone, Copy)]
+struct Whitened {
+    /// Its pair counter.
+    index: u64,
+    /// Its whitened equations.
+    rows: Rows,
+    /// Its Cholesky factor's diagonal, per direction.
+    factor: [f64; 2],
+}
+
+/// The lag-1 sums of the standardised residuals of chained pairs (along
+/// and across their translations): what the correlation of consecutive
+/// pairs' errors is estimated from ([`CueHistory::normal`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ChainSums {
+    /// `sum r_i r_{i+1}` over chained pairs, per direction.
+    pub s01: [f64; 2],
+    /// `sum (r_i^2 + r_{i+1}^2) / 2` over the same, per direction.
+    pub s00: [f64; 2],
+    /// Chained pairs counted.
+    pub count: usize,
+}
+
+impl ChainSums {
+    /// Adds another's products.
+    pub fn merge(&mut self, other: &ChainSums) {
+        for k in 0..2 {
+            self.s01[k] += other.s01[k];
+            self.s00[k] += other.s00[k];
+        }
+        self.count += other.count;
+    }
+
+    /// The correlation to use, per direction: 0 with fewer than
+    /// [`MIN_CHAIN_PRODUCTS`] products or a non-negative bound, else the
+    /// estimate's upper bound ([`CORRELATION_CONFIDENCE_Z`] standard errors
+    /// towards zero) clamped to `-MAX_NEGATIVE_CORRELATION`.
+    pub fn correlation(&self) -> [f64; 2] {
+        let mut rho = [0.0; 2];
+        if self.count < MIN_CHAIN_PRODUCTS {
+            return rho;
+        }
+        for (k, r) in rho.iter_mut().enumerate() {
+            if self.s00[k] <= 0.0 || !self.s01[k].is_finite() {
+                continue;
+            }
+            let bound =
+                self.s01[k] / self.s00[k] + CORRELATION_CONFIDENCE_Z / (self.count as f64).sqrt();
+            if bound < 0.0 {
+                *r = bound.max(-MAX_NEGATIVE_CORRELATION);
+            }
+        }
+        rho
+    }
 }
 
 /// The unit vertical of an `R_g` in the camera frame (its third row).
@@ -134,14 +212,83 @@ impl CueHistory {
         rot2(-(self.heading - cue.heading)) * w
     }
 
-    /// The normal equations of all its evidence under `r_g_now`.
-    pub fn normal(&self, r_g_now: &Matrix3<f64>) -> MotionCueNormal {
+    /// Its kept pairs' standardised equations under `r_g_now`, in order.
+    fn equations(&self, r_g_now: &Matrix3<f64>) -> Vec<ChainEq> {
+        self.cues
+            .iter()
+            .map(|c| {
+                let w = self.corrected(c, r_g_now);
+                (c.index, split_rows(c.theta, &c.t, &w, c.weight))
+            })
+            .collect()
+    }
+
+    /// The lag-1 sums of its chained pairs' standardised residuals at `x0`
+    /// under `r_g_now` ([`ChainSums`]), of the products whose later pair's
+    /// counter is above `after` (what was not counted yet).
+    pub fn chain_sums(&self, r_g_now: &Matrix3<f64>, x0: &Vector4<f64>, after: u64) -> ChainSums {
+        let mut sums = ChainSums::default();
+        for pair in self.equations(r_g_now).windows(2) {
+            let (a, b) = (&pair[0], &pair[1]);
+            if a.0.checked_add(1) != Some(b.0) || b.0 <= after {
+                continue;
+            }
+            for k in 0..2 {
+                let ra = a.1[k].0.dot(x0) - a.1[k].1;
+                let rb = b.1[k].0.dot(x0) - b.1[k].1;
+                sums.s01[k] += ra * rb;
+                sums.s00[k] += 0.5 * (ra * ra + rb * rb);
+            }
+            sums.count += 1;
+        }
+        sums
+    }
+
+    /// The normal equations of all its evidence under `r_g_now`, with
+    /// consecutive pairs decorrelated by `rho` (along, across their
+    /// translations; [`ChainSums::correlation`]): generalised least squares.
+    ///
+    /// The LiDAR's motion of a pair is the difference of two keyframe
+    /// poses, so two consecutive pairs share the error of their common
+    /// keyframe and their errors are negatively correlated (docs/design.md
+    /// §6.8). Taken as independent, a run of short steps claims the
+    /// heading no better than its noisiest step allows, while the steps'
+    /// errors cancel in the fit. The camera's error of each pair is its
+    /// own, so where it dominates the residuals show no correlation and
+    /// `rho` is 0: the equations are then exactly the independent ones.
+    /// Each chain (pairs whose counters follow each other) is whitened by
+    /// the Cholesky factor of its tridiagonal correlation, one scalar
+    /// recursion per direction.
+    pub fn normal(&self, r_g_now: &Matrix3<f64>, rho: [f64; 2]) -> MotionCueNormal {
         let mut n = self.base;
-        for c in &self.cues {
-            let w = self.corrected(c, r_g_now);
-            n.add(c.theta, &c.t, &w, c.weight);
+        let mut prev: Option<Whitened> = None;
+        for (index, rows) in self.equations(r_g_now) {
+            let chained = prev.filter(|p| p.index.checked_add(1) == Some(index));
+            let mut z = rows;
+            let mut l = [1.0; 2];
+            if let Some(p) = chained {
+                for k in 0..2 {
+                    let m = rho[k] / p.factor[k];
+                    l[k] = (1.0 - m * m).max(1e-6).sqrt();
+                    z[k] = (
+                        (rows[k].0 - p.rows[k].0 * m) / l[k],
+                        (rows[k].1 - p.rows[k].1 * m) / l[k],
+                    );
+                }
+            }
+            n.add_rows(&z[0], &z[1]);
+            prev = Some(Whitened {
+                index,
+                rows: z,
+                factor: l,
+            });
         }
         n
+    }
+
+    /// The counter of its newest kept pair (0 without one).
+    pub fn last_index(&self) -> u64 {
+        self.cues.back().map_or(0, |c| c.index)
     }
 
     /// The heading accumulator a pair measured now is stamped with.
@@ -187,6 +334,7 @@ mod tests {
 
     fn cue(w: Vector2<f64>, j: Matrix2<f64>, r_g: Matrix3<f64>, heading: f64) -> StoredCue {
         StoredCue {
+            index: 0,
             theta: 0.3,
             t: Vector2::new(0.1, 0.05),
             w,
@@ -207,7 +355,7 @@ mod tests {
             h.push(cue(w, Matrix2::new(1.0, 2.0, 3.0, 4.0), r_g, 0.0), &r_g);
             direct.add(0.3, &Vector2::new(0.1, 0.05), &w, 1.0);
         }
-        let n = h.normal(&r_g);
+        let n = h.normal(&r_g, [0.0; 2]);
         assert!((n.n - direct.n).norm() < 1e-12);
         assert!((n.b - direct.b).norm() < 1e-12);
         assert_eq!(n.pairs, 5);
@@ -256,11 +404,128 @@ mod tests {
             );
         }
         assert_eq!(h.cues.len(), MAX_CUES);
-        assert_eq!(h.normal(&r_g).pairs, MAX_CUES + 3);
+        assert_eq!(h.normal(&r_g, [0.0; 2]).pairs, MAX_CUES + 3);
         assert_eq!(h.uncorrected_offset(&r_g), 0.0);
         let tilted = *Rotation3::new(Vector3::new(0.005, 0.0, 0.0)).matrix();
         let off = h.uncorrected_offset(&tilted);
         let expect = 0.005 * 3.0 / (MAX_CUES + 3) as f64;
         assert!((off - expect).abs() < 1e-6, "{off}");
+    }
+
+    /// A chain of `n` pairs (mostly straight, some turning) whose LiDAR
+    /// motions are differences of keyframe poses with independent errors
+    /// of `pose_sd` (m), under the similarity `d = 1`, `phi = 0.3` and the
+    /// offset `(0.1, -0.2)`; `gap` breaks the chain before that pair.
+    fn pose_error_chain(n: usize, pose_sd: f64, seed: u64, gap: Option<usize>) -> CueHistory {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let r_g = Matrix3::identity();
+        let s = rot2(0.3);
+        let o = Vector2::new(0.1, -0.2);
+        let poses: Vec<Vector2<f64>> = (0..=n)
+            .map(|_| {
+                // Uniform with the given standard deviation.
+                let u = |r: &mut rand_chacha::ChaCha8Rng| (r.random::<f64>() - 0.5) * 12f64.sqrt();
+                Vector2::new(u(&mut rng), u(&mut rng)) * pose_sd
+            })
+            .collect();
+        let mut h = CueHistory::new(MotionCueNormal::default(), &r_g);
+        for k in 0..n {
+            let t_true = Vector2::new(0.08, if k % 7 == 3 { 0.05 } else { 0.0 });
+            let theta = if k % 5 == 2 { 0.15 } else { 0.0 };
+            // Eq. 3: s w = t + (R - I) o.
+            let w = s.transpose() * (t_true + (rot2(theta) - Matrix2::identity()) * o);
+            let skip = u64::from(gap.is_some_and(|g| k >= g));
+            h.push(
+                StoredCue {
+                    index: k as u64 + 1 + skip,
+                    t: t_true + poses[k + 1] - poses[k],
+                    theta,
+                    weight: 1.0 / 0.005f64.powi(2),
+                    ..cue(w, Matrix2::zeros(), r_g, 0.0)
+                },
+                &r_g,
+            );
+        }
+        h
+    }
+
+    /// The heading's standard deviation (rad) and error of the solved
+    /// normal equations.
+    fn heading_sd_and_error(n: &MotionCueNormal) -> (f64, f64) {
+        let x0 = Vector4::new(0.3f64.cos(), 0.3f64.sin(), 0.1, -0.2);
+        let (d, phi, o) = n.solve(&x0, 1.0).expect("solves");
+        let x = Vector4::new(d * phi.cos(), d * phi.sin(), o.x, o.y);
+        let (c, _) = n.covariance(&x, 2.326, 0.01).expect("covariance");
+        let jp = Vector2::new(-x.y / (d * d), x.x / (d * d));
+        let cab = c.fixed_view::<2, 2>(0, 0).into_owned();
+        ((jp.transpose() * cab * jp)[(0, 0)].sqrt(), phi - 0.3)
+    }
+
+    #[test]
+    fn pose_errors_shared_by_consecutive_pairs_are_decorrelated() {
+        let r_g = Matrix3::identity();
+        let (mut sd0, mut sd1, mut err0, mut err1) = (0.0, 0.0, 0.0, 0.0);
+        let mut corr = [0.0; 2];
+        for seed in 0..20 {
+            let h = pose_error_chain(30, 0.0006, seed, None);
+            let x0 = Vector4::new(0.3f64.cos(), 0.3f64.sin(), 0.1, -0.2);
+            let sums = h.chain_sums(&r_g, &x0, 0);
+            assert_eq!(sums.count, 29);
+            for (c, (s01, s00)) in corr.iter_mut().zip(sums.s01.iter().zip(&sums.s00)) {
+                *c += s01 / s00 / 20.0;
+            }
+            let (s0, e0) = heading_sd_and_error(&h.normal(&r_g, [0.0; 2]));
+            let (s1, e1) = heading_sd_and_error(&h.normal(&r_g, [-0.45; 2]));
+            sd0 += s0;
+            sd1 += s1;
+            err0 += e0 * e0;
+            err1 += e1 * e1;
+        }
+        // The residuals are the poses' differences: lag-1 correlation
+        // about -0.5 along and across the track.
+        assert!(corr.iter().all(|c| *c < -0.35 && *c > -0.6), "{corr:?}");
+        // Decorrelated, the claimed heading uncertainty shrinks, and the
+        // heading's true error with it, by more.
+        assert!(sd1 < 0.75 * sd0, "{sd1} vs {sd0}");
+        assert!(err1 < err0, "{err1} vs {err0}");
+        // And it stays honest: the rms error within the mean claimed sd.
+        assert!((err1 / 20.0).sqrt() < sd1 / 20.0, "{err1} {sd1}");
+    }
+
+    #[test]
+    fn a_gap_breaks_the_chain_and_no_correlation_leaves_the_independent_fit() {
+        let r_g = Matrix3::identity();
+        let x0 = Vector4::new(0.3f64.cos(), 0.3f64.sin(), 0.1, -0.2);
+        let h = pose_error_chain(12, 0.0006, 1, Some(6));
+        assert_eq!(h.chain_sums(&r_g, &x0, 0).count, 10);
+        assert_eq!(h.chain_sums(&r_g, &x0, 9).count, 4);
+        let mut direct = MotionCueNormal::default();
+        for c in &h.cues {
+            direct.add(c.theta, &c.t, &c.w, c.weight);
+        }
+        let n = h.normal(&r_g, [0.0; 2]);
+        assert!((n.n - direct.n).norm() <= 1e-9 * direct.n.norm());
+        assert!((n.b - direct.b).norm() <= 1e-9 * direct.b.norm());
+    }
+
+    #[test]
+    fn the_correlation_is_used_only_when_the_data_bound_it_below_zero() {
+        let sums = |s01: f64, count: usize| ChainSums {
+            s01: [s01 * count as f64; 2],
+            s00: [count as f64; 2],
+            count,
+        };
+        // Too few products, or a bound above zero: none.
+        assert_eq!(sums(-0.5, MIN_CHAIN_PRODUCTS - 1).correlation(), [0.0; 2]);
+        assert_eq!(sums(-0.3, 16).correlation(), [0.0; 2]);
+        assert_eq!(sums(0.2, 400).correlation(), [0.0; 2]);
+        // Many products: the bound, never beyond the clamp.
+        let r = sums(-0.4, 400).correlation();
+        assert!((r[0] - (-0.4 + CORRELATION_CONFIDENCE_Z / 20.0)).abs() < 1e-12);
+        assert_eq!(
+            sums(-0.9, 10_000).correlation(),
+            [-MAX_NEGATIVE_CORRELATION; 2]
+        );
     }
 }

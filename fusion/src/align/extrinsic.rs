@@ -86,6 +86,13 @@ impl Hypothesis {
         Vector2::new(self.d * self.phi.cos(), self.d * self.phi.sin())
     }
 
+    /// The motion-cue equations' unknowns `(a, b, o_x, o_y)` at this
+    /// hypothesis ([`super::similarity::MotionCueNormal`]).
+    pub fn normal_x(&self) -> nalgebra::Vector4<f64> {
+        let ab = self.similarity_ab();
+        nalgebra::Vector4::new(ab.x, ab.y, self.o.x, self.o.y)
+    }
+
     /// The above-view mapping of this hypothesis' `R_g`.
     pub fn topdown(&self, k: &Intrinsics) -> TopDown {
         TopDown::new(k, &self.r_g)

@@ -445,6 +445,7 @@ pub fn stored_cue(
 ) -> super::cue_history::StoredCue {
     let m_w = h.motion_to_world(&pair.motion);
     super::cue_history::StoredCue {
+        index: pair.index,
         theta: f.theta,
         t: m_w.translation(),
         w: f.w,

@@ -6,7 +6,7 @@
 //! confidence, a state and an epoch. A bump (the camera moved on the robot)
 //! shows as the best failing new pairs and a newly generated one winning.
 
-use super::cue_history::CueHistory;
+use super::cue_history::{ChainSums, CueHistory};
 use super::extrinsic::Hypothesis;
 use super::gate::{self, ConfirmReason, Uncertainty3};
 use super::joint::{floor_motion_from_turn, generate_joint, JointError};
@@ -309,12 +309,21 @@ impl TrackedHypothesis {
 
     /// Adds a supported pair's cue to its evidence: kept in its history
     /// (and the normal equations rebuilt from it), else added directly.
-    fn add_cue(&mut self, pair: &PairObs, f: &FloorMotion, k: &Intrinsics, params: &AlignParams) {
+    /// `rho`: the correlation of consecutive pairs' errors
+    /// ([`CueHistory::normal`]).
+    fn add_cue(
+        &mut self,
+        pair: &PairObs,
+        f: &FloorMotion,
+        k: &Intrinsics,
+        params: &AlignParams,
+        rho: [f64; 2],
+    ) {
         match &mut self.history {
             Some(hist) => {
                 let cue = stored_cue(&self.hypothesis, pair, f, k, params, hist.heading());
                 hist.push(cue, &self.hypothesis.r_g);
-                self.normal = hist.normal(&self.hypothesis.r_g);
+                self.normal = hist.normal(&self.hypothesis.r_g, rho);
             }
             None => add_to_normal(&mut self.normal, &self.hypothesis, pair, f, params),
         }
@@ -557,6 +566,16 @@ pub struct Aligner {
     /// ([`super::joint`]), by pair index: the vertical they were found
     /// under, and one per handedness (upright, mirrored).
     joint_floors: BTreeMap<u64, (Matrix3<f64>, [Option<FloorMotion>; 2])>,
+    /// The lag-1 sums of the residuals of the chained pairs of every usable
+    /// alignment of the run, each product counted once (at the usable
+    /// hypothesis of its keyframe): the correlation of consecutive pairs'
+    /// errors is a property of the LiDAR's odometry and the scene, not of
+    /// one hypothesis, so every hypothesis' normal equations are
+    /// decorrelated with it ([`CueHistory::normal`]), a re-alignment's from
+    /// its first pairs.
+    chain_sums: ChainSums,
+    /// The newest pair counter whose product is in `chain_sums`.
+    chain_pooled_through: u64,
 }
 
 impl Aligner {
@@ -583,6 +602,8 @@ impl Aligner {
             boundaries: VecDeque::new(),
             prior_id: None,
             joint_floors: BTreeMap::new(),
+            chain_sums: ChainSums::default(),
+            chain_pooled_through: 0,
         }
     }
 
@@ -776,6 +797,7 @@ impl Aligner {
         //    agrees (the camera is rigid on the robot, so R_g is constant until
         //    a bump; a running geodesic mean beats any single frame's estimate).
         let cap = self.params.r_g_average_window.max(1) as u32;
+        let rho = self.chain_sums.correlation();
         for t in &mut self.hyps {
             let angle = vertical_angle(&t.hypothesis.r_g, &input.r_g);
             // The hypothesis' own vertical is a running mean: after the
@@ -819,7 +841,7 @@ impl Aligner {
             // judged first, brings it to 0.15 deg).
             if let Some(hist) = &mut t.history {
                 hist.rotate_heading(alpha);
-                t.normal = hist.normal(&t.hypothesis.r_g);
+                t.normal = hist.normal(&t.hypothesis.r_g, rho);
             }
             t.r_g_count = t.r_g_count.saturating_add(1);
         }
@@ -868,7 +890,7 @@ impl Aligner {
                 t.support *= decay;
                 if a.supported {
                     if let Some(f) = &a.floor {
-                        t.add_cue(&pair, f, &self.k, &self.params);
+                        t.add_cue(&pair, f, &self.k, &self.params, rho);
                         if t.normal.pairs >= 2 {
                             if let Some(h) = solve_normal(&t.hypothesis, &t.normal, &self.params) {
                                 t.hypothesis = h;
@@ -1200,6 +1222,7 @@ impl Aligner {
             self.joint_floors.insert(p.index, (r_g, floors));
         }
         let decay = self.params.support_decay;
+        let rho = self.chain_sums.correlation();
         let mut found = Vec::new();
         let mut last_err = None;
         for &m in self.params.handedness.candidates() {
@@ -1234,8 +1257,13 @@ impl Aligner {
                 vertical_sd: input_vertical_sd,
                 turns: Vec::new(),
                 fit: FitRecord::default(),
-                history: Some(CueHistory::new(normal, &h.r_g)),
+                history: None,
             };
+            // Its pairs are kept one by one (not folded into a base) so
+            // that they follow its vertical and consecutive ones are
+            // decorrelated, as a RANSAC hypothesis' pool pairs are.
+            let mut history = CueHistory::new(MotionCueNormal::default(), &h.r_g);
+            let mut kept = 0;
             for &i in &used {
                 let a = assess(&h, pool[i], &self.k, &self.params);
                 let age = (pair.index - pool[i].index) as i32;
@@ -1244,6 +1272,20 @@ impl Aligner {
                 if pool[i].index == pair.index {
                     t.last_ratio = a.epipolar.ratio();
                 }
+                if let Some(f) = &a.floor {
+                    let cue = stored_cue(&h, pool[i], f, &self.k, &self.params, 0.0);
+                    history.push(cue, &h.r_g);
+                    kept += 1;
+                }
+            }
+            // The evidence as found when its pairs' floors no longer pass
+            // under the solved hypothesis (never expected: it was fitted
+            // to them).
+            if kept == normal.pairs {
+                t.normal = history.normal(&h.r_g, rho);
+                t.history = Some(history);
+            } else {
+                t.history = Some(CueHistory::new(normal, &h.r_g));
             }
             self.next_id += 1;
             found.push(t);
@@ -1434,6 +1476,25 @@ impl Aligner {
             }
             None => (0.0, 0.0, 0.0),
         };
+        if state == AlignmentState::Tracking {
+            if let Some((b, h)) = best
+                .as_ref()
+                .and_then(|b| b.history.as_ref().map(|h| (b, h)))
+            {
+                let x0 = b.hypothesis.normal_x();
+                let new = h.chain_sums(&b.hypothesis.r_g, &x0, self.chain_pooled_through);
+                self.chain_sums.merge(&new);
+                self.chain_pooled_through = self.chain_pooled_through.max(h.last_index());
+                tracing::debug!(
+                    keyframe = self.keyframe,
+                    count = self.chain_sums.count,
+                    along = self.chain_sums.s01[0] / self.chain_sums.s00[0],
+                    across = self.chain_sums.s01[1] / self.chain_sums.s00[1],
+                    rho = ?self.chain_sums.correlation(),
+                    "alignment: chained pairs' correlation"
+                );
+            }
+        }
         AlignmentStatus {
             keyframe: self.keyframe,
             state,

@@ -100,6 +100,28 @@ pub struct MotionCueNormal {
     pub c_along: f64,
 }
 
+/// One pair's two equations (eq. 3 rearranged, `row . x = rhs`), along
+/// and across its translation `t` (the directions `u = t / |t|` and its
+/// perpendicular), each multiplied by `sqrt(weight)`: standardised, so
+/// that with a right noise model each has unit variance.
+pub fn split_rows(
+    theta: f64,
+    t: &Vector2<f64>,
+    w: &Vector2<f64>,
+    weight: f64,
+) -> [(Vector4<f64>, f64); 2] {
+    let (s, c) = theta.sin_cos();
+    let rows = [
+        Vector4::new(w.x, -w.y, -(c - 1.0), s),
+        Vector4::new(w.y, w.x, -s, -(c - 1.0)),
+    ];
+    let u = t.try_normalize(1e-9).unwrap_or_else(Vector2::x);
+    let sw = weight.max(0.0).sqrt();
+    let along = (rows[0] * u.x + rows[1] * u.y) * sw;
+    let across = (rows[1] * u.x - rows[0] * u.y) * sw;
+    [(along, t.norm() * sw), (across, 0.0)]
+}
+
 /// The chi-square distribution's quantile `z` standard deviations below
 /// its mean for `dof` degrees of freedom (Wilson-Hilferty: `dof (1 - 2/(9
 /// dof) - z sqrt(2/(9 dof)))^3`), bounded below by `1e-3` so that a factor
@@ -131,25 +153,26 @@ impl MotionCueNormal {
     /// Adds one pair: world-frame rotation angle `theta`, translation `t`,
     /// measured above-view floor translation `w`, weight `weight` (1/m^2).
     pub fn add(&mut self, theta: f64, t: &Vector2<f64>, w: &Vector2<f64>, weight: f64) {
-        let (s, c) = theta.sin_cos();
-        let rows = [
-            Vector4::new(w.x, -w.y, -(c - 1.0), s),
-            Vector4::new(w.y, w.x, -s, -(c - 1.0)),
-        ];
-        for (row, ti) in rows.iter().zip([t.x, t.y]) {
-            self.n += row * row.transpose() * weight;
-            self.b += row * ti * weight;
-            self.c += ti * ti * weight;
+        let [along, across] = split_rows(theta, t, w, weight);
+        self.add_rows(&along, &across);
+    }
+
+    /// Adds one pair's two standardised equations ([`split_rows`], or
+    /// their decorrelated combination with the previous pair's, see
+    /// `cue_history`): along and across its translation.
+    pub fn add_rows(&mut self, along: &(Vector4<f64>, f64), across: &(Vector4<f64>, f64)) {
+        for (row, rhs) in [along, across] {
+            self.n += row * row.transpose();
+            self.b += row * *rhs;
+            self.c += rhs * rhs;
         }
         // The equation along the translation: the LiDAR's error along its
         // motion (scale, the odometry's along-track slip) differs from its
         // error across it, and only the latter moves the heading.
-        let u = t.try_normalize(1e-9).unwrap_or_else(Vector2::x);
-        let along = rows[0] * u.x + rows[1] * u.y;
-        let ta = t.norm();
-        self.n_along += along * along.transpose() * weight;
-        self.b_along += along * ta * weight;
-        self.c_along += ta * ta * weight;
+        let (row, rhs) = along;
+        self.n_along += row * row.transpose();
+        self.b_along += row * *rhs;
+        self.c_along += rhs * rhs;
         self.pairs += 1;
     }
 
