@@ -250,8 +250,8 @@ impl CueHistory {
     ///
     /// The LiDAR's motion of a pair is the difference of two keyframe
     /// poses, so two consecutive pairs share the error of their common
-    /// keyframe and their errors are negatively correlated (docs/design.md
-    /// §6.8). Taken as independent, a run of short steps claims the
+    /// keyframe and their errors are negatively correlated
+    /// (docs/design.md §6.8). Taken as independent, a run of short steps claims the
     /// heading no better than its noisiest step allows, while the steps'
     /// errors cancel in the fit. The camera's error of each pair is its
     /// own, so where it dominates the residuals show no correlation and
