@@ -212,10 +212,12 @@ impl CueHistory {
         rot2(-(self.heading - cue.heading)) * w
     }
 
-    /// Its kept pairs' standardised equations under `r_g_now`, in order.
-    fn equations(&self, r_g_now: &Matrix3<f64>) -> Vec<ChainEq> {
+    /// Its kept pairs' standardised equations under `r_g_now`, in order,
+    /// from the `skip`-th.
+    fn equations(&self, r_g_now: &Matrix3<f64>, skip: usize) -> Vec<ChainEq> {
         self.cues
             .iter()
+            .skip(skip)
             .map(|c| {
                 let w = self.corrected(c, r_g_now);
                 (c.index, split_rows(c.theta, &c.t, &w, c.weight))
@@ -228,7 +230,15 @@ impl CueHistory {
     /// counter is above `after` (what was not counted yet).
     pub fn chain_sums(&self, r_g_now: &Matrix3<f64>, x0: &Vector4<f64>, after: u64) -> ChainSums {
         let mut sums = ChainSums::default();
-        for pair in self.equations(r_g_now).windows(2) {
+        // From the newest pair already counted (the first new product's
+        // earlier pair; pairs are kept in the order of their counters):
+        // only what is new is built.
+        let from = self
+            .cues
+            .iter()
+            .rposition(|c| c.index <= after)
+            .unwrap_or(0);
+        for pair in self.equations(r_g_now, from).windows(2) {
             let (a, b) = (&pair[0], &pair[1]);
             if a.0.checked_add(1) != Some(b.0) || b.0 <= after {
                 continue;
@@ -262,7 +272,7 @@ impl CueHistory {
     pub fn normal(&self, r_g_now: &Matrix3<f64>, rho: [f64; 2]) -> MotionCueNormal {
         let mut n = self.base;
         let mut prev: Option<Whitened> = None;
-        for (index, rows) in self.equations(r_g_now) {
+        for (index, rows) in self.equations(r_g_now, 0) {
             let chained = prev.filter(|p| p.index.checked_add(1) == Some(index));
             let mut z = rows;
             let mut l = [1.0; 2];

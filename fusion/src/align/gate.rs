@@ -30,7 +30,7 @@
 use super::extrinsic::Hypothesis;
 use super::params::AlignParams;
 use super::similarity::MotionCueNormal;
-use nalgebra::{Vector2, Vector4};
+use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 /// Why a winning hypothesis is not (yet) usable.
@@ -127,7 +127,7 @@ pub fn uncertainty(
     params: &AlignParams,
 ) -> Option<Uncertainty3> {
     let ab = h.similarity_ab();
-    let x = Vector4::new(ab.x, ab.y, h.o.x, h.o.y);
+    let x = h.normal_x();
     let (c, s2) = normal.covariance(
         &x,
         params.variance_confidence_z,

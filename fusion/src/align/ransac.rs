@@ -15,7 +15,7 @@ use super::topdown::TopDown;
 use super::Track;
 use crate::camera::Intrinsics;
 use crate::geometry::{wrap_angle, Se2};
-use nalgebra::{Matrix3, Point2, Vector2, Vector3, Vector4};
+use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::borrow::Cow;
@@ -481,9 +481,7 @@ pub fn solve_normal(
     normal: &MotionCueNormal,
     params: &AlignParams,
 ) -> Option<Hypothesis> {
-    let ab = h.similarity_ab();
-    let x0 = Vector4::new(ab.x, ab.y, h.o.x, h.o.y);
-    let (d, phi, o) = normal.solve(&x0, 1.0).ok()?;
+    let (d, phi, o) = normal.solve(&h.normal_x(), 1.0).ok()?;
     plausible(d, &o, params).then(|| Hypothesis {
         d,
         phi,

@@ -349,10 +349,8 @@ pub fn refine(
     let ab = h.similarity_ab();
     let mut x = Vector6::new(ab.x, ab.y, h.o.x, h.o.y, 0.0, 0.0);
     let prior = prior.and_then(|n| {
-        let ab = h.similarity_ab();
-        let x0 = Vector4::new(ab.x, ab.y, h.o.x, h.o.y);
         // The accumulated solution is the prior mean.
-        let (d, phi, o) = n.solve(&x0, 1.0).ok()?;
+        let (d, phi, o) = n.solve(&h.normal_x(), 1.0).ok()?;
         Some((n.n, Vector4::new(d * phi.cos(), d * phi.sin(), o.x, o.y)))
     });
     let mut prob = Problem {

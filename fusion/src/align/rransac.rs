@@ -1477,10 +1477,7 @@ impl Aligner {
             None => (0.0, 0.0, 0.0),
         };
         if state == AlignmentState::Tracking {
-            if let Some((b, h)) = best
-                .as_ref()
-                .and_then(|b| b.history.as_ref().map(|h| (b, h)))
-            {
+            if let Some((b, h)) = best.as_ref().and_then(|b| Some((b, b.history.as_ref()?))) {
                 let x0 = b.hypothesis.normal_x();
                 let new = h.chain_sums(&b.hypothesis.r_g, &x0, self.chain_pooled_through);
                 self.chain_sums.merge(&new);
